@@ -1,0 +1,249 @@
+"""The ``graspmoduli`` command line.
+
+Every command writes ``DIR/metrics.json`` (keys documented in the README), the meshes it made and a
+PNG figure, and exits non-zero with one line on bad input::
+
+    graspmoduli objects
+    graspmoduli reconstruct --object spray_bottle --kernel thin_plate --touches 5 --out out/recon
+    graspmoduli deform --source box --target spray_bottle --t 0,0.06,0.12,0.5,1 --out out/deform
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from graspmoduli import __version__
+from graspmoduli.errors import GraspModuliError, InvalidArgumentError
+
+__all__ = ["main"]
+
+
+class _ArgumentParser(argparse.ArgumentParser):
+    """argparse that reports errors as one line with exit code 2."""
+
+    def error(self, message: str) -> None:  # pragma: no cover - exercised through main
+        self.exit(2, f"graspmoduli: error: {message}\n")
+
+
+def _progress(label: str):
+    """A tqdm bar on stderr, or a silent callback when tqdm is unavailable."""
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        return lambda done, total, what: None, lambda: None
+    bar = tqdm(total=0, desc=label, unit="step", file=sys.stderr, leave=False)
+
+    def update(done: int, total: int, what: str) -> None:
+        bar.total = total
+        bar.set_postfix_str(what)
+        bar.n = done
+        bar.refresh()
+
+    return update, bar.close
+
+
+def _out_dir(path: str) -> Path:
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidArgumentError(f"cannot create output folder {path!r}: {exc.strerror}") from exc
+    return out
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    path.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def _parse_ts(text: str) -> list[float]:
+    try:
+        ts = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError as exc:
+        raise InvalidArgumentError(f"--t must be comma-separated numbers in [0, 1]; received {text!r}") from exc
+    if not ts or any(not 0.0 <= t <= 1.0 for t in ts):
+        raise InvalidArgumentError(f"--t values must lie in [0, 1]; received {text!r}")
+    return ts
+
+
+def _cmd_objects(args: argparse.Namespace) -> int:
+    from graspmoduli.objects import BUILTIN_OBJECTS, default_params, make_object
+
+    rows = []
+    for name in sorted(BUILTIN_OBJECTS):
+        obj = make_object(name)
+        ext = "x".join(f"{e * 1000:.0f}" for e in obj.extent)
+        rows.append((name, ext, BUILTIN_OBJECTS[name][1], default_params(name)))
+    if args.json:
+        print(json.dumps([{"name": n, "extent_mm": e, "description": d, "params_m": p} for n, e, d, p in rows], indent=2))
+        return 0
+    w = max(len(r[0]) for r in rows)
+    for n, e, d, p in rows:
+        params = ", ".join(f"{k}={v:g}" for k, v in p.items())
+        print(f"{n:<{w}}  {e:>12} mm  {d}\n{'':<{w}}  parameters (m): {params}")
+    return 0
+
+
+def _object_from(args: argparse.Namespace):
+    from graspmoduli.objects import load_mesh, resolve_object
+
+    if getattr(args, "mesh", None):
+        return load_mesh(args.mesh, scale=args.scale)
+    return resolve_object(args.object, scale=args.scale)
+
+
+def _cmd_reconstruct(args: argparse.Namespace) -> int:
+    from graspmoduli.figures import save_reconstruction_figure
+    from graspmoduli.surfaces.reconstruction import reconstruct
+
+    obj = _object_from(args)
+    out = _out_dir(args.out)
+    t0 = time.perf_counter()
+    rec = reconstruct(obj, kernel=args.kernel, touches=args.touches, n_visual=args.n_visual,
+                      resolution=args.resolution, seed=args.seed, fit_hyperparameters=args.fit_hyperparameters)
+    mesh_path = out / "surface.ply"
+    rec.level_set.mesh.export(mesh_path)
+    vis, hap = rec.observation.visual.numpy(), rec.observation.haptic.numpy()
+    fig = save_reconstruction_figure(out / "reconstruction.png", visual=vis, haptic=hap, surface=rec.level_set.mesh,
+                                     truth=obj.mesh, title=f"{obj.name}: {args.kernel}, {rec.observation.n_haptic} touches, "
+                                     f"Chamfer {rec.metrics.chamfer * 1000:.2f} mm")
+    m = rec.metrics
+    metrics = {
+        "object": obj.name,
+        "source": obj.source,
+        "kernel": args.kernel,
+        "touches": args.touches,
+        "strategy": args.strategy,
+        "seed": args.seed,
+        "n_visual": rec.observation.n_visual,
+        "n_haptic": rec.observation.n_haptic,
+        "chamfer": m.chamfer,
+        "chamfer_mm": m.chamfer * 1000,
+        "accuracy_mm": m.accuracy * 1000,
+        "completeness_mm": m.completeness * 1000,
+        "fscore": m.fscore[0.005],
+        "fscore_2mm": m.fscore[0.002],
+        "fscore_threshold_m": 0.005,
+        "resolution": rec.level_set.values.shape[0],
+        "n_vertices": int(len(rec.level_set.mesh.vertices)),
+        "watertight": bool(rec.level_set.mesh.is_watertight),
+        "lengthscale": float(rec.surface.kernel.lengthscale) if hasattr(rec.surface.kernel, "lengthscale") and
+        rec.surface.kernel.lengthscale is not None else None,
+        "units": {"chamfer": "m", "chamfer_mm": "mm", "fscore": "F-score at 5 mm (0..1)"},
+        "timings_s": {**rec.timings, "total_s": time.perf_counter() - t0},
+        "files": {"surface": mesh_path.name, "figure": fig.name},
+    }
+    _write_json(out / "metrics.json", metrics)
+    print(f"{obj.name}: Chamfer {m.chamfer * 1000:.2f} mm, F@5mm {m.fscore[0.005]:.3f} "
+          f"({rec.observation.n_visual} visual + {rec.observation.n_haptic} haptic points) -> {out}")
+    return 0
+
+
+def _cmd_deform(args: argparse.Namespace) -> int:
+    from graspmoduli.figures import save_deformation_figure
+    from graspmoduli.objects import resolve_object
+    from graspmoduli.surfaces.reconstruction import deform
+
+    ts = _parse_ts(args.t)
+    src = resolve_object(args.source, scale=args.scale)
+    tgt = resolve_object(args.target, scale=args.scale)
+    kernels = ["matern32", "thin_plate"] if args.kernel == "both" else [args.kernel]
+    out = _out_dir(args.out)
+    t0 = time.perf_counter()
+    update, close = _progress("deform")
+    try:
+        d = deform(src, tgt, ts=ts, kernels=kernels, touches=args.touches, n_visual=args.n_visual,
+                   resolution=args.resolution, seed=args.seed, progress=update)
+    finally:
+        close()
+    files = {}
+    for k, sets in d.level_sets.items():
+        for t, ls in zip(ts, sets):
+            name = f"{k}_t{t:.2f}.ply"
+            ls.mesh.export(out / name)
+            files[f"{k}@{t:g}"] = name
+    obs = [(o.visual.numpy(), o.haptic.numpy()) for o in d.observations]
+    fig = save_deformation_figure(out / "deformation.png", observations=obs,
+                                  rows={k: [ls.mesh for ls in v] for k, v in d.level_sets.items()}, ts=ts,
+                                  row_labels={"matern32": "Matérn 3/2", "thin_plate": "thin plate"},
+                                  title=f"γ(t) = (1-t) m_{src.name} + t m_{tgt.name}")
+    per_t = {k: [{"t": t, "n_vertices": int(len(ls.mesh.vertices)), "area_m2": float(ls.mesh.area),
+                  "volume_m3": float(ls.mesh.volume) if ls.mesh.is_watertight else None}
+                 for t, ls in zip(ts, v)] for k, v in d.level_sets.items()}
+    ends = {k: {which: {"chamfer": m.chamfer, "chamfer_mm": m.chamfer * 1000, "fscore": m.fscore[0.005]}
+                for which, m in v.items()} for k, v in d.end_metrics.items()}
+    _write_json(out / "metrics.json", {
+        "source": src.name, "target": tgt.name, "t": ts, "kernels": kernels, "touches": args.touches,
+        "seed": args.seed, "n_visual": [o.n_visual for o in d.observations],
+        "n_haptic": [o.n_haptic for o in d.observations], "levels": per_t, "end_metrics": ends,
+        "units": {"chamfer": "m", "area_m2": "m^2", "volume_m3": "m^3", "fscore": "F-score at 5 mm"},
+        "files": {**files, "figure": fig.name}, "total_s": time.perf_counter() - t0,
+    })
+    summary = ", ".join(f"{k}: t=0 {v['source']['chamfer_mm']:.1f} mm / t=1 {v['target']['chamfer_mm']:.1f} mm"
+                        for k, v in ends.items() if "source" in v and "target" in v)
+    print(f"{src.name} -> {tgt.name}: {len(ts)} shapes per kernel ({summary}) -> {out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (exposed for documentation and tests)."""
+    p = _ArgumentParser(prog="graspmoduli", description="Learning-augmented grasp transfer: GP shapes from "
+                        "vision and touch, deformed through the Grasp Moduli Space.")
+    p.add_argument("--version", action="version", version=f"graspmoduli {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_ArgumentParser)
+
+    s = sub.add_parser("objects", help="list the built-in objects")
+    s.add_argument("--json", action="store_true", help="print as JSON")
+    s.set_defaults(func=_cmd_objects)
+
+    s = sub.add_parser("reconstruct", help="GP implicit surface of one object from a depth view and touches")
+    g = s.add_mutually_exclusive_group(required=True)
+    g.add_argument("--object", help="built-in object name (see `graspmoduli objects`) or a mesh path")
+    g.add_argument("--mesh", help="mesh file (OBJ, STL, PLY, GLB)")
+    s.add_argument("--scale", type=float, default=1.0, help="scale applied to a mesh file (0.001 for mm)")
+    s.add_argument("--kernel", choices=["thin_plate", "matern32"], default="thin_plate")
+    s.add_argument("--touches", type=int, default=5, help="number of haptic touches (default 5)")
+    s.add_argument("--strategy", choices=["random"], default="random", help="touch selection (default random)")
+    s.add_argument("--n-visual", type=int, default=200, help="depth points after subsampling (default 200)")
+    s.add_argument("--resolution", type=int, default=64, help="marching-cubes grid per axis (default 64)")
+    s.add_argument("--fit-hyperparameters", action="store_true", help="fit the Matérn length-scale first")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True, help="output folder")
+    s.set_defaults(func=_cmd_reconstruct)
+
+    s = sub.add_parser("deform", help="deform one GP shape into another: γ(t) = (1-t) m1 + t m2 (Fig. 2)")
+    s.add_argument("--source", required=True, help="built-in name or mesh path")
+    s.add_argument("--target", required=True, help="built-in name or mesh path")
+    s.add_argument("--t", default="0,0.06,0.12,0.5,1", help="comma-separated t values (default the seed's)")
+    s.add_argument("--kernel", choices=["both", "thin_plate", "matern32"], default="both")
+    s.add_argument("--touches", type=int, default=5)
+    s.add_argument("--n-visual", type=int, default=200)
+    s.add_argument("--resolution", type=int, default=64)
+    s.add_argument("--scale", type=float, default=1.0, help="scale applied to mesh files")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=_cmd_deform)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code (0 success, 2 bad input, 1 unexpected failure)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except GraspModuliError as exc:
+        print(f"graspmoduli: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:  # pragma: no cover
+        print("graspmoduli: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

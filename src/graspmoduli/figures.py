@@ -1,0 +1,128 @@
+"""Figures (matplotlib, Agg backend): point clouds and meshes rendered with simple Lambert shading.
+
+Colours follow the seed's Fig. 2: visual (depth camera) points red, haptic points blue.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import trimesh  # noqa: E402
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
+
+__all__ = ["draw_mesh", "draw_points", "save_deformation_figure", "save_reconstruction_figure"]
+
+VISUAL_COLOR = "#d62728"
+HAPTIC_COLOR = "#1f4fd6"
+_LIGHT = np.array([0.4, -0.5, 0.75]) / np.linalg.norm([0.4, -0.5, 0.75])
+_VIEW = dict(elev=22, azim=-50)
+
+
+def _set_equal(ax, lo: np.ndarray, hi: np.ndarray) -> None:
+    c, r = (lo + hi) / 2, float(np.max(hi - lo)) / 2 * 1.05
+    ax.set_xlim(c[0] - r, c[0] + r)
+    ax.set_ylim(c[1] - r, c[1] + r)
+    ax.set_zlim(c[2] - r, c[2] + r)
+    ax.set_box_aspect((1, 1, 1), zoom=1.35)
+
+
+def draw_mesh(ax, mesh: trimesh.Trimesh, color=(0.75, 0.78, 0.85), max_faces: int = 12000, alpha: float = 1.0) -> None:
+    """Add a Lambert-shaded mesh to a 3D axes (faces subsampled beyond ``max_faces``)."""
+    faces = mesh.faces
+    if len(faces) > max_faces:
+        faces = faces[np.linspace(0, len(faces) - 1, max_faces).astype(int)]
+    tris = mesh.vertices[faces]
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True) + 1e-12
+    shade = 0.35 + 0.65 * np.clip(n @ _LIGHT, 0, 1)
+    fc = np.clip(np.asarray(color)[None, :] * shade[:, None], 0, 1)
+    ax.add_collection3d(Poly3DCollection(tris, facecolors=np.column_stack([fc, np.full(len(fc), alpha)]),
+                                         edgecolors="none", linewidths=0))
+
+
+def draw_points(ax, visual: np.ndarray, haptic: np.ndarray, size: float = 4.0) -> None:
+    """Scatter visual points (red) and haptic points (blue, larger)."""
+    if len(visual):
+        ax.scatter(*visual.T, s=size, c=VISUAL_COLOR, depthshade=False, label=f"visual ({len(visual)})")
+    if len(haptic):
+        ax.scatter(*haptic.T, s=size * 8, c=HAPTIC_COLOR, depthshade=False, edgecolors="k", linewidths=0.4,
+                   label=f"haptic ({len(haptic)})")
+
+
+def _clean(ax, title: str | None = None) -> None:
+    ax.view_init(**_VIEW)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_zticks([])
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title, fontsize=9)
+
+
+def save_reconstruction_figure(path: str | Path, *, visual: np.ndarray, haptic: np.ndarray,
+                               surface: trimesh.Trimesh, truth: trimesh.Trimesh | None = None,
+                               title: str = "") -> Path:
+    """Three panels: data points, the reconstructed surface with the data, and the ground truth."""
+    path = Path(path)
+    ncols = 3 if truth is not None else 2
+    fig = plt.figure(figsize=(4 * ncols, 4.2), dpi=110)
+    pts = np.vstack([visual, haptic]) if len(haptic) else visual
+    lo, hi = np.minimum(pts.min(0), surface.bounds[0]), np.maximum(pts.max(0), surface.bounds[1])
+    ax = fig.add_subplot(1, ncols, 1, projection="3d")
+    draw_points(ax, visual, haptic)
+    ax.legend(loc="lower left", fontsize=7)
+    _set_equal(ax, lo, hi)
+    _clean(ax, "observations")
+    ax = fig.add_subplot(1, ncols, 2, projection="3d")
+    draw_mesh(ax, surface, alpha=0.85)
+    draw_points(ax, visual, haptic, size=2.0)
+    _set_equal(ax, lo, hi)
+    _clean(ax, "GP zero level set")
+    if truth is not None:
+        ax = fig.add_subplot(1, ncols, 3, projection="3d")
+        draw_mesh(ax, truth, color=(0.7, 0.85, 0.7))
+        _set_equal(ax, lo, hi)
+        _clean(ax, "ground truth")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def save_deformation_figure(path: str | Path, *, observations: Sequence[tuple[np.ndarray, np.ndarray]],
+                            rows: dict[str, list[trimesh.Trimesh]], ts: Sequence[float],
+                            row_labels: dict[str, str] | None = None, title: str = "") -> Path:
+    """The seed's Fig. 2 layout: a data row (source left, target right), then one row of γ(t) per kernel."""
+    path = Path(path)
+    ncols = len(ts)
+    nrows = 1 + len(rows)
+    fig = plt.figure(figsize=(2.6 * ncols, 2.7 * nrows), dpi=110)
+    allv = [m.vertices for r in rows.values() for m in r] + [np.vstack([v, h]) if len(h) else v for v, h in observations]
+    allv = np.vstack(allv)
+    lo, hi = allv.min(0), allv.max(0)
+    for j, (vis, hap) in zip((0, ncols - 1), observations):
+        ax = fig.add_subplot(nrows, ncols, j + 1, projection="3d")
+        draw_points(ax, vis, hap, size=3.0)
+        _set_equal(ax, lo, hi)
+        _clean(ax, "source data" if j == 0 else "target data")
+    for i, (key, meshes) in enumerate(rows.items(), start=1):
+        for j, (t, mesh) in enumerate(zip(ts, meshes)):
+            ax = fig.add_subplot(nrows, ncols, i * ncols + j + 1, projection="3d")
+            draw_mesh(ax, mesh)
+            _set_equal(ax, lo, hi)
+            label = (row_labels or {}).get(key, key)
+            _clean(ax, f"{label}, t = {t:g}")
+    if title:
+        fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

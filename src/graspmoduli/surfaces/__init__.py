@@ -1,0 +1,28 @@
+"""Implicit surfaces: GP implicit surfaces and kernels, shape paths, level sets and shape metrics."""
+
+from graspmoduli.surfaces.base import ImplicitSurface
+from graspmoduli.surfaces.gp import GPImplicitSurface, fibonacci_sphere, make_kernel
+from graspmoduli.surfaces.kernels import ThinPlateKernel, dprofile_over_r, matern32_kernel
+from graspmoduli.surfaces.level_sets import LevelSet, extract_level_set, grid_points
+from graspmoduli.surfaces.metrics import ShapeMetrics, chamfer_distance, fscore, shape_metrics
+from graspmoduli.surfaces.paths import PathSurface, ShapePath, fit_shape_pair
+
+__all__ = [
+    "GPImplicitSurface",
+    "ImplicitSurface",
+    "LevelSet",
+    "PathSurface",
+    "ShapeMetrics",
+    "ShapePath",
+    "ThinPlateKernel",
+    "chamfer_distance",
+    "dprofile_over_r",
+    "extract_level_set",
+    "fibonacci_sphere",
+    "fit_shape_pair",
+    "fscore",
+    "grid_points",
+    "make_kernel",
+    "matern32_kernel",
+    "shape_metrics",
+]

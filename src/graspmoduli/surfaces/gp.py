@@ -1,0 +1,478 @@
+"""Gaussian-process implicit surfaces (GPIS) on GPyTorch model objects, with a fast exact path.
+
+Sign convention (the seed's, used everywhere in graspmoduli): the GP regresses an implicit function f
+with f < 0 inside, f = 0 on the surface and f > 0 outside. Observed surface points (visual and haptic)
+are targets 0, one interior anchor is -1 and ``n_exterior`` anchors on a sphere around the data are +1.
+The outward normal is n = ∇m / |∇m| of the posterior mean m.
+
+Frames: the GP lives in a *model frame* (:class:`~graspmoduli.objects.ModelFrame`), the world mapped by a
+similarity transform into the cube of side L (default 3) centred at the origin. Public methods take and
+return **world** coordinates (metres); values of m and its variance are in the model's dimensionless
+units (targets ±1), gradients are with respect to world coordinates (``∇_world m = scale * ∇_model m``).
+
+Two prediction paths give the same numbers:
+
+* :meth:`GPImplicitSurface.predict_gpytorch` — GPyTorch's own ``ExactGP`` prediction (the reference);
+* the fast path (:meth:`mean`, :meth:`variance`, :meth:`gradient`, ...) — one dense Cholesky factor
+  ``L L^T = K + σ² I`` of the kernel matrix that the *library's kernel module* computes, cached
+  ``α = K^{-1} y``, and chunked BLAS products: ``m(x) = k(x, X) α`` and
+  ``v(x) = k(x, x) - |L^{-1} k(X, x)|²``. New observations extend ``L`` by a rank-k block update
+  (:meth:`add_observations`) instead of a refactorisation.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Iterator
+from typing import Literal
+
+import gpytorch
+import torch
+from gpytorch.kernels import Kernel
+
+from graspmoduli._validation import as_points, check_spread
+from graspmoduli.errors import (
+    DegenerateInputError,
+    InputDataWarning,
+    InvalidArgumentError,
+    InvalidPointsError,
+    NumericalError,
+)
+from graspmoduli.objects.frame import ModelFrame
+from graspmoduli.sensing.observation import Observation
+from graspmoduli.surfaces.kernels import ThinPlateKernel, dprofile_over_r, matern32_kernel
+
+__all__ = ["GPImplicitSurface", "fibonacci_sphere", "make_kernel"]
+
+KernelName = Literal["thin_plate", "matern32"]
+
+#: kernel-matrix elements per prediction chunk (m test points x N training points): 2**22 doubles = 32 MiB
+_CHUNK_ELEMENTS = 1 << 22
+
+
+def fibonacci_sphere(n: int, radius: float = 1.0, dtype: torch.dtype = torch.float64) -> torch.Tensor:
+    """``(n, 3)`` nearly uniform points on a sphere of ``radius`` centred at the origin (golden spiral)."""
+    i = torch.arange(n, dtype=dtype) + 0.5
+    z = 1 - 2 * i / n
+    rho = torch.sqrt(torch.clamp(1 - z * z, min=0))
+    phi = math.pi * (3 - math.sqrt(5)) * i
+    return radius * torch.stack([rho * torch.cos(phi), rho * torch.sin(phi), z], dim=-1)
+
+
+def make_kernel(kernel: KernelName | Kernel, side: float = 3.0) -> Kernel:
+    """The seed's kernels by name: ``"thin_plate"`` (R = sqrt(3) * side) or ``"matern32"`` (l = 1).
+
+    A gpytorch ``Kernel`` instance is returned unchanged.
+    """
+    if isinstance(kernel, Kernel):
+        return kernel
+    if kernel == "thin_plate":
+        return ThinPlateKernel(R=math.sqrt(3.0) * side)
+    if kernel == "matern32":
+        return matern32_kernel(lengthscale=1.0)
+    raise InvalidArgumentError(f"kernel must be 'thin_plate', 'matern32' or a gpytorch Kernel; received {kernel!r}")
+
+
+class _ImplicitGP(gpytorch.models.ExactGP):
+    """The GPyTorch model: constant prior mean (fixed) and the given kernel, no output scaling."""
+
+    def __init__(self, train_x: torch.Tensor, train_y: torch.Tensor, likelihood, kernel: Kernel, prior_mean: float):
+        super().__init__(train_x, train_y, likelihood)
+        self.mean_module = gpytorch.means.ConstantMean()
+        self.mean_module.constant.data.fill_(prior_mean)
+        self.mean_module.constant.requires_grad_(False)
+        self.covar_module = kernel
+
+    def forward(self, x: torch.Tensor) -> gpytorch.distributions.MultivariateNormal:
+        return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
+
+
+class GPImplicitSurface(torch.nn.Module):
+    """A GP implicit surface fitted to an observation.
+
+    Args:
+        observation: an :class:`~graspmoduli.sensing.Observation`, or an ``(N, 3)`` array of world surface
+            points (N >= 3, not all collinear).
+        kernel: ``"thin_plate"`` (default, R = sqrt(3) L), ``"matern32"`` (l = 1) or a gpytorch ``Kernel``
+            acting on model coordinates.
+        noise: Gaussian observation noise variance σ² (the seed's 0.1), in model units², on every
+            training value (data and anchors).
+        frame: the model frame. Default: :meth:`ModelFrame.fit` to the observation's points. Pass one
+            shared frame to surfaces that will be compared or deformed into each other.
+        side: cube side L for the default frame and the default kernels.
+        interior_point: ``(3,)`` world point with target -1. Default: the centre of the data's bounding box.
+        n_exterior: number of +1 anchors (the seed's 15), on a sphere around the cube centre.
+        exterior_radius: their radius as a fraction of L/2 (inside the cube, outside the data's sphere).
+        interior_value, exterior_value, surface_value: the regression targets (-1, +1, 0).
+        prior_mean: the GP's constant prior mean (0: the seed's plain GP regression).
+
+    Raises:
+        InvalidPointsError: empty, NaN/inf or mis-shaped points.
+        DegenerateInputError: fewer than 3 points, all duplicated or collinear.
+        OutOfModelCubeError: with an explicit ``frame``, data that map outside its cube.
+        NumericalError: the kernel matrix is not positive definite even with jitter.
+    """
+
+    def __init__(
+        self,
+        observation: Observation | torch.Tensor,
+        *,
+        kernel: KernelName | Kernel = "thin_plate",
+        noise: float = 0.1,
+        frame: ModelFrame | None = None,
+        side: float = 3.0,
+        interior_point: torch.Tensor | None = None,
+        n_exterior: int = 15,
+        exterior_radius: float = 0.97,
+        interior_value: float = -1.0,
+        exterior_value: float = 1.0,
+        surface_value: float = 0.0,
+        prior_mean: float = 0.0,
+    ) -> None:
+        super().__init__()
+        if isinstance(observation, Observation):
+            pts = observation.points
+            self.n_visual = observation.n_visual
+        else:
+            if isinstance(observation, torch.Tensor) and observation.dtype != torch.float64:
+                warnings.warn(
+                    f"points given as {observation.dtype}; the GP computes in float64", InputDataWarning, stacklevel=2
+                )
+            pts = as_points(observation, "points", min_count=0)
+            self.n_visual = int(pts.shape[0])
+        if pts.shape[0] < 3:
+            raise DegenerateInputError(
+                f"a GP implicit surface needs at least 3 surface points; received {pts.shape[0]}"
+            )
+        pts = as_points(pts, "observation points", min_count=3)
+        check_spread(pts, "observation points")
+        if not (noise > 0 and math.isfinite(noise)):
+            raise InvalidArgumentError(f"noise must be a positive variance; received {noise!r}")
+        if n_exterior < 0:
+            raise InvalidArgumentError(f"n_exterior must be >= 0; received {n_exterior}")
+        if frame is None:
+            frame = ModelFrame.fit(pts, side=side)
+        else:
+            frame.check_inside(pts, "observation points")
+        if not 0 < exterior_radius <= 1:
+            raise InvalidArgumentError(f"exterior_radius must be in (0, 1]; received {exterior_radius}")
+        self.frame = frame
+        self.noise = float(noise)
+        self.surface_value = float(surface_value)
+        self.prior_mean = float(prior_mean)
+        dtype = torch.float64
+        xm = frame.to_model(pts)
+        if interior_point is None:
+            inner = ((xm.min(dim=0).values + xm.max(dim=0).values) / 2).reshape(1, 3)
+        else:
+            ip = as_points(torch.as_tensor(interior_point, dtype=dtype).reshape(1, 3), "interior_point")
+            frame.check_inside(ip, "interior_point")
+            inner = frame.to_model(ip)
+        outer = fibonacci_sphere(n_exterior, exterior_radius * frame.side / 2, dtype=dtype)
+        self.n_data = int(xm.shape[0])
+        self.n_anchor = 1 + n_exterior
+        train_x = torch.cat([xm, inner, outer], dim=0)
+        train_y = torch.cat(
+            [
+                torch.full((self.n_data,), self.surface_value, dtype=dtype),
+                torch.full((1,), float(interior_value), dtype=dtype),
+                torch.full((n_exterior,), float(exterior_value), dtype=dtype),
+            ]
+        )
+        # index of each training row: True for surface data, False for anchors
+        self.register_buffer("is_data", torch.cat([torch.ones(self.n_data, dtype=torch.bool),
+                                                   torch.zeros(self.n_anchor, dtype=torch.bool)]))
+        likelihood = gpytorch.likelihoods.GaussianLikelihood(
+            noise_constraint=gpytorch.constraints.GreaterThan(1e-8)
+        ).to(dtype)
+        likelihood.noise = torch.tensor(self.noise, dtype=dtype)
+        likelihood.raw_noise.requires_grad_(False)
+        self.model = _ImplicitGP(train_x, train_y, likelihood, make_kernel(kernel, side=frame.side).to(dtype),
+                                 self.prior_mean).to(dtype)
+        self.model.eval()
+        self._dk = dprofile_over_r(self.kernel)
+        self.register_buffer("L", torch.empty(0, 0, dtype=dtype))
+        self.register_buffer("alpha", torch.empty(0, dtype=dtype))
+        self.register_buffer("z", torch.empty(0, dtype=dtype))
+        self.refit()
+
+    # ------------------------------------------------------------------ training data
+    @property
+    def kernel(self) -> Kernel:
+        """The gpytorch kernel (acting on model coordinates)."""
+        return self.model.covar_module
+
+    @property
+    def likelihood(self) -> gpytorch.likelihoods.GaussianLikelihood:
+        """The gpytorch Gaussian likelihood holding the noise σ²."""
+        return self.model.likelihood
+
+    @property
+    def train_x(self) -> torch.Tensor:
+        """``(N, 3)`` all training inputs in model coordinates (data, then anchors, then added data)."""
+        return self.model.train_inputs[0]
+
+    @property
+    def train_y(self) -> torch.Tensor:
+        """``(N,)`` training targets."""
+        return self.model.train_targets
+
+    @property
+    def data_points(self) -> torch.Tensor:
+        """``(n, 3)`` the observed surface points in world coordinates."""
+        return self.frame.to_world(self.train_x[self.is_data])
+
+    @property
+    def anchor_points(self) -> torch.Tensor:
+        """``(1 + n_exterior, 3)`` the interior and exterior anchors in world coordinates."""
+        return self.frame.to_world(self.train_x[~self.is_data])
+
+    def _kernel_matrix(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return self.kernel(a, b).to_dense()
+
+    def _kernel_diag(self, a: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return self.kernel(a, a, diag=True)
+
+    def refit(self) -> None:
+        """Factorise ``K + σ² I`` from scratch (after changing hyperparameters)."""
+        X, y = self.train_x, self.train_y
+        K = self._kernel_matrix(X, X)
+        self.noise = float(self.likelihood.noise.detach().reshape(()))
+        self.L = self._cholesky(K + self.noise * torch.eye(K.shape[0], dtype=K.dtype, device=K.device))
+        self.z = torch.linalg.solve_triangular(self.L, (y - self.prior_mean).unsqueeze(-1), upper=False).squeeze(-1)
+        self.alpha = torch.linalg.solve_triangular(self.L.T, self.z.unsqueeze(-1), upper=True).squeeze(-1)
+
+    @staticmethod
+    def _cholesky(A: torch.Tensor) -> torch.Tensor:
+        L, info = torch.linalg.cholesky_ex(A)
+        if int(info) == 0:
+            return L
+        scale = float(A.diagonal().abs().mean())
+        for rel in (1e-10, 1e-8, 1e-6):
+            L, info = torch.linalg.cholesky_ex(A + rel * scale * torch.eye(A.shape[0], dtype=A.dtype, device=A.device))
+            if int(info) == 0:
+                warnings.warn(f"kernel matrix needed jitter {rel * scale:.2e} to factorise", InputDataWarning,
+                              stacklevel=3)
+                return L
+        raise NumericalError(
+            f"the {A.shape[0]}x{A.shape[0]} kernel matrix is not positive definite (Cholesky failed at minor "
+            f"{int(info)}); for the thin-plate kernel every point must lie within R of every other"
+        )
+
+    def add_observations(self, points: torch.Tensor, value: float | None = None) -> None:
+        """Add k surface points (e.g. new touches) by a rank-k extension of the Cholesky factor.
+
+        With ``L L^T = K + σ² I`` and new inputs X_n, the factor of the grown matrix is
+        ``[[L, 0], [B^T, C]]`` with ``B = L^{-1} K(X, X_n)`` and ``C C^T = K(X_n, X_n) + σ² I - B^T B``:
+        O(N² k) instead of O(N³). The result equals a refit (tested).
+
+        Args:
+            points: ``(k, 3)`` world points inside the model cube.
+            value: their target (default: the surface value 0).
+
+        Raises:
+            InvalidPointsError: bad shape or non-finite values.
+            OutOfModelCubeError: a point maps outside the model cube.
+        """
+        p = as_points(points, "points", min_count=1, device=self.L.device)
+        self.frame.check_inside(p, "new observation points")
+        xn = self.frame.to_model(p)
+        yn = torch.full((xn.shape[0],), self.surface_value if value is None else float(value),
+                        dtype=xn.dtype, device=xn.device)
+        X = self.train_x
+        B = torch.linalg.solve_triangular(self.L, self._kernel_matrix(X, xn), upper=False)  # (N, k)
+        S = self._kernel_matrix(xn, xn) + self.noise * torch.eye(xn.shape[0], dtype=xn.dtype, device=xn.device)
+        C = self._cholesky(S - B.T @ B)
+        N, k = self.L.shape[0], xn.shape[0]
+        L = torch.zeros(N + k, N + k, dtype=self.L.dtype, device=self.L.device)
+        L[:N, :N] = self.L
+        L[N:, :N] = B.T
+        L[N:, N:] = C
+        zn = torch.linalg.solve_triangular(C, (yn - self.prior_mean - B.T @ self.z).unsqueeze(-1), upper=False)
+        self.L = L
+        self.z = torch.cat([self.z, zn.squeeze(-1)])
+        self.alpha = torch.linalg.solve_triangular(L.T, self.z.unsqueeze(-1), upper=True).squeeze(-1)
+        self.is_data = torch.cat([self.is_data, torch.ones(k, dtype=torch.bool, device=self.is_data.device)])
+        self.n_data += k
+        self.model.set_train_data(torch.cat([X, xn]), torch.cat([self.train_y, yn]), strict=False)
+
+    def fit_hyperparameters(self, n_iter: int = 100, lr: float = 0.05, learn_noise: bool = False) -> list[float]:
+        """Maximise the exact marginal log-likelihood over the kernel's hyperparameters (Adam).
+
+        Meant for the Matérn kernel's length-scale; the thin-plate kernel has none (only ``learn_noise``).
+        Refactorises afterwards.
+
+        Returns:
+            The negative marginal log-likelihood per iteration.
+
+        Raises:
+            InvalidArgumentError: nothing to fit.
+        """
+        params = [p for p in self.kernel.parameters() if p.requires_grad]
+        if learn_noise:
+            self.likelihood.raw_noise.requires_grad_(True)
+            params.append(self.likelihood.raw_noise)
+        if not params:
+            raise InvalidArgumentError(
+                f"{type(self.kernel).__name__} has no hyperparameters to fit; use learn_noise=True to fit σ²"
+            )
+        self.model.train()
+        self.likelihood.train()
+        mll = gpytorch.mlls.ExactMarginalLogLikelihood(self.likelihood, self.model)
+        opt = torch.optim.Adam(params, lr=lr)
+        losses = []
+        with gpytorch.settings.max_cholesky_size(100_000):
+            for _ in range(n_iter):
+                opt.zero_grad()
+                loss = -mll(self.model(self.train_x), self.train_y)
+                loss.backward()
+                opt.step()
+                losses.append(float(loss.detach()))
+        self.likelihood.raw_noise.requires_grad_(False)
+        self.model.eval()
+        self.likelihood.eval()
+        self.refit()
+        return losses
+
+    # ------------------------------------------------------------------ prediction (fast path)
+    def _chunks(self, xm: torch.Tensor, chunk_size: int | None) -> Iterator[torch.Tensor]:
+        n = self.L.shape[0]
+        m = chunk_size or max(256, _CHUNK_ELEMENTS // max(n, 1))
+        for i in range(0, xm.shape[0], m):
+            yield xm[i : i + m]
+
+    def _prep(self, x: torch.Tensor) -> tuple[torch.Tensor, tuple[int, ...]]:
+        """Validate ``(*B, 3)`` (or ``(3,)``) world points; return ``(M, 3)`` model points and ``B``."""
+        t = x if isinstance(x, torch.Tensor) else torch.as_tensor(x)
+        single = t.ndim == 1
+        if single and tuple(t.shape) != (3,):
+            raise InvalidPointsError(f"x must have shape (*B, 3) or (3,); received shape {tuple(t.shape)}")
+        t = as_points(t.reshape(1, 3) if single else t, "x", min_count=0, batched=True, device=self.L.device)
+        return self.frame.to_model(t.reshape(-1, 3)), (() if single else tuple(t.shape[:-1]))
+
+    @torch.no_grad()
+    def predict(
+        self, x: torch.Tensor, *, mean: bool = True, variance: bool = False, gradient: bool = False,
+        chunk_size: int | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """Posterior quantities at world points, chunked over the points.
+
+        Args:
+            x: ``(*B, 3)`` world points (or one ``(3,)`` point, giving scalars).
+            mean, variance, gradient: which quantities to return.
+            chunk_size: test points per chunk (default: ~32 MiB of kernel matrix per chunk).
+
+        Returns:
+            A dict with ``"mean"`` ``(*B,)``, ``"variance"`` ``(*B,)`` (of the latent f, noise excluded) and
+            ``"gradient"`` ``(*B, 3)`` (∇_world of the mean), as requested.
+        """
+        xm, batch = self._prep(x)
+        X = self.train_x
+        out: dict[str, list[torch.Tensor]] = {k: [] for k, w in
+                                              (("mean", mean), ("variance", variance), ("gradient", gradient)) if w}
+        for c in self._chunks(xm, chunk_size):
+            Ks = self._kernel_matrix(c, X)  # (m, N)
+            if mean:
+                out["mean"].append(Ks @ self.alpha + self.prior_mean)
+            if variance:
+                V = torch.linalg.solve_triangular(self.L, Ks.T, upper=False)  # (N, m)
+                out["variance"].append(torch.clamp(self._kernel_diag(c) - (V * V).sum(0), min=0.0))
+            if gradient:
+                out["gradient"].append(self._mean_gradient_model(c, X) * self.frame.scale)
+        res = {}
+        for k, parts in out.items():
+            t = torch.cat(parts) if parts else torch.empty(0, dtype=X.dtype)
+            shape = batch + ((3,) if k == "gradient" else ())
+            res[k] = t.reshape(shape)
+        return res
+
+    def _mean_gradient_model(self, c: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
+        """``(m, 3)`` ∇_model m at model points ``c``."""
+        if self._dk is not None:
+            D = self._dk(torch.cdist(c, X))  # (m, N): k'(r)/r
+            # Σ_i α_i (k'/r)_i (c - X_i) = c (D α) - D (α ⊙ X)
+            return c * (D @ self.alpha).unsqueeze(-1) - D @ (self.alpha.unsqueeze(-1) * X)
+        c = c.detach().clone().requires_grad_(True)
+        with torch.enable_grad():
+            m = self.kernel(c, X).to_dense() @ self.alpha
+            (g,) = torch.autograd.grad(m.sum(), c)
+        return g
+
+    def mean(self, x: torch.Tensor) -> torch.Tensor:
+        """``(*B,)`` posterior mean m(x) of f at ``(*B, 3)`` world points (negative inside)."""
+        return self.predict(x)["mean"]
+
+    value = mean  # the ImplicitSurface protocol's name
+
+    def variance(self, x: torch.Tensor) -> torch.Tensor:
+        """``(*B,)`` posterior variance of the latent f at ``(*B, 3)`` world points."""
+        return self.predict(x, mean=False, variance=True)["variance"]
+
+    def mean_and_variance(self, x: torch.Tensor, chunk_size: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """``((*B,), (*B,))`` posterior mean and variance at ``(*B, 3)`` world points."""
+        r = self.predict(x, variance=True, chunk_size=chunk_size)
+        return r["mean"], r["variance"]
+
+    def gradient(self, x: torch.Tensor) -> torch.Tensor:
+        """``(*B, 3)`` ∇_world m at ``(*B, 3)`` world points."""
+        return self.predict(x, mean=False, gradient=True)["gradient"]
+
+    def value_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``((*B,), (*B, 3))`` mean and its world gradient."""
+        r = self.predict(x, gradient=True)
+        return r["mean"], r["gradient"]
+
+    def normals(self, x: torch.Tensor) -> torch.Tensor:
+        """``(*B, 3)`` outward unit normals ∇m/|∇m| (zero where the gradient vanishes)."""
+        g = self.gradient(x)
+        n = torch.linalg.norm(g, dim=-1, keepdim=True)
+        return torch.where(n > 1e-12, g / n.clamp_min(1e-300), torch.zeros_like(g))
+
+    @torch.no_grad()
+    def variance_gradient(self, x: torch.Tensor) -> torch.Tensor:
+        """``(*B, 3)`` ∇_world of the posterior variance (for variance-seeking touch strategies).
+
+        ``∇v(x) = -2 Σ_i w_i ∇k(x, X_i)`` with ``w = K^{-1} k(X, x)``.
+        """
+        xm, batch = self._prep(x)
+        X = self.train_x
+        parts = []
+        for c in self._chunks(xm, None):
+            Ks = self._kernel_matrix(c, X)
+            W = torch.cholesky_solve(Ks.T, self.L).T  # (m, N) = k(x, X) K^{-1}
+            if self._dk is not None:
+                D = self._dk(torch.cdist(c, X)) * W
+                g = -2.0 * (c * D.sum(-1, keepdim=True) - D @ X)
+            else:
+                cc = c.detach().clone().requires_grad_(True)
+                with torch.enable_grad():
+                    kx = self.kernel(cc, X).to_dense()
+                    (g,) = torch.autograd.grad((kx * W).sum(), cc)
+                g = -2.0 * g
+            parts.append(g * self.frame.scale)
+        return torch.cat(parts).reshape(batch + (3,))
+
+    # ------------------------------------------------------------------ reference path
+    def predict_gpytorch(self, x: torch.Tensor, *, chunk_size: int = 4096) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and variance through GPyTorch's default ``ExactGP`` prediction (the slow reference).
+
+        Uses the library's settings as they are (for N > 800 GPyTorch solves with conjugate gradients
+        unless ``gpytorch.settings.max_cholesky_size`` says otherwise).
+        """
+        xm, batch = self._prep(x)
+        self.model.eval()
+        self.likelihood.eval()
+        means, variances = [], []
+        with torch.no_grad():
+            for i in range(0, xm.shape[0], chunk_size):
+                f = self.model(xm[i : i + chunk_size])
+                means.append(f.mean)
+                variances.append(f.variance)
+        return torch.cat(means).reshape(batch), torch.cat(variances).reshape(batch)
+
+    def extra_repr(self) -> str:
+        return (f"kernel={type(self.kernel).__name__}, n_data={self.n_data}, n_anchor={self.n_anchor}, "
+                f"noise={self.noise}, side={self.frame.side}, scale={self.frame.scale:.4g}")

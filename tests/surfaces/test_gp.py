@@ -1,0 +1,177 @@
+import gpytorch
+import numpy as np
+import pytest
+import torch
+
+from graspmoduli.errors import (
+    DegenerateInputError,
+    InputDataWarning,
+    InvalidArgumentError,
+    InvalidPointsError,
+    OutOfModelCubeError,
+)
+from graspmoduli.objects import ModelFrame
+from graspmoduli.surfaces import GPImplicitSurface
+
+KERNELS = ["thin_plate", "matern32"]
+
+
+def _fd_gradient(fn, x, eps=1e-6):
+    cols = []
+    for e in torch.eye(3, dtype=torch.float64):
+        cols.append((fn(x + eps * e) - fn(x - eps * e)) / (2 * eps))
+    return torch.stack(cols, dim=-1)
+
+
+@pytest.fixture(scope="module", params=KERNELS)
+def gp(request, sphere_obs):
+    return GPImplicitSurface(sphere_obs, kernel=request.param)
+
+
+def _query_points(gp, n=40, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    lo, hi = (torch.from_numpy(b) for b in gp.frame.bounds_world())
+    return lo + (hi - lo) * (0.2 + 0.6 * torch.rand(n, 3, generator=g, dtype=torch.float64))
+
+
+def test_mean_near_zero_on_data_and_signs_at_anchors(gp):
+    m_data = gp.mean(gp.data_points)
+    assert float(m_data.abs().mean()) < 0.05 and float(m_data.abs().max()) < 0.2
+    m_anchor = gp.mean(gp.anchor_points)
+    assert float(m_anchor[0]) < -0.5  # interior point, target -1
+    assert bool((m_anchor[1:] > 0.5).all())  # exterior points, target +1
+
+
+def test_fast_path_equals_gpytorch(gp):
+    x = _query_points(gp)
+    m, v = gp.mean_and_variance(x)
+    with gpytorch.settings.max_cholesky_size(10_000):
+        m_ref, v_ref = gp.predict_gpytorch(x)
+    assert torch.allclose(m, m_ref, atol=1e-8, rtol=1e-8)
+    assert torch.allclose(v, v_ref, atol=1e-8, rtol=1e-6)
+
+
+def test_gradient_matches_finite_differences(gp):
+    x = _query_points(gp, 20, 1)
+    g = gp.gradient(x)
+    fd = _fd_gradient(gp.mean, x)
+    assert torch.allclose(g, fd, rtol=1e-5, atol=1e-5 * float(fd.abs().max()))
+    gv = gp.variance_gradient(x)
+    fdv = _fd_gradient(gp.variance, x)
+    assert torch.allclose(gv, fdv, rtol=1e-4, atol=1e-5 * float(fdv.abs().max()))
+
+
+def test_normals_point_outward_on_a_sphere(gp, sphere_obj):
+    c = torch.tensor(sphere_obj.centroid)
+    x = gp.data_points
+    n = gp.normals(x)
+    radial = (x - c) / torch.linalg.norm(x - c, dim=1, keepdim=True)
+    assert float((n * radial).sum(-1).mean()) > 0.9
+
+
+def test_batched_equals_looped_and_shapes(gp):
+    x = _query_points(gp, 24, 2).reshape(2, 3, 4, 3)
+    m = gp.mean(x)
+    g = gp.gradient(x)
+    assert m.shape == (2, 3, 4) and g.shape == (2, 3, 4, 3)
+    flat = x.reshape(-1, 3)
+    looped = torch.stack([gp.mean(p) for p in flat])
+    assert torch.allclose(m.reshape(-1), looped, atol=1e-12)
+    assert gp.mean(flat[0]).shape == ()
+    small = gp.predict(flat, variance=True, gradient=True, chunk_size=5)
+    big = gp.predict(flat, variance=True, gradient=True)
+    for k in ("mean", "variance", "gradient"):
+        assert torch.allclose(small[k], big[k], atol=1e-12)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_rank_k_update_equals_refit(kernel, sphere_obs):
+    base = type(sphere_obs)(sphere_obs.visual, sphere_obs.haptic[:2], sphere_obs.haptic_normals[:2])
+    gp = GPImplicitSurface(base, kernel=kernel)
+    new = sphere_obs.haptic[2:]
+    gp.add_observations(new)
+    # the reference: the same training set, factorised from scratch
+    ref = GPImplicitSurface(base, kernel=kernel)
+    ref.model.set_train_data(gp.train_x, gp.train_y, strict=False)
+    ref.refit()
+    assert torch.allclose(gp.L, ref.L, atol=1e-9)
+    x = _query_points(gp, 30, 3)
+    m, v = gp.mean_and_variance(x)
+    m2, v2 = ref.mean_and_variance(x)
+    assert torch.allclose(m, m2, atol=1e-10) and torch.allclose(v, v2, atol=1e-10)
+    assert gp.n_data == base.points.shape[0] + new.shape[0]
+    assert torch.allclose(gp.data_points[-new.shape[0]:], new, atol=1e-12)
+
+
+def test_added_touch_reduces_variance_there(sphere_obs):
+    gp = GPImplicitSurface(type(sphere_obs)(sphere_obs.visual, sphere_obs.haptic[:0], sphere_obs.haptic_normals[:0]))
+    p = sphere_obs.haptic[:1]
+    v0 = float(gp.variance(p))
+    gp.add_observations(p)
+    assert float(gp.variance(p)) < v0
+
+
+def test_matern_hyperparameter_fit_improves_likelihood(box_obs):
+    gp = GPImplicitSurface(box_obs, kernel="matern32")
+    losses = gp.fit_hyperparameters(n_iter=30, lr=0.1)
+    assert losses[-1] < losses[0]
+    assert float(gp.kernel.lengthscale) != pytest.approx(1.0)
+    # the fast path was refactorised with the new length-scale
+    x = gp.data_points[:10]
+    with gpytorch.settings.max_cholesky_size(10_000):
+        m_ref, _ = gp.predict_gpytorch(x)
+    assert torch.allclose(gp.mean(x), m_ref, atol=1e-8)
+    with pytest.raises(InvalidArgumentError, match="no hyperparameters"):
+        GPImplicitSurface(box_obs, kernel="thin_plate").fit_hyperparameters()
+
+
+def test_module_moves_and_serialises(gp, tmp_path):
+    sd = gp.state_dict()
+    assert "L" in sd and "alpha" in sd
+    torch.save(sd, tmp_path / "gp.pt")
+    assert (tmp_path / "gp.pt").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "points,err",
+    [
+        (np.zeros((0, 3)), DegenerateInputError),
+        (np.array([[0, 0, 0], [1, 0, 0.0]]), DegenerateInputError),
+        (np.array([[0, 0, 0], [0, 0, np.nan], [1, 1, 1.0]]), InvalidPointsError),
+        (np.array([[0, 0, 0], [0, 0, np.inf], [1, 1, 1.0]]), InvalidPointsError),
+        (np.tile([[0.1, 0.2, 0.3]], (10, 1)), DegenerateInputError),  # duplicated
+        (np.linspace(0, 1, 10)[:, None] * [[1.0, 2.0, 3.0]], DegenerateInputError),  # collinear
+        (np.zeros((5, 2)), InvalidPointsError),
+        ("not points", InvalidPointsError),
+    ],
+    ids=["empty", "two", "nan", "inf", "duplicated", "collinear", "2d", "string"],
+)
+def test_bad_input_raises_with_values(points, err):
+    with pytest.raises(err) as info:
+        GPImplicitSurface(torch.as_tensor(points) if not isinstance(points, str) else points)
+    assert str(info.value)  # a message with the values
+
+
+def test_points_outside_a_fixed_frame_raise(sphere_obs):
+    frame = ModelFrame(center=(0.0, 0.0, 0.0), scale=10.0)  # cube of half-side 0.15 m at the origin
+    with pytest.raises(OutOfModelCubeError):
+        GPImplicitSurface(sphere_obs.points + torch.tensor([0.5, 0, 0], dtype=torch.float64), frame=frame)
+    gp = GPImplicitSurface(sphere_obs)
+    with pytest.raises(OutOfModelCubeError):
+        gp.add_observations(torch.tensor([[5.0, 5.0, 5.0]], dtype=torch.float64))
+
+
+def test_float32_input_warns_and_computes_in_float64(sphere_obs):
+    with pytest.warns(InputDataWarning):
+        gp = GPImplicitSurface(sphere_obs.points.float())
+    assert gp.alpha.dtype == torch.float64
+
+
+def test_invalid_arguments(sphere_obs):
+    with pytest.raises(InvalidArgumentError):
+        GPImplicitSurface(sphere_obs, kernel="gaussian")
+    with pytest.raises(InvalidArgumentError):
+        GPImplicitSurface(sphere_obs, noise=0.0)
+    gp = GPImplicitSurface(sphere_obs)
+    with pytest.raises(InvalidPointsError):
+        gp.mean(torch.zeros(4, dtype=torch.float64))
