@@ -122,6 +122,10 @@ def extract_level_set(
     verts, faces, _, _ = measure.marching_cubes(values, level=level, spacing=tuple(spacing))
     verts = verts + b[0]
     mesh = trimesh.Trimesh(vertices=verts, faces=faces, process=True)
+    # marching cubes emits zero-area triangles where the surface passes through grid points; after
+    # merging coincident vertices they are degenerate and would make the mesh look open
+    mesh.update_faces(mesh.nondegenerate_faces())
+    mesh.remove_unreferenced_vertices()
     _orient_outward(mesh, fn)
     return LevelSet(mesh=mesh, values=values, bounds=b, n_evaluated=n_eval)
 

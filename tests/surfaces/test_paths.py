@@ -1,0 +1,63 @@
+import pytest
+import torch
+
+from graspmoduli.errors import FrameMismatchError, InvalidArgumentError
+from graspmoduli.surfaces import GPImplicitSurface, ShapePath, extract_level_set, fit_shape_pair
+
+
+@pytest.fixture(scope="module")
+def path(sphere_obs, box_obs):
+    return fit_shape_pair(sphere_obs, box_obs, kernel="thin_plate")
+
+
+def _x(path, n=30):
+    g = torch.Generator().manual_seed(0)
+    lo, hi = (torch.from_numpy(b) for b in path.frame.bounds_world())
+    return lo + (hi - lo) * (0.2 + 0.6 * torch.rand(n, 3, generator=g, dtype=torch.float64))
+
+
+def test_endpoints_reproduce_the_two_shapes(path):
+    x = _x(path)
+    assert torch.equal(path.value(x, 0.0), path.start.value(x))
+    assert torch.equal(path.value(x, 1.0), path.end.value(x))
+    ls0 = extract_level_set(path.at(0.0), resolution=33)
+    ls_start = extract_level_set(path.start, resolution=33)
+    assert ls0.mesh.vertices.shape == ls_start.mesh.vertices.shape
+    assert abs(ls0.mesh.volume - ls_start.mesh.volume) < 1e-12
+
+
+def test_value_gradient_and_variance_along_the_path(path):
+    x = _x(path, 10)
+    t = 0.3
+    v, g = path.value_and_gradient(x, t)
+    assert torch.allclose(v, 0.7 * path.start.value(x) + 0.3 * path.end.value(x), atol=1e-12)
+    assert torch.allclose(g, path.gradient(x, t), atol=1e-12)
+    eps = 1e-6
+    fd = torch.stack([(path.value(x + eps * e, t) - path.value(x - eps * e, t)) / (2 * eps)
+                      for e in torch.eye(3, dtype=torch.float64)], -1)
+    assert torch.allclose(g, fd, rtol=1e-5, atol=1e-5 * float(fd.abs().max()))
+    var = path.variance(x, t)
+    assert torch.allclose(var, 0.49 * path.start.variance(x) + 0.09 * path.end.variance(x), atol=1e-14)
+    assert torch.allclose(path.dvalue_dt(x), path.end.value(x) - path.start.value(x))
+    # value is linear in t
+    assert torch.allclose(path.value(x, 0.5), 0.5 * (path.value(x, 0.0) + path.value(x, 1.0)), atol=1e-12)
+
+
+def test_the_two_objects_keep_their_world_placement(path, sphere_obs, box_obs):
+    # each end's data lie on its own zero level: small |m| there
+    assert float(path.value(sphere_obs.points, 0.0).abs().mean()) < 0.05
+    assert float(path.value(box_obs.points, 1.0).abs().mean()) < 0.05
+
+
+def test_frames_must_match(sphere_obs, box_obs):
+    a = GPImplicitSurface(sphere_obs)
+    b = GPImplicitSurface(box_obs)
+    with pytest.raises(FrameMismatchError, match="shared frame"):
+        ShapePath(a, b)
+
+
+def test_t_outside_unit_interval(path):
+    with pytest.raises(InvalidArgumentError):
+        path.value(_x(path, 2), 1.5)
+    with pytest.raises(InvalidArgumentError):
+        path.at(-0.1)

@@ -1,0 +1,92 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+from graspmoduli.cli import main
+
+
+def _run(args, capsys):
+    code = main(args)
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def test_objects_lists_the_builtins(capsys):
+    code, out, _ = _run(["objects"], capsys)
+    assert code == 0
+    for name in ("box", "spray_bottle", "bottle", "cylinder", "sphere", "mug"):
+        assert name in out
+    code, out, _ = _run(["objects", "--json"], capsys)
+    assert {d["name"] for d in json.loads(out)} >= {"box", "mug"}
+
+
+def test_reconstruct_writes_metrics_mesh_and_figure(tmp_path, capsys):
+    out = tmp_path / "rec"
+    code, stdout, _ = _run(["reconstruct", "--object", "spray_bottle", "--kernel", "thin_plate", "--touches", "3",
+                            "--resolution", "33", "--out", str(out)], capsys)
+    assert code == 0 and "Chamfer" in stdout
+    m = json.loads((out / "metrics.json").read_text())
+    for key in ("chamfer", "fscore", "n_visual", "n_haptic", "kernel"):
+        assert key in m
+    assert m["n_haptic"] == 3 and m["kernel"] == "thin_plate" and 0 < m["chamfer"] < 0.05
+    mesh = trimesh.load(out / "surface.ply")
+    assert len(mesh.faces) > 100
+    assert (out / "reconstruction.png").stat().st_size > 10_000
+
+
+def test_reconstruct_from_a_mesh_file(tmp_path, capsys):
+    path = tmp_path / "thing.stl"
+    trimesh.creation.capsule(height=100.0, radius=30.0).export(path)  # millimetres
+    code, _, err = _run(["reconstruct", "--mesh", str(path), "--scale", "0.001", "--touches", "2",
+                         "--resolution", "25", "--out", str(tmp_path / "o")], capsys)
+    assert code == 0, err
+    assert json.loads((tmp_path / "o" / "metrics.json").read_text())["object"] == "thing"
+
+
+def test_deform_writes_each_t_and_the_figure(tmp_path, capsys):
+    out = tmp_path / "d"
+    code, _, _ = _run(["deform", "--source", "box", "--target", "spray_bottle", "--t", "0,0.5,1",
+                       "--resolution", "25", "--touches", "2", "--out", str(out)], capsys)
+    assert code == 0
+    for k in ("matern32", "thin_plate"):
+        for t in ("0.00", "0.50", "1.00"):
+            assert (out / f"{k}_t{t}.ply").exists()
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["t"] == [0.0, 0.5, 1.0] and set(m["levels"]) == {"matern32", "thin_plate"}
+    assert (out / "deformation.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["reconstruct", "--object", "teapot", "--out", "{tmp}"], "neither a built-in object"),
+        (["reconstruct", "--mesh", "{tmp}/missing.obj", "--out", "{tmp}"], "not found"),
+        (["reconstruct", "--mesh", "{tmp}/nan.obj", "--out", "{tmp}"], "NaN"),
+        (["reconstruct", "--object", "box", "--touches", "-1", "--out", "{tmp}"], "touches"),
+        (["deform", "--source", "box", "--target", "mug", "--t", "0,2", "--out", "{tmp}"], "[0, 1]"),
+        (["deform", "--source", "box", "--target", "mug", "--t", "a,b", "--out", "{tmp}"], "comma-separated"),
+        (["reconstruct", "--object", "box", "--scale", "-2", "--mesh", "x", "--out", "{tmp}"], "not allowed"),
+    ],
+)
+def test_bad_input_one_line_nonzero(tmp_path, capsys, args, needle):
+    (tmp_path / "nan.obj").write_text("v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n")
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    try:
+        code = main(args)
+    except SystemExit as exc:  # argparse errors
+        code = exc.code
+    err = capsys.readouterr().err.strip()
+    assert code != 0
+    assert len(err.splitlines()) == 1 and err.startswith("graspmoduli: error:")
+    assert needle in err
+    assert "Traceback" not in err
+
+
+def test_console_script_entry_point(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "graspmoduli.cli", "reconstruct", "--object", "nope", "--out",
+                        str(tmp_path)], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
