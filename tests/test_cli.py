@@ -35,6 +35,7 @@ def test_reconstruct_writes_metrics_mesh_and_figure(tmp_path, capsys):
     assert m["n_haptic"] == 3 and m["kernel"] == "thin_plate" and 0 < m["chamfer"] < 0.05
     mesh = trimesh.load(out / "surface.ply")
     assert len(mesh.faces) > 100
+    assert len(trimesh.load(out / "surface.glb", force="mesh").faces) == len(mesh.faces)
     assert (out / "reconstruction.png").stat().st_size > 10_000
 
 

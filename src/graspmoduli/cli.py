@@ -108,6 +108,7 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
                       resolution=args.resolution, seed=args.seed, fit_hyperparameters=args.fit_hyperparameters)
     mesh_path = out / "surface.ply"
     rec.level_set.mesh.export(mesh_path)
+    rec.level_set.mesh.export(out / "surface.glb")
     vis, hap = rec.observation.visual.numpy(), rec.observation.haptic.numpy()
     fig = save_reconstruction_figure(out / "reconstruction.png", visual=vis, haptic=hap, surface=rec.level_set.mesh,
                                      truth=obj.mesh, title=f"{obj.name}: {args.kernel}, {rec.observation.n_haptic} touches, "
@@ -136,7 +137,7 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
         rec.surface.kernel.lengthscale is not None else None,
         "units": {"chamfer": "m", "chamfer_mm": "mm", "fscore": "F-score at 5 mm (0..1)"},
         "timings_s": {**rec.timings, "total_s": time.perf_counter() - t0},
-        "files": {"surface": mesh_path.name, "figure": fig.name},
+        "files": {"surface": mesh_path.name, "surface_glb": "surface.glb", "figure": fig.name},
     }
     _write_json(out / "metrics.json", metrics)
     print(f"{obj.name}: Chamfer {m.chamfer * 1000:.2f} mm, F@5mm {m.fscore[0.005]:.3f} "
