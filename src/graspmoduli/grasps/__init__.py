@@ -1,0 +1,16 @@
+"""Grasps: the Grasp value type, friction cones and the exact L1 (Ferrari–Canny) quality."""
+
+from graspmoduli.grasps.cones import cone_forces, contact_wrenches, default_tangents
+from graspmoduli.grasps.grasp import Grasp
+from graspmoduli.grasps.quality import active_facet, l1_quality, min_norm_point, quality_from_wrenches
+
+__all__ = [
+    "Grasp",
+    "active_facet",
+    "cone_forces",
+    "contact_wrenches",
+    "default_tangents",
+    "l1_quality",
+    "min_norm_point",
+    "quality_from_wrenches",
+]

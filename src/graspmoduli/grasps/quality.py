@@ -1,0 +1,122 @@
+"""The L1 grasp quality Q of Ferrari & Canny (the "epsilon" quality), exact, by the convex hull.
+
+Q(g) is the radius of the largest origin-centred ball inside W = conv{w_ij}, the convex hull of the
+grasp's primitive wrenches (:func:`~graspmoduli.grasps.cones.contact_wrenches`). With qhull's facet
+equations ``a_k · w + b_k <= 0`` (unit ``a_k``) the distance from the origin to facet k is ``-b_k``, so
+
+    Q = min_k (-b_k)   if every -b_k > 0 (the origin is inside: force closure),   else Q = 0.
+
+Degenerate hulls (wrenches spanning fewer than 6 dimensions, e.g. two hard contacts) give Q = 0
+without an exception. The *signed* variant returns, for a grasp that is not force closed, minus the
+distance from the origin to W (the min-norm point of W, a small QP solved as an NNLS problem), so an
+optimiser has a slope to climb; for force-closed grasps it equals Q.
+
+Gradients: once qhull has found the minimising facet (6 wrench vertices V), its distance is recomputed
+in torch as ``1 / |V^{-1} 1|`` (the hyperplane ``a' · w = 1`` through the vertices is at distance
+1/|a'|), which is differentiable in the wrenches and hence in contacts, normals and centre of mass.
+For the outside branch the envelope theorem gives the gradient of ``-|Σ λ_j w_j|`` with the optimal λ
+held fixed. Q is piecewise smooth: the gradient is exact away from facet switches and a one-sided
+(sub)gradient at ties.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from scipy.optimize import nnls
+from scipy.spatial import ConvexHull, QhullError
+
+from graspmoduli.grasps.cones import contact_wrenches
+from graspmoduli.grasps.grasp import Grasp
+
+__all__ = ["active_facet", "l1_quality", "min_norm_point", "quality_from_wrenches"]
+
+_FC_TOL = 1e-12  # facet offsets above -tol count as "origin on or outside"
+
+
+def active_facet(W: np.ndarray) -> tuple[float, np.ndarray | None]:
+    """Exact Q of a ``(K, 6)`` wrench set and the vertex indices of its closest facet.
+
+    Returns:
+        ``(Q, simplex)``: Q >= 0 and the ``(6,)`` vertex indices of a minimising facet, or
+        ``(0.0, None)`` for a degenerate hull or a grasp that is not force closed.
+    """
+    try:
+        hull = ConvexHull(W)
+    except (QhullError, ValueError):
+        return 0.0, None
+    d = -hull.equations[:, -1]
+    dmin = float(d.min())
+    if dmin <= _FC_TOL:
+        return 0.0, None
+    # symmetric grasps have many facets at the same distance, and qhull triangulates coplanar facets
+    # into simplices that can be nearly flat; for the gradient pick the best-conditioned tied simplex
+    tied = np.flatnonzero(d <= dmin + 1e-10 * max(1.0, dmin))
+    if tied.size > 1:
+        V = W[hull.simplices[tied]]  # (T, 6, 6)
+        aug = np.concatenate([V - V.mean(axis=1, keepdims=True), np.ones(V.shape[:2] + (1,))], axis=2)
+        k = int(tied[np.argmax(np.linalg.svd(aug, compute_uv=False)[:, -1])])
+    else:
+        k = int(tied[0])
+    return dmin, hull.simplices[k]
+
+
+def min_norm_point(W: np.ndarray) -> tuple[float, np.ndarray]:
+    """Distance from the origin to conv(W) and the convex weights λ of the nearest point.
+
+    Solves ``min |W^T λ|  s.t.  λ >= 0, Σ λ = 1`` as the NNLS problem
+    ``min |[W^T; s 1^T] λ - [0; s]|`` with a large s, then renormalises λ.
+    """
+    scale = max(float(np.abs(W).max()), 1e-12)
+    s = 1e3 * scale
+    A = np.vstack([W.T, np.full((1, W.shape[0]), s)])
+    b = np.zeros(W.shape[1] + 1)
+    b[-1] = s
+    lam, _ = nnls(A, b, maxiter=50 * W.shape[0])
+    tot = lam.sum()
+    lam = lam / tot if tot > 0 else np.full(W.shape[0], 1.0 / W.shape[0])
+    return float(np.linalg.norm(W.T @ lam)), lam
+
+
+def quality_from_wrenches(W: torch.Tensor, signed: bool = False) -> torch.Tensor:
+    """Q (or the signed Q) of ``(*B, K, 6)`` wrench sets, differentiable in W; returns ``(*B,)``."""
+    flat = W.reshape(-1, W.shape[-2], W.shape[-1])
+    out = []
+    Wn = flat.detach().cpu().numpy()
+    for i in range(flat.shape[0]):
+        q, simplex = active_facet(Wn[i])
+        if simplex is not None:
+            V = flat[i, torch.as_tensor(simplex, device=W.device)]  # (6, 6)
+            ones = torch.ones(V.shape[0], 1, dtype=V.dtype, device=V.device)
+            a = torch.linalg.solve(V, ones).squeeze(-1)
+            d_t = 1.0 / torch.linalg.norm(a)
+            out.append(q + (d_t - d_t.detach()))  # qhull's value, the facet's gradient
+        elif signed:
+            dist, lam = min_norm_point(Wn[i])
+            if dist <= 1e-12:
+                out.append(flat[i].sum() * 0.0)
+            else:
+                lam_t = torch.as_tensor(lam, dtype=W.dtype, device=W.device)
+                out.append(-torch.linalg.norm(lam_t @ flat[i]))
+        else:
+            out.append(flat[i].sum() * 0.0)  # keeps the graph; gradient 0
+    return torch.stack(out).reshape(W.shape[:-2])
+
+
+def l1_quality(grasp: Grasp, *, mu: float = 0.5, n_edges: int = 8, torsion: float | None = None,
+               signed: bool = False, phase: float = 0.0) -> torch.Tensor:
+    """Exact L1 quality Q_l⁻ of a (batched) grasp with l-edge inscribed cones.
+
+    Args:
+        grasp: contacts ``(*B, m, 3)``, outward normals, centre of mass ``(*B, 3)``.
+        mu: Coulomb friction coefficient (default 0.5).
+        n_edges: cone edges l (default 8, GraspIt!'s).
+        torsion: soft-finger torsion length γ in metres (None: hard point contacts).
+        signed: return minus the origin's distance to W for grasps that are not force closed.
+        phase: rotation of the edge pattern about each normal, radians.
+
+    Returns:
+        ``(*B,)`` qualities (dimensionless: torques are divided by the torque radius ρ).
+    """
+    W = contact_wrenches(grasp, mu=mu, n_edges=n_edges, torsion=torsion, phase=phase)
+    return quality_from_wrenches(W, signed=signed)
