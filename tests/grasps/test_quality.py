@@ -199,3 +199,13 @@ def test_invalid_grasps_and_arguments():
         l1_quality(sphere_grasp(TETRA), mu=-1)
     with pytest.raises(InvalidArgumentError):
         l1_quality(sphere_grasp(TETRA), n_edges=0)
+
+
+def test_prefilter_gives_the_same_answers():
+    gs = [_random_grasp(s, m=3) for s in range(30)]
+    batch = Grasp(torch.stack([g.contacts for g in gs]), torch.stack([g.normals for g in gs]),
+                  torch.stack([g.center_of_mass for g in gs]))
+    a = l1_quality(batch, prefilter=True)
+    b = l1_quality(batch, prefilter=False)
+    assert torch.allclose(a, b, atol=1e-12)
+    assert 0 < int((a > 0).sum()) < 30  # both branches exercised

@@ -78,33 +78,50 @@ def min_norm_point(W: np.ndarray) -> tuple[float, np.ndarray]:
     return float(np.linalg.norm(W.T @ lam)), lam
 
 
-def quality_from_wrenches(W: torch.Tensor, signed: bool = False) -> torch.Tensor:
-    """Q (or the signed Q) of ``(*B, K, 6)`` wrench sets, differentiable in W; returns ``(*B,)``."""
+def _facet_value(flat_i: torch.Tensor, q: float, simplex: np.ndarray) -> torch.Tensor:
+    """qhull's distance ``q`` carrying the gradient of the facet through ``simplex``'s vertices."""
+    V = flat_i[torch.as_tensor(simplex, device=flat_i.device)]  # (6, 6)
+    ones = torch.ones(V.shape[0], 1, dtype=V.dtype, device=V.device)
+    a = torch.linalg.solve(V, ones).squeeze(-1)
+    d_t = 1.0 / torch.linalg.norm(a)
+    return q + (d_t - d_t.detach())  # qhull's value, the facet's gradient
+
+
+def _outside_value(flat_i: torch.Tensor, lam: np.ndarray) -> torch.Tensor:
+    """-|Σ λ_j w_j| with the optimal weights held fixed (envelope theorem gives the gradient)."""
+    lam_t = torch.as_tensor(lam, dtype=flat_i.dtype, device=flat_i.device)
+    return -torch.linalg.norm(lam_t @ flat_i)
+
+
+def quality_from_wrenches(W: torch.Tensor, signed: bool = False, prefilter: bool = True) -> torch.Tensor:
+    """Q (or the signed Q) of ``(*B, K, 6)`` wrench sets, differentiable in W; returns ``(*B,)``.
+
+    With ``prefilter`` the origin's distance to W is computed first (a 7 x K NNLS, ~50 µs); when it is
+    clearly positive (> 1e-7 of the wrench scale) the grasp is not force closed and Q = 0 exactly, so
+    the hull (the expensive part) is skipped. Near-boundary cases go to qhull as before.
+    """
     flat = W.reshape(-1, W.shape[-2], W.shape[-1])
     out = []
     Wn = flat.detach().cpu().numpy()
     for i in range(flat.shape[0]):
+        if prefilter:
+            dist, lam = min_norm_point(Wn[i])
+            if dist > 1e-7 * max(float(np.abs(Wn[i]).max()), 1e-12):
+                out.append(_outside_value(flat[i], lam) if signed else flat[i].sum() * 0.0)
+                continue
         q, simplex = active_facet(Wn[i])
         if simplex is not None:
-            V = flat[i, torch.as_tensor(simplex, device=W.device)]  # (6, 6)
-            ones = torch.ones(V.shape[0], 1, dtype=V.dtype, device=V.device)
-            a = torch.linalg.solve(V, ones).squeeze(-1)
-            d_t = 1.0 / torch.linalg.norm(a)
-            out.append(q + (d_t - d_t.detach()))  # qhull's value, the facet's gradient
+            out.append(_facet_value(flat[i], q, simplex))
         elif signed:
             dist, lam = min_norm_point(Wn[i])
-            if dist <= 1e-12:
-                out.append(flat[i].sum() * 0.0)
-            else:
-                lam_t = torch.as_tensor(lam, dtype=W.dtype, device=W.device)
-                out.append(-torch.linalg.norm(lam_t @ flat[i]))
+            out.append(flat[i].sum() * 0.0 if dist <= 1e-12 else _outside_value(flat[i], lam))
         else:
             out.append(flat[i].sum() * 0.0)  # keeps the graph; gradient 0
     return torch.stack(out).reshape(W.shape[:-2])
 
 
 def l1_quality(grasp: Grasp, *, mu: float = 0.5, n_edges: int = 8, torsion: float | None = None,
-               signed: bool = False, phase: float = 0.0) -> torch.Tensor:
+               signed: bool = False, phase: float = 0.0, prefilter: bool = True) -> torch.Tensor:
     """Exact L1 quality Q_l⁻ of a (batched) grasp with l-edge inscribed cones.
 
     Args:
@@ -114,9 +131,10 @@ def l1_quality(grasp: Grasp, *, mu: float = 0.5, n_edges: int = 8, torsion: floa
         torsion: soft-finger torsion length γ in metres (None: hard point contacts).
         signed: return minus the origin's distance to W for grasps that are not force closed.
         phase: rotation of the edge pattern about each normal, radians.
+        prefilter: skip the hull for grasps clearly not force closed (see :func:`quality_from_wrenches`).
 
     Returns:
         ``(*B,)`` qualities (dimensionless: torques are divided by the torque radius ρ).
     """
     W = contact_wrenches(grasp, mu=mu, n_edges=n_edges, torsion=torsion, phase=phase)
-    return quality_from_wrenches(W, signed=signed)
+    return quality_from_wrenches(W, signed=signed, prefilter=prefilter)
