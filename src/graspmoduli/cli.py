@@ -133,7 +133,7 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
         "resolution": rec.level_set.values.shape[0],
         "n_vertices": int(len(rec.level_set.mesh.vertices)),
         "watertight": bool(rec.level_set.mesh.is_watertight),
-        "lengthscale": float(rec.surface.kernel.lengthscale) if hasattr(rec.surface.kernel, "lengthscale") and
+        "lengthscale": float(rec.surface.kernel.lengthscale.detach()) if hasattr(rec.surface.kernel, "lengthscale") and
         rec.surface.kernel.lengthscale is not None else None,
         "units": {"chamfer": "m", "chamfer_mm": "mm", "fscore": "F-score at 5 mm (0..1)"},
         "timings_s": {**rec.timings, "total_s": time.perf_counter() - t0},
