@@ -52,7 +52,6 @@ class TouchSensor(Protocol):
 
     def touch(self, mesh: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarray) -> TouchResult:
         """Execute ``(K, 3)`` approach rays; see :class:`TouchResult`."""
-        ...
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,6 @@ class ImplicitSurface(Protocol):
 
     def value(self, x: torch.Tensor) -> torch.Tensor:
         """``(*B,)`` implicit value at ``(*B, 3)`` world points."""
-        ...
 
     def gradient(self, x: torch.Tensor) -> torch.Tensor:
         """``(*B, 3)`` world-frame gradient of :meth:`value`."""
-        ...
