@@ -211,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--touches", type=int, default=5, help="number of haptic touches (default 5)")
     s.add_argument("--strategy", choices=["random"], default="random", help="touch selection (default random)")
     s.add_argument("--n-visual", type=int, default=200, help="depth points after subsampling (default 200)")
-    s.add_argument("--resolution", type=int, default=64, help="marching-cubes grid per axis (default 64)")
+    s.add_argument("--resolution", type=int, default=64, help="marching-cubes grid per axis (default 64, rounded to 4k+1 = 65 for the narrow band)")
     s.add_argument("--fit-hyperparameters", action="store_true", help="fit the Matérn length-scale first")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True, help="output folder")

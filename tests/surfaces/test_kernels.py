@@ -50,7 +50,7 @@ def test_positive_definite_where_the_gp_lives(kernel):
     from graspmoduli.surfaces import fibonacci_sphere
 
     x = torch.cat([_ball(600, 0.97 * L / 2, 5), fibonacci_sphere(15, 0.97 * L / 2)])
-    K = kernel(x, x).to_dense()
+    K = kernel(x, x).to_dense().detach()
     ev = torch.linalg.eigvalsh(K)
     assert float(ev.min()) > -1e-7 * float(ev.max())
     assert int(torch.linalg.cholesky_ex(K + 0.1 * torch.eye(len(x), dtype=K.dtype)).info) == 0
