@@ -51,3 +51,15 @@ def test_observation_validation():
         Observation.from_arrays([[0, 0, np.nan], [1, 0, 0], [0, 1, 0]])
     with pytest.raises(InvalidPointsError, match=r"\(N, 3\)"):
         Observation.from_arrays(np.zeros((4, 2)))
+
+
+def test_reach_a_point_on_the_surface():
+    obj = make_object("sphere", radius=0.05)
+    c = obj.centroid
+    dirs = np.array([[1.0, 0, 0], [0, 1.0, 0], [0.6, 0, 0.8]])
+    targets = c + 0.05 * dirs
+    res = ProbeTouch().reach(obj.mesh, targets, -dirs, standoff=0.2)
+    assert res.hit.all()
+    assert np.abs(res.points - targets).max() < 1e-3  # the faceted sphere is within 1 mm
+    with pytest.raises(InvalidPointsError):
+        ProbeTouch().reach(obj.mesh, targets, -dirs[:2])

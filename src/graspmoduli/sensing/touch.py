@@ -101,6 +101,26 @@ class ProbeTouch:
                 pts[ridx] += rng.normal(0.0, self.noise_std, size=locs.shape)
         return TouchResult(hit=hit, points=pts, normals=nrms, origins=o, directions=d)
 
+    def reach(self, mesh: trimesh.Trimesh, targets: np.ndarray, approach: np.ndarray, *, standoff: float = 0.1,
+              seed: int | np.random.Generator | None = 0) -> TouchResult:
+        """Touch towards points to reach: start ``standoff`` metres before each target along its approach
+        direction and move along it until first contact (which may come before the target if something
+        is in the way, or after it if the target lies off the surface).
+
+        Args:
+            targets: ``(K, 3)`` points to reach, world frame.
+            approach: ``(K, 3)`` approach directions (e.g. minus an estimated outward normal).
+        """
+        t = as_points(targets, "targets").numpy()
+        a = as_points(approach, "approach").numpy()
+        if t.shape != a.shape:
+            raise InvalidPointsError(f"targets and approach must have the same shape; received {t.shape} and {a.shape}")
+        n = np.linalg.norm(a, axis=1, keepdims=True)
+        if (n < 1e-12).any():
+            raise DegenerateInputError(f"{int((n < 1e-12).sum())} approach directions have zero length")
+        a = a / n
+        return self.touch(mesh, t - as_positive_float(standoff, "standoff") * a, a, seed=seed)
+
 
 def random_approach_rays(center: np.ndarray, standoff: float, k: int,
                          seed: int | np.random.Generator | None = 0,
