@@ -11,9 +11,9 @@ without an exception. The *signed* variant returns, for a grasp that is not forc
 distance from the origin to W (the min-norm point of W, a small QP solved as an NNLS problem), so an
 optimiser has a slope to climb; for force-closed grasps it equals Q.
 
-Gradients: once qhull has found the minimising facet (6 wrench vertices V), its distance is recomputed
-in torch as ``1 / |V^{-1} 1|`` (the hyperplane ``a' · w = 1`` through the vertices is at distance
-1/|a'|), which is differentiable in the wrenches and hence in contacts, normals and centre of mass.
+Gradients: once qhull has found the minimising facet (vertices V, unit normal â), the gradient of its
+distance with respect to vertex j is ``λ_j â`` (λ: barycentric weights of the foot point d·â), which
+flows through the wrenches to contacts, normals and centre of mass (see ``_facet_value``).
 For the outside branch the envelope theorem gives the gradient of ``-|Σ λ_j w_j|`` with the optimal λ
 held fixed. Q is piecewise smooth: the gradient is exact away from facet switches and a one-sided
 (sub)gradient at ties.
@@ -34,21 +34,22 @@ __all__ = ["active_facet", "l1_quality", "min_norm_point", "quality_from_wrenche
 _FC_TOL = 1e-12  # facet offsets above -tol count as "origin on or outside"
 
 
-def active_facet(W: np.ndarray) -> tuple[float, np.ndarray | None]:
-    """Exact Q of a ``(K, 6)`` wrench set and the vertex indices of its closest facet.
+def active_facet(W: np.ndarray) -> tuple[float, np.ndarray | None, np.ndarray | None]:
+    """Exact Q of a ``(K, 6)`` wrench set, the vertex indices of its closest facet and that facet's normal.
 
     Returns:
-        ``(Q, simplex)``: Q >= 0 and the ``(6,)`` vertex indices of a minimising facet, or
-        ``(0.0, None)`` for a degenerate hull or a grasp that is not force closed.
+        ``(Q, simplex, normal)``: Q >= 0, the ``(6,)`` vertex indices of a minimising facet and its unit
+        outward normal ``(6,)``; or ``(0.0, None, None)`` for a degenerate hull or a grasp that is not
+        force closed.
     """
     try:
         hull = ConvexHull(W)
     except (QhullError, ValueError):
-        return 0.0, None
+        return 0.0, None, None
     d = -hull.equations[:, -1]
     dmin = float(d.min())
     if dmin <= _FC_TOL:
-        return 0.0, None
+        return 0.0, None, None
     # symmetric grasps have many facets at the same distance, and qhull triangulates coplanar facets
     # into simplices that can be nearly flat; for the gradient pick the best-conditioned tied simplex
     tied = np.flatnonzero(d <= dmin + 1e-10 * max(1.0, dmin))
@@ -58,7 +59,7 @@ def active_facet(W: np.ndarray) -> tuple[float, np.ndarray | None]:
         k = int(tied[np.argmax(np.linalg.svd(aug, compute_uv=False)[:, -1])])
     else:
         k = int(tied[0])
-    return dmin, hull.simplices[k]
+    return dmin, hull.simplices[k], hull.equations[k, :-1]
 
 
 def min_norm_point(W: np.ndarray) -> tuple[float, np.ndarray]:
@@ -78,12 +79,22 @@ def min_norm_point(W: np.ndarray) -> tuple[float, np.ndarray]:
     return float(np.linalg.norm(W.T @ lam)), lam
 
 
-def _facet_value(flat_i: torch.Tensor, q: float, simplex: np.ndarray) -> torch.Tensor:
-    """qhull's distance ``q`` carrying the gradient of the facet through ``simplex``'s vertices."""
-    V = flat_i[torch.as_tensor(simplex, device=flat_i.device)]  # (6, 6)
-    ones = torch.ones(V.shape[0], 1, dtype=V.dtype, device=V.device)
-    a = torch.linalg.solve(V, ones).squeeze(-1)
-    d_t = 1.0 / torch.linalg.norm(a)
+def _facet_value(flat_i: torch.Tensor, q: float, simplex: np.ndarray, normal: np.ndarray) -> torch.Tensor:
+    """qhull's distance ``q`` carrying the gradient of the facet through ``simplex``'s vertices.
+
+    The facet's distance d moves, when vertex j moves by δ, by ``λ_j â·δ`` (â the unit normal, λ the
+    barycentric weights of the foot point d·â in the facet), so ``d_t = â · Σ λ_j w_j`` with â and λ held
+    fixed has the right gradient. λ comes from a least-squares solve, robust to the nearly flat
+    simplices qhull makes when it triangulates a non-simplicial facet.
+    """
+    idx = torch.as_tensor(simplex, device=flat_i.device)
+    V = flat_i[idx]  # (6, 6)
+    Vn = V.detach().cpu().numpy()
+    A = np.vstack([Vn.T, np.ones((1, Vn.shape[0]))])
+    lam, *_ = np.linalg.lstsq(A, np.append(q * normal, 1.0), rcond=None)
+    lam_t = torch.as_tensor(lam, dtype=V.dtype, device=V.device)
+    a_t = torch.as_tensor(normal, dtype=V.dtype, device=V.device)
+    d_t = a_t @ (lam_t @ V)
     return q + (d_t - d_t.detach())  # qhull's value, the facet's gradient
 
 
@@ -109,9 +120,9 @@ def quality_from_wrenches(W: torch.Tensor, signed: bool = False, prefilter: bool
             if dist > 1e-7 * max(float(np.abs(Wn[i]).max()), 1e-12):
                 out.append(_outside_value(flat[i], lam) if signed else flat[i].sum() * 0.0)
                 continue
-        q, simplex = active_facet(Wn[i])
+        q, simplex, normal = active_facet(Wn[i])
         if simplex is not None:
-            out.append(_facet_value(flat[i], q, simplex))
+            out.append(_facet_value(flat[i], q, simplex, normal))
         elif signed:
             dist, lam = min_norm_point(Wn[i])
             out.append(flat[i].sum() * 0.0 if dist <= 1e-12 else _outside_value(flat[i], lam))
