@@ -9,6 +9,13 @@
 Contacts are uniform on the unit sphere with outward normals, the centre of mass at the origin.
 Results must agree to 1e-9. Prints medians over --repeats runs and the throughput ratio.
 
+Then a 200-step gradient ascent on Q over the contacts of a 4-contact grasp (SGD, lr 0.002), three
+ways, each step computing Q and its gradient: **scipy from scratch** (a per-step scipy ``ConvexHull``
+with its default options, the active facet's gradient in torch), **project from scratch**
+(``l1_quality`` each step) and **incremental** (``IncrementalQuality``, certified cached hull). The
+quality evaluation alone is timed (wrench building and the backward pass are common to all three and
+reported apart), and the three trajectories must agree.
+
 Run:  python scripts/bench_quality.py
 """
 
@@ -22,7 +29,8 @@ import numpy as np
 import torch
 from scipy.spatial import ConvexHull, QhullError
 
-from graspmoduli.grasps import Grasp, default_tangents, l1_quality
+from graspmoduli.grasps import Grasp, IncrementalQuality, contact_wrenches, default_tangents, l1_quality
+from graspmoduli.grasps.quality import _facet_value
 
 
 def loop_reference(contacts: np.ndarray, normals: np.ndarray, mu: float, l: int) -> np.ndarray:
@@ -68,7 +76,70 @@ def main() -> None:
         L, P = statistics.median(tl), statistics.median(tp)
         print(f"| {m} | {L:.2f} | {P:.2f} | {L / P:.2f}x | {np.abs(q - ref).max():.1e} | {(ref > 0).mean():.2f} |",
               flush=True)
-    print("\ntarget: >= 10x the loop's throughput (not met: see the README)")
+    print("\ntarget: >= 10x the loop's throughput")
+    ascent(a.repeats)
+
+
+def _scipy_scratch(Wt: torch.Tensor) -> torch.Tensor:
+    W = Wt.detach().numpy()
+    try:
+        hull = ConvexHull(W)
+    except QhullError:
+        return Wt.sum() * 0.0
+    d = -hull.equations[:, -1]
+    k = int(np.argmin(d))
+    if d[k] <= 0:
+        return Wt.sum() * 0.0
+    return _facet_value(Wt, float(d[k]), hull.simplices[k], hull.equations[k, :-1])
+
+
+def ascent(repeats: int, steps: int = 200) -> None:
+    rng = np.random.default_rng(3)
+    n = rng.normal(size=(4, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    nt, z = torch.from_numpy(n), torch.zeros(3, dtype=torch.float64)
+    T = default_tangents(nt)
+    results = {}
+    for name in ("scipy from scratch", "project from scratch", "incremental"):
+        evals, totals = [], []
+        for _ in range(repeats):
+            inc = IncrementalQuality()
+            fn = {"scipy from scratch": _scipy_scratch,
+                  "project from scratch": lambda W: quality_of(W),
+                  "incremental": None}[name]
+            c = torch.tensor(n, requires_grad=True)
+            opt = torch.optim.SGD([c], lr=0.002)
+            t_eval, qs = 0.0, []
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                opt.zero_grad()
+                g = Grasp(c, nt, z, tangents=T, torque_radius=1.0)
+                t = time.perf_counter()
+                q = inc(g) if name == "incremental" else fn(contact_wrenches(g))
+                t_eval += time.perf_counter() - t
+                (-q).backward()
+                opt.step()
+                qs.append(float(q.detach()))
+            totals.append(time.perf_counter() - t0)
+            evals.append(t_eval)
+        results[name] = (statistics.median(evals), statistics.median(totals), np.array(qs),
+                         (inc.hits, inc.misses) if name == "incremental" else None)
+    ref = results["scipy from scratch"][2]
+    print(f"\n{steps}-step gradient ascent on Q (4 contacts, l = 8), Q {ref[0]:.4f} -> {ref[-1]:.4f}")
+    print("| path | quality evaluations (s) | whole steps (s) | speed-up of the evaluations vs scipy | max |ΔQ| |")
+    print("|---|---|---|---|---|")
+    base = results["scipy from scratch"][0]
+    for name, (te, tt, qs, hm) in results.items():
+        extra = f" (certified {hm[0]}, qhull {hm[1]})" if hm else ""
+        print(f"| {name}{extra} | {te:.3f} | {tt:.3f} | {base / te:.1f}x | {np.abs(qs - ref).max():.1e} |")
+    inc_t, proj_t = results["incremental"][0], results["project from scratch"][0]
+    print(f"\nincremental vs the project's own from-scratch path: {proj_t / inc_t:.1f}x (target >= 10x vs scratch)")
+
+
+def quality_of(W: torch.Tensor) -> torch.Tensor:
+    from graspmoduli.grasps import quality_from_wrenches
+
+    return quality_from_wrenches(W)
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from graspmoduli.grasps.cones import cone_forces, contact_wrenches, default_tangents
 from graspmoduli.grasps.grasp import Grasp
+from graspmoduli.grasps.incremental import IncrementalQuality
 from graspmoduli.grasps.lipschitz import (
     certified_radius,
     linearisation_error_bound,
@@ -13,6 +14,7 @@ from graspmoduli.grasps.quality import active_facet, l1_quality, min_norm_point,
 
 __all__ = [
     "Grasp",
+    "IncrementalQuality",
     "active_facet",
     "certified_radius",
     "cone_forces",

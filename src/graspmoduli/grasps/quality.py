@@ -34,6 +34,26 @@ __all__ = ["active_facet", "l1_quality", "min_norm_point", "quality_from_wrenche
 _FC_TOL = 1e-12  # facet offsets above -tol count as "origin on or outside"
 
 
+def _hull(W: np.ndarray) -> ConvexHull | None:
+    """qhull without facet merging (``Q0``, about 4x faster here), checked; the default options otherwise.
+
+    Without merging qhull can fail on degenerate (symmetric) input or leave non-convex ridges; the
+    result is accepted only if every facet is a supporting hyperplane of all points, else the hull is
+    recomputed with scipy's default options (exact merging, ``Qx``). ``None`` for a degenerate set.
+    """
+    try:
+        hull = ConvexHull(W, qhull_options="Qt Q0 Pp")
+        scale = max(1.0, float(np.abs(W).max()))
+        if float((W @ hull.equations[:, :-1].T + hull.equations[:, -1]).max()) <= 1e-10 * scale:
+            return hull
+    except (QhullError, ValueError):
+        pass
+    try:
+        return ConvexHull(W)
+    except (QhullError, ValueError):
+        return None
+
+
 def active_facet(W: np.ndarray) -> tuple[float, np.ndarray | None, np.ndarray | None]:
     """Exact Q of a ``(K, 6)`` wrench set, the vertex indices of its closest facet and that facet's normal.
 
@@ -42,9 +62,8 @@ def active_facet(W: np.ndarray) -> tuple[float, np.ndarray | None, np.ndarray | 
         outward normal ``(6,)``; or ``(0.0, None, None)`` for a degenerate hull or a grasp that is not
         force closed.
     """
-    try:
-        hull = ConvexHull(W)
-    except (QhullError, ValueError):
+    hull = _hull(W)
+    if hull is None:
         return 0.0, None, None
     d = -hull.equations[:, -1]
     dmin = float(d.min())
@@ -107,25 +126,49 @@ def _outside_value(flat_i: torch.Tensor, lam: np.ndarray) -> torch.Tensor:
 def quality_from_wrenches(W: torch.Tensor, signed: bool = False, prefilter: bool = True) -> torch.Tensor:
     """Q (or the signed Q) of ``(*B, K, 6)`` wrench sets, differentiable in W; returns ``(*B,)``.
 
-    With ``prefilter`` the origin's distance to W is computed first (a 7 x K NNLS, ~50 µs); when it is
-    clearly positive (> 1e-7 of the wrench scale) the grasp is not force closed and Q = 0 exactly, so
-    the hull (the expensive part) is skipped. Near-boundary cases go to qhull as before.
+    With ``prefilter``, grasps that are clearly not force closed skip the hull (the expensive part):
+    first a vectorised test — if every wrench has a positive dot product with the mean wrench, the
+    origin is outside W — then the origin's distance to W (a 7 x K NNLS, ~50 µs), when it is clearly
+    positive (> 1e-7 of the wrench scale). Near-boundary cases go to qhull. Q = 0 there exactly.
     """
     flat = W.reshape(-1, W.shape[-2], W.shape[-1])
-    out = []
     Wn = flat.detach().cpu().numpy()
-    for i in range(flat.shape[0]):
+    need_graph = flat.requires_grad
+    n = Wn.shape[0]
+    values = np.zeros(n)
+    facets: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
+    outside: dict[int, np.ndarray] = {}
+    candidates = np.arange(n)
+    if prefilter:
+        mean = Wn.mean(axis=1, keepdims=True)  # (n, 1, 6)
+        separated = (np.einsum("nkd,nod->nk", Wn, mean).min(axis=1) > 1e-12 * (np.abs(Wn).max(axis=(1, 2)) ** 2))
+        if not signed:
+            candidates = candidates[~separated]
+    for i in candidates:
         if prefilter:
             dist, lam = min_norm_point(Wn[i])
             if dist > 1e-7 * max(float(np.abs(Wn[i]).max()), 1e-12):
-                out.append(_outside_value(flat[i], lam) if signed else flat[i].sum() * 0.0)
+                if signed:
+                    values[i] = -dist
+                    outside[i] = lam
                 continue
         q, simplex, normal = active_facet(Wn[i])
         if simplex is not None:
-            out.append(_facet_value(flat[i], q, simplex, normal))
+            values[i] = q
+            facets[i] = (q, simplex, normal)
         elif signed:
             dist, lam = min_norm_point(Wn[i])
-            out.append(flat[i].sum() * 0.0 if dist <= 1e-12 else _outside_value(flat[i], lam))
+            if dist > 1e-12:
+                values[i] = -dist
+                outside[i] = lam
+    if not need_graph:
+        return torch.as_tensor(values, dtype=W.dtype, device=W.device).reshape(W.shape[:-2])
+    out = []
+    for i in range(n):
+        if i in facets:
+            out.append(_facet_value(flat[i], *facets[i]))
+        elif i in outside:
+            out.append(_outside_value(flat[i], outside[i]))
         else:
             out.append(flat[i].sum() * 0.0)  # keeps the graph; gradient 0
     return torch.stack(out).reshape(W.shape[:-2])

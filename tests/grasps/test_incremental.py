@@ -1,0 +1,51 @@
+import numpy as np
+import pytest
+import torch
+
+from graspmoduli.errors import InvalidPointsError
+from graspmoduli.grasps import Grasp, IncrementalQuality, default_tangents, l1_quality
+
+from .test_quality import TETRA, sphere_grasp
+
+
+def _ascent(quality_fn, steps=60, lr=0.002, seed=3):
+    g = np.random.default_rng(seed)
+    n = g.normal(size=(4, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    nt = torch.from_numpy(n)
+    z = torch.zeros(3, dtype=torch.float64)
+    T = default_tangents(nt)
+    c = torch.tensor(n, requires_grad=True)
+    opt = torch.optim.SGD([c], lr=lr)
+    qs, grads = [], []
+    for _ in range(steps):
+        opt.zero_grad()
+        q = quality_fn(Grasp(c, nt, z, tangents=T, torque_radius=1.0))
+        (-q).backward()
+        qs.append(float(q.detach()))
+        grads.append(c.grad.clone())
+        opt.step()
+    return np.array(qs), torch.stack(grads)
+
+
+def test_incremental_equals_scratch_along_an_ascent():
+    inc = IncrementalQuality()
+    q_inc, g_inc = _ascent(inc)
+    q_ref, g_ref = _ascent(lambda g: l1_quality(g))
+    assert np.abs(q_inc - q_ref).max() < 1e-12
+    assert torch.allclose(g_inc, g_ref, atol=1e-9)
+    assert q_inc[-1] > q_inc[0]  # the ascent climbs
+    assert inc.hits > inc.misses > 0  # the certificate works most steps, qhull runs on facet switches
+
+
+def test_incremental_reacts_to_big_changes():
+    inc = IncrementalQuality(signed=True)
+    t = sphere_grasp(TETRA)
+    assert float(inc(t)) == pytest.approx(float(l1_quality(t)), abs=1e-12)
+    # a different grasp: two contacts on one side, not force closed -> the cache must not be trusted
+    n = torch.tensor([[1.0, 0, 0], [0.8, 0.6, 0], [0.6, 0.8, 0], [0.8, 0, 0.6]], dtype=torch.float64)
+    bad = Grasp(n.clone(), n, torch.zeros(3, dtype=torch.float64))
+    assert float(inc(bad)) == pytest.approx(float(l1_quality(bad, signed=True)), abs=1e-9)
+    assert float(inc(bad)) < 0
+    with pytest.raises(InvalidPointsError):
+        inc(Grasp(t.contacts[None], t.normals[None], t.center_of_mass[None]))
