@@ -16,13 +16,17 @@ __all__ = [
     "EmptyLevelSetError",
     "FrameMismatchError",
     "GraspModuliError",
+    "HandModelError",
     "InputDataWarning",
     "InvalidArgumentError",
     "InvalidPointsError",
+    "JointLimitError",
+    "JointLimitWarning",
     "MeshError",
     "MeshQualityWarning",
     "NumericalError",
     "OutOfModelCubeError",
+    "UnknownLinkError",
     "UnknownObjectError",
 ]
 
@@ -66,12 +70,31 @@ class EmptyLevelSetError(GraspModuliError, ValueError):
     """An implicit function has no zero crossing on the evaluation grid (no surface to extract)."""
 
 
+class HandModelError(GraspModuliError, ValueError):
+    """A hand description that cannot be used (joints neither actuated nor coupled, missing joints)."""
+
+
+class JointLimitError(GraspModuliError, ValueError):
+    """Joint values outside the hand's limits (with ``limits="raise"``)."""
+
+
+class UnknownLinkError(GraspModuliError, KeyError):
+    """A link name the hand does not have."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
 class NumericalError(GraspModuliError, RuntimeError):
     """A numerical routine failed (e.g. a Cholesky factorisation of a non-positive-definite matrix)."""
 
 
 class MeshQualityWarning(UserWarning):
     """A mesh is usable but suspicious: not watertight, degenerate faces, inconsistent winding."""
+
+
+class JointLimitWarning(UserWarning):
+    """Joint targets outside the limits were clamped."""
 
 
 class InputDataWarning(UserWarning):

@@ -1,0 +1,169 @@
+"""The Schunk Dexterous Hand SDH-2: the model, its fingers, tactile pads, collision samples, eigengrasps.
+
+``q`` follows SDHLibrary's axis order (:data:`~graspmoduli.hands.sdh_model.ACTUATED_JOINTS`):
+``[a0 rotation of F1/F3 (coupled, opposite ways), a1 F1 proximal, a2 F1 distal, a3 thumb proximal,
+a4 thumb distal, a5 F3 proximal, a6 F3 distal]`` in radians; positive flexion closes a finger.
+
+Tactile pads (DSA matrices 0..5: F1 proximal, F1 distal, thumb proximal, thumb distal, F3 proximal,
+F3 distal): proximal 6 x 14 texels, distal 6 x 13, pitch 3.4 mm, laid out as in Kiechle's
+``forwardKinematics.cpp`` re-expressed in the URDF link frames (reference §4.2): row j = 0 is the row
+nearest the tip, column i runs toward +y; texel index = j * 6 + i.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import torch
+import trimesh
+
+from graspmoduli._resources import data_path
+from graspmoduli.hands.hand import Hand
+from graspmoduli.hands.sdh_model import ACTUATED_JOINTS, SDH_LINKS
+
+__all__ = ["FINGERS", "PADS", "SDH", "Pad", "load_sdh"]
+
+#: finger -> (proximal link, distal link); F1 and F3 share the rotation axis, F2 is the thumb
+FINGERS: dict[str, tuple[str, str]] = {
+    "F1": ("sdh_finger_22_link", "sdh_finger_23_link"),
+    "F2": ("sdh_thumb_2_link", "sdh_thumb_3_link"),
+    "F3": ("sdh_finger_12_link", "sdh_finger_13_link"),
+}
+TIP = (0.0, 0.0, 0.0685)  # fingertip in the distal link frame (SDHLibrary l2 = 68.5 mm)
+PITCH = 0.0034
+DISTAL_RADIUS = 0.058  # Kiechle's R (Haase: 60 mm); see models/sdh/README.md
+
+
+def _proximal_texels() -> tuple[np.ndarray, np.ndarray]:
+    j, i = np.meshgrid(np.arange(14), np.arange(6), indexing="ij")
+    p = np.stack([np.full(j.shape, 0.0154), PITCH * i - 0.0085, 0.0658 - PITCH * j], axis=-1).reshape(-1, 3)
+    return p, np.tile([1.0, 0.0, 0.0], (p.shape[0], 1))
+
+
+def _distal_texels(R: float = DISTAL_RADIUS) -> tuple[np.ndarray, np.ndarray]:
+    pts, nrm = [], []
+    for j in range(13):
+        for i in range(6):
+            y = PITCH * i - 0.0085
+            if j >= 9:  # planar rows
+                pts.append((0.0148, y, 0.06325 - PITCH * j))
+                nrm.append((1.0, 0.0, 0.0))
+            else:  # curved rows toward the tip
+                phi = (8.5 - j) * PITCH / R
+                pts.append((0.0148 - R * (1 - math.cos(phi)), y, 0.03435 + R * math.sin(phi)))
+                nrm.append((math.cos(phi), 0.0, math.sin(phi)))
+    return np.array(pts), np.array(nrm)
+
+
+@dataclass(frozen=True, eq=False)
+class Pad:
+    """A tactile matrix: its link, texel centres and outward normals in that link's frame."""
+
+    name: str
+    link: str
+    shape: tuple[int, int]  # (rows, columns)
+    points: torch.Tensor  # (n, 3) link frame, metres
+    normals: torch.Tensor  # (n, 3)
+
+
+def _pads() -> tuple[Pad, ...]:
+    pp, pn = _proximal_texels()
+    dp, dn = _distal_texels()
+    out = []
+    for f in ("F1", "F2", "F3"):
+        prox, dist = FINGERS[f]
+        out.append(Pad(f"{f}_proximal", prox, (14, 6), torch.from_numpy(pp), torch.from_numpy(pn)))
+        out.append(Pad(f"{f}_distal", dist, (13, 6), torch.from_numpy(dp), torch.from_numpy(dn)))
+    return tuple(out)
+
+
+PADS: tuple[Pad, ...] = _pads()
+
+
+def _link_primitives(link_name: str) -> list[trimesh.Trimesh]:
+    link = next(lk for lk in SDH_LINKS if lk.name == link_name)
+    meshes = []
+    for g in link.geoms:
+        if g[0] == "box":
+            m = trimesh.creation.box(extents=g[1])
+        else:
+            m = trimesh.creation.cylinder(radius=g[1][0], height=g[1][1], sections=24)
+            m.apply_transform(trimesh.transformations.euler_matrix(*g[3]))
+        m.apply_translation(g[2])
+        meshes.append(m)
+    return meshes
+
+
+class SDH(Hand):
+    """The SDH-2 as a :class:`Hand`, with pads, fingertips, collision samples and eigengrasps.
+
+    Args:
+        collision_spacing: approximate spacing (metres) of the collision sample points on each link.
+    """
+
+    def __init__(self, *, collision_spacing: float = 0.006, dtype: torch.dtype = torch.float64) -> None:
+        super().__init__(data_path("models/sdh/sdh.urdf").read_text(), ACTUATED_JOINTS, name="sdh", dtype=dtype)
+        self.pads = PADS
+        self.collision_points: dict[str, torch.Tensor] = {}
+        rng = np.random.default_rng(0)
+        for link in self.link_names:
+            prims = _link_primitives(link)
+            if not prims:
+                continue
+            m = trimesh.util.concatenate(prims)
+            n = max(8, int(m.area / collision_spacing**2))
+            pts, _ = trimesh.sample.sample_surface(m, n, seed=rng)
+            self.collision_points[link] = torch.as_tensor(pts, dtype=dtype)
+        # GraspIt!'s three SDH eigengrasps as joint-space directions: spread, proximal, distal
+        E = torch.zeros(3, 7, dtype=dtype)
+        E[0, 0] = 1.0
+        E[1, [1, 3, 5]] = 1.0 / math.sqrt(3)
+        E[2, [2, 4, 6]] = 1.0 / math.sqrt(3)
+        self.register_buffer("eigengrasps", E)
+        self.register_buffer("eigengrasp_origin", torch.tensor([math.pi / 3, 0, 0, 0, 0, 0, 0], dtype=dtype))
+
+    def fingertips(self, q, T_world_palm=None, *, limits: str = "clamp") -> torch.Tensor:
+        """``(B, 3, 3)`` fingertip positions of F1, F2, F3."""
+        T = self.frames(q, T_world_palm, limits=limits)
+        tip = torch.tensor([TIP], dtype=T.dtype)
+        return torch.cat([self.points(None, FINGERS[f][1], tip, frames=T) for f in ("F1", "F2", "F3")], dim=1)
+
+    def texels(self, q, T_world_palm=None, *, limits: str = "clamp") -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+        """``{pad: ((B, n, 3) centres, (B, n, 3) outward normals)}`` in the world frame."""
+        T = self.frames(q, T_world_palm, limits=limits)
+        out = {}
+        for pad in self.pads:
+            Tl = T[self.link_index(pad.link)]
+            R = Tl[:, :3, :3]
+            out[pad.name] = (pad.points.to(T) @ R.transpose(-1, -2) + Tl[:, None, :3, 3],
+                             pad.normals.to(T) @ R.transpose(-1, -2))
+        return out
+
+    def collision_samples(self, q, T_world_palm=None, *, limits: str = "clamp") -> torch.Tensor:
+        """``(B, P, 3)`` world positions of the collision sample points of every link."""
+        T = self.frames(q, T_world_palm, limits=limits)
+        return torch.cat([self.points(None, link, p, frames=T) for link, p in self.collision_points.items()], dim=1)
+
+    def from_eigengrasps(self, amplitudes: torch.Tensor) -> torch.Tensor:
+        """``(B, 3)`` eigengrasp amplitudes (spread, proximal, distal) → ``(B, 7)`` joints (clamped to limits)."""
+        q = self.eigengrasp_origin + amplitudes @ self.eigengrasps
+        return torch.maximum(torch.minimum(q, self.upper), self.lower)
+
+    def meshes(self, q, T_world_palm=None) -> list[trimesh.Trimesh]:
+        """Posed primitive meshes of every link (world frame), for figures and GLB export."""
+        T = self.frames(q, T_world_palm)[:, 0].detach().cpu().numpy()
+        out = []
+        for link in self.link_names:
+            for m in _link_primitives(link):
+                m.apply_transform(T[self.link_index(link)])
+                out.append(m)
+        return out
+
+
+@lru_cache(maxsize=1)
+def load_sdh() -> SDH:
+    """The SDH-2 hand (built once per process)."""
+    return SDH()
