@@ -103,6 +103,9 @@ def observe(
 ) -> Observation:
     """Look at an object once and touch it ``touches`` times at random.
 
+    A touch is one approach; with the probe it gives one contact, with a hand touch
+    (:class:`~graspmoduli.hands.SDHTouch`) up to one per closing finger, all kept as haptic points.
+
     The camera defaults to a Kinect-like view from the front-right, above, aimed at the mesh's
     bounding-box centre from 0.6 m. Touches are aimed at the centre of the *visual* cloud's bounding box
     (what the robot knows), from random directions above the table, starting 3 visual radii away;
@@ -132,16 +135,16 @@ def observe(
     center = (lo + hi) / 2
     radius = max(float(np.linalg.norm(scan.points - center, axis=1).max()), 1e-3)
     got_p, got_n = [], []
-    attempts = 0
-    while len(got_p) < touches and attempts < max_attempts_per_touch * touches:
+    done = attempts = 0
+    while done < touches and attempts < max_attempts_per_touch * touches:
         o, d = random_approach_rays(center, 3 * radius, 1, seed=rng)
         res = sensor.touch(mesh, o, d)
         attempts += 1
-        if res.hit[0]:
-            got_p.append(res.points[0])
-            got_n.append(res.normals[0])
-    if len(got_p) < touches:
-        raise DegenerateInputError(
-            f"only {len(got_p)} of {touches} touches reached the object in {attempts} attempts"
-        )
+        p, n = res.contacts  # a hand touch may give one contact per finger
+        if len(p):
+            done += 1
+            got_p.extend(p)
+            got_n.extend(n)
+    if done < touches:
+        raise DegenerateInputError(f"only {done} of {touches} touches reached the object in {attempts} attempts")
     return obs.with_touches(np.array(got_p), np.array(got_n))
