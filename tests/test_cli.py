@@ -91,3 +91,34 @@ def test_console_script_entry_point(tmp_path):
     r = subprocess.run([sys.executable, "-m", "graspmoduli.cli", "reconstruct", "--object", "nope", "--out",
                         str(tmp_path)], capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
+def test_hand_writes_figure_glb_and_tips(tmp_path, capsys):
+    out = tmp_path / "h"
+    code, stdout, _ = _run(["hand", "--hand", "sdh", "--q", "0,0,0,0,0,0,0", "--out", str(out)], capsys)
+    assert code == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert all(abs(t[2] - 0.246) < 1e-9 for t in m["fingertips_m"].values())
+    assert m["n_texels"] == 486
+    assert (out / "hand.png").stat().st_size > 10_000
+    assert len(trimesh.load(out / "hand.glb").geometry) > 10
+
+
+def test_reconstruct_with_sdh_touches(tmp_path, capsys):
+    out = tmp_path / "r"
+    code, _, err = _run(["reconstruct", "--object", "sphere", "--hand", "sdh", "--touches", "2", "--resolution", "25",
+                         "--out", str(out)], capsys)
+    assert code == 0, err
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["hand"] == "sdh" and m["n_haptic"] >= 2
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["hand", "--q", "1,2", "--out", "{tmp}"], "7 values"),
+    (["hand", "--hand", "allegro", "--out", "{tmp}"], "unknown hand"),
+    (["hand", "--q", "0,3,0,0,0,0,0", "--out", "{tmp}"], "limits"),
+])
+def test_hand_bad_input(tmp_path, capsys, args, needle):
+    code = main([a.replace("{tmp}", str(tmp_path)) for a in args])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and needle in err

@@ -104,8 +104,14 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
     obj = _object_from(args)
     out = _out_dir(args.out)
     t0 = time.perf_counter()
+    sensor = None
+    if args.hand != "none":
+        from graspmoduli.hands.touch import SDHTouch
+
+        sensor = SDHTouch(hand=_hand(args.hand))
     rec = reconstruct(obj, kernel=args.kernel, touches=args.touches, n_visual=args.n_visual,
-                      resolution=args.resolution, seed=args.seed, fit_hyperparameters=args.fit_hyperparameters)
+                      resolution=args.resolution, seed=args.seed, fit_hyperparameters=args.fit_hyperparameters,
+                      sensor=sensor)
     mesh_path = out / "surface.ply"
     rec.level_set.mesh.export(mesh_path)
     rec.level_set.mesh.export(out / "surface.glb")
@@ -120,6 +126,7 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
         "kernel": args.kernel,
         "touches": args.touches,
         "strategy": args.strategy,
+        "hand": args.hand,
         "seed": args.seed,
         "n_visual": rec.observation.n_visual,
         "n_haptic": rec.observation.n_haptic,
@@ -142,6 +149,56 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
     _write_json(out / "metrics.json", metrics)
     print(f"{obj.name}: Chamfer {m.chamfer * 1000:.2f} mm, F@5mm {m.fscore[0.005]:.3f} "
           f"({rec.observation.n_visual} visual + {rec.observation.n_haptic} haptic points) -> {out}")
+    return 0
+
+
+def _parse_floats(text: str, n: int, name: str) -> list[float]:
+    try:
+        vals = [float(x) for x in text.split(",")]
+    except ValueError as exc:
+        raise InvalidArgumentError(f"{name} must be {n} comma-separated numbers; received {text!r}") from exc
+    if len(vals) != n:
+        raise InvalidArgumentError(f"{name} must have {n} values; received {len(vals)} in {text!r}")
+    return vals
+
+
+def _hand(name: str):
+    if name != "sdh":
+        raise InvalidArgumentError(f"unknown hand {name!r}; available: sdh")
+    from graspmoduli.hands import load_sdh
+
+    return load_sdh()
+
+
+def _cmd_hand(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+    import trimesh
+
+    from graspmoduli.figures import save_hand_figure
+
+    hand = _hand(args.hand)
+    q = torch.tensor([_parse_floats(args.q, hand.n_act, "--q")], dtype=torch.float64)
+    q = hand.check_q(q, limits="raise")
+    out = _out_dir(args.out)
+    tex = {k: v[0][0].numpy() for k, v in hand.texels(q).items()}
+    tips = hand.fingertips(q)[0].numpy()
+    meshes = hand.meshes(q)
+    scene = trimesh.Scene()
+    for i, m in enumerate(meshes):
+        scene.add_geometry(m, geom_name=f"link_part_{i}")
+    pts = np.vstack(list(tex.values()))
+    scene.add_geometry(trimesh.PointCloud(pts, colors=np.tile([30, 80, 220, 255], (len(pts), 1))), geom_name="texels")
+    scene.export(out / "hand.glb")
+    fig = save_hand_figure(out / "hand.png", meshes=meshes, texels=tex, tips=tips,
+                           title=f"SDH-2 at q = [{', '.join(f'{v:.2f}' for v in q[0].tolist())}] rad")
+    _write_json(out / "metrics.json", {
+        "hand": args.hand, "q": q[0].tolist(), "actuated_joints": list(hand.actuated),
+        "fingertips_m": {f: tips[i].tolist() for i, f in enumerate(("F1", "F2", "F3"))},
+        "n_texels": int(len(pts)), "pads": {k: int(len(v)) for k, v in tex.items()},
+        "files": {"figure": fig.name, "glb": "hand.glb"},
+    })
+    print(f"{args.hand}: fingertips at z = {', '.join(f'{t[2]:.4f}' for t in tips)} m -> {out}")
     return 0
 
 
@@ -210,12 +267,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--kernel", choices=["thin_plate", "matern32"], default="thin_plate")
     s.add_argument("--touches", type=int, default=5, help="number of haptic touches (default 5)")
     s.add_argument("--strategy", choices=["random"], default="random", help="touch selection (default random)")
+    s.add_argument("--hand", default="none", help="touch with a hand ('sdh': close the fingers) or 'none' (probe)")
     s.add_argument("--n-visual", type=int, default=200, help="depth points after subsampling (default 200)")
     s.add_argument("--resolution", type=int, default=64, help="marching-cubes grid per axis (default 64, rounded to 4k+1 = 65 for the narrow band)")
     s.add_argument("--fit-hyperparameters", action="store_true", help="fit the Matérn length-scale first")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True, help="output folder")
     s.set_defaults(func=_cmd_reconstruct)
+
+    s = sub.add_parser("hand", help="pose a hand and write its figure (PNG), GLB and fingertip positions")
+    s.add_argument("--hand", default="sdh", help="hand model (sdh)")
+    s.add_argument("--q", default="1.0472,0.3,0.3,0.3,0.3,0.3,0.3",
+                   help="joint angles in rad, SDHLibrary axis order (default: spherical preshape, fingers half closed)")
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=_cmd_hand)
 
     s = sub.add_parser("deform", help="deform one GP shape into another: γ(t) = (1-t) m1 + t m2 (Fig. 2)")
     s.add_argument("--source", required=True, help="built-in name or mesh path")

@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
-__all__ = ["draw_mesh", "draw_points", "save_deformation_figure", "save_reconstruction_figure"]
+__all__ = ["draw_mesh", "draw_points", "save_deformation_figure", "save_hand_figure", "save_reconstruction_figure"]
 
 VISUAL_COLOR = "#d62728"
 HAPTIC_COLOR = "#1f4fd6"
@@ -122,6 +122,36 @@ def save_deformation_figure(path: str | Path, *, observations: Sequence[tuple[np
             _clean(ax, f"{label}, t = {t:g}")
     if title:
         fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def save_hand_figure(path: str | Path, *, meshes: Sequence[trimesh.Trimesh], texels: dict[str, np.ndarray],
+                     tips: np.ndarray, title: str = "", extra: trimesh.Trimesh | None = None) -> Path:
+    """Two views of a posed hand: link primitives (grey), tactile texels (coloured by pad), fingertips."""
+    path = Path(path)
+    fig = plt.figure(figsize=(10, 5), dpi=110)
+    allv = np.vstack([m.vertices for m in meshes] + ([extra.vertices] if extra is not None else []))
+    lo, hi = allv.min(0), allv.max(0)
+    colors = plt.get_cmap("tab10")
+    for k, view in enumerate(({"elev": 20, "azim": -60}, {"elev": 5, "azim": 30})):
+        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+        for m in meshes:
+            draw_mesh(ax, m, color=(0.72, 0.74, 0.78), alpha=0.55)
+        if extra is not None:
+            draw_mesh(ax, extra, color=(0.7, 0.85, 0.7), alpha=0.7)
+        for i, (name, pts) in enumerate(texels.items()):
+            ax.scatter(*pts.T, s=2.5, color=colors(i), depthshade=False, label=name if k == 0 else None)
+        ax.scatter(*tips.T, s=30, c="k", marker="^", depthshade=False, label="fingertips" if k == 0 else None)
+        _set_equal(ax, lo, hi)
+        ax.view_init(**view)
+        ax.set_axis_off()
+        if k == 0:
+            ax.legend(loc="upper left", fontsize=6, markerscale=2)
+    if title:
+        fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

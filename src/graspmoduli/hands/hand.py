@@ -20,8 +20,10 @@ from __future__ import annotations
 import warnings
 from collections.abc import Sequence
 
+import numpy as np
 import pytorch_kinematics as pk
 import torch
+import trimesh
 from pytorch_kinematics.transforms.rotation_conversions import matrix_to_rotation_6d, rotation_6d_to_matrix
 from pytorch_kinematics.urdf_parser_py.urdf import URDF
 
@@ -53,6 +55,28 @@ def matrix_to_palm_pose(T: torch.Tensor) -> torch.Tensor:
     return torch.cat([T[..., :3, 3], matrix_to_rotation_6d(T[..., :3, :3])], dim=-1)
 
 
+def _collision_primitives(link) -> list[trimesh.Trimesh]:
+    """URDF ``<collision>`` boxes, cylinders and spheres of a link as meshes in the link frame."""
+    out = []
+    for col in getattr(link, "collisions", []) or []:
+        g = col.geometry
+        kind = type(g).__name__
+        if kind == "Box":
+            m = trimesh.creation.box(extents=g.size)
+        elif kind == "Cylinder":
+            m = trimesh.creation.cylinder(radius=g.radius, height=g.length, sections=24)
+        elif kind == "Sphere":
+            m = trimesh.creation.icosphere(subdivisions=2, radius=g.radius)
+        else:  # meshes are not loaded: a URDF hand for graspmoduli uses primitives
+            continue
+        o = col.origin
+        T = trimesh.transformations.euler_matrix(*(o.rpy if o is not None and o.rpy is not None else (0, 0, 0)))
+        T[:3, 3] = o.xyz if o is not None and o.xyz is not None else (0, 0, 0)
+        m.apply_transform(T)
+        out.append(m)
+    return out
+
+
 class Hand(torch.nn.Module):
     """A hand from a URDF, with coupled joints, joint limits and batched differentiable kinematics.
 
@@ -62,6 +86,8 @@ class Hand(torch.nn.Module):
             must ``<mimic>`` one of them.
         name: a label.
         dtype: float dtype of the chain (float64 recommended).
+        collision_spacing: spacing (metres) of the sample points drawn on each link's URDF collision
+            primitives (box, cylinder, sphere), :attr:`collision_points`.
 
     Raises:
         HandModelError: a movable joint is neither actuated nor mimics an actuated joint, or an actuated
@@ -69,7 +95,7 @@ class Hand(torch.nn.Module):
     """
 
     def __init__(self, urdf: str, actuated: Sequence[str], *, name: str = "hand",
-                 dtype: torch.dtype = torch.float64) -> None:
+                 dtype: torch.dtype = torch.float64, collision_spacing: float = 0.006) -> None:
         super().__init__()
         self.name = name
         self.chain = pk.build_chain_from_urdf(urdf).to(dtype=dtype)
@@ -104,6 +130,16 @@ class Hand(torch.nn.Module):
         self.register_buffer("_joint_frame", self.chain._dof_frame_indices.clone())
         self.register_buffer("_axes", self.chain.axes.clone())
         self.register_buffer("_ancestor", self.chain._dof_ancestor_mask.clone())
+        self.register_buffer("_revolute", self.chain._dof_is_revolute.clone())
+        self._primitives = {link.name: _collision_primitives(link) for link in robot.links}
+        self.collision_points: dict[str, torch.Tensor] = {}
+        rng = np.random.default_rng(0)
+        for link, prims in self._primitives.items():
+            if prims:
+                m = trimesh.util.concatenate(prims)
+                n = max(8, int(m.area / collision_spacing**2))
+                pts, _ = trimesh.sample.sample_surface(m, n, seed=rng)
+                self.collision_points[link] = torch.as_tensor(pts, dtype=dtype)
 
     def _exact_offsets(self, robot: URDF, dtype: torch.dtype) -> None:
         """Recompute the chain's joint-origin transforms in ``dtype``.
@@ -140,6 +176,32 @@ class Hand(torch.nn.Module):
 
     def extra_repr(self) -> str:
         return f"name={self.name!r}, actuated={len(self.actuated)}, links={len(self.link_names)}"
+
+    def link_primitives(self, link: str) -> list[trimesh.Trimesh]:
+        """The link's URDF collision primitives as meshes in the link frame (copies)."""
+        self.link_index(link)
+        return [m.copy() for m in self._primitives.get(link, [])]
+
+    def meshes(self, q, T_world_palm: torch.Tensor | None = None) -> list[trimesh.Trimesh]:
+        """Posed collision primitives of every link (world frame) of the first configuration, for figures."""
+        T = self.frames(q, T_world_palm)[:, 0].detach().cpu().numpy()
+        out = []
+        for link in self.link_names:
+            for m in self.link_primitives(link):
+                m.apply_transform(T[self.link_index(link)])
+                out.append(m)
+        return out
+
+    def collision_samples(self, q, T_world_palm: torch.Tensor | None = None, *, limits: str = "clamp") -> torch.Tensor:
+        """``(B, P, 3)`` world positions of the collision sample points of every link."""
+        T = self.frames(q, T_world_palm, limits=limits)
+        return torch.cat([self.points(None, link, p, frames=T) for link, p in self.collision_points.items()], dim=1)
+
+    def penetration(self, surface, q, T_world_palm: torch.Tensor | None = None) -> torch.Tensor:
+        """``(B,)`` deepest penetration max(0, −f(x)) of the collision samples into an implicit surface
+        (f < 0 inside, in the surface's own units: metres for a signed distance)."""
+        x = self.collision_samples(q, T_world_palm)
+        return torch.relu(-surface.value(x)).amax(-1)
 
     # ------------------------------------------------------------------ inputs
     def link_index(self, link: str) -> int:
@@ -226,8 +288,9 @@ class Hand(torch.nn.Module):
                        limits: str = "clamp") -> torch.Tensor:
         """``(B, P, 3, n_act)`` ∂p_world/∂q of points fixed in ``link`` (analytic, geometric Jacobian).
 
-        For a revolute chain joint j with world axis ω_j through o_j that is an ancestor of the link,
-        ∂p/∂θ_j = ω_j × (p − o_j); the coupling gives ∂p/∂q = Σ_j ∂p/∂θ_j M_j.
+        For a chain joint j with world axis ω_j through o_j that is an ancestor of the link,
+        ∂p/∂θ_j = ω_j × (p − o_j) (revolute) or ω_j (prismatic); the coupling gives
+        ∂p/∂q = Σ_j ∂p/∂θ_j M_j.
         """
         T = self.frames(q, T_world_palm, limits=limits)  # (F, B, 4, 4)
         p = self.points(q, link, p_link, frames=T)  # (B, P, 3)
@@ -236,6 +299,7 @@ class Hand(torch.nn.Module):
         w = torch.einsum("jbik,jk->jbi", Tj[..., :3, :3], self._axes)  # (J, B, 3)
         o = Tj[..., :3, 3]  # (J, B, 3)
         mask = self._ancestor[:, fi]  # (J,)
-        dp = torch.cross(w[:, :, None, :].expand(-1, -1, p.shape[1], -1), p[None] - o[:, :, None, :], dim=-1)
+        wx = w[:, :, None, :].expand(-1, -1, p.shape[1], -1)
+        dp = torch.where(self._revolute[:, None, None, None], torch.cross(wx, p[None] - o[:, :, None, :], dim=-1), wx)
         dp = dp * mask[:, None, None, None]  # (J, B, P, 3)
         return torch.einsum("jbpi,ja->bpia", dp, self.M)

@@ -18,11 +18,10 @@ from functools import lru_cache
 
 import numpy as np
 import torch
-import trimesh
 
 from graspmoduli._resources import data_path
 from graspmoduli.hands.hand import Hand
-from graspmoduli.hands.sdh_model import ACTUATED_JOINTS, SDH_LINKS
+from graspmoduli.hands.sdh_model import ACTUATED_JOINTS
 
 __all__ = ["FINGERS", "PADS", "SDH", "Pad", "load_sdh"]
 
@@ -83,20 +82,6 @@ def _pads() -> tuple[Pad, ...]:
 PADS: tuple[Pad, ...] = _pads()
 
 
-def _link_primitives(link_name: str) -> list[trimesh.Trimesh]:
-    link = next(lk for lk in SDH_LINKS if lk.name == link_name)
-    meshes = []
-    for g in link.geoms:
-        if g[0] == "box":
-            m = trimesh.creation.box(extents=g[1])
-        else:
-            m = trimesh.creation.cylinder(radius=g[1][0], height=g[1][1], sections=24)
-            m.apply_transform(trimesh.transformations.euler_matrix(*g[3]))
-        m.apply_translation(g[2])
-        meshes.append(m)
-    return meshes
-
-
 class SDH(Hand):
     """The SDH-2 as a :class:`Hand`, with pads, fingertips, collision samples and eigengrasps.
 
@@ -105,18 +90,9 @@ class SDH(Hand):
     """
 
     def __init__(self, *, collision_spacing: float = 0.006, dtype: torch.dtype = torch.float64) -> None:
-        super().__init__(data_path("models/sdh/sdh.urdf").read_text(), ACTUATED_JOINTS, name="sdh", dtype=dtype)
+        super().__init__(data_path("models/sdh/sdh.urdf").read_text(), ACTUATED_JOINTS, name="sdh", dtype=dtype,
+                         collision_spacing=collision_spacing)
         self.pads = PADS
-        self.collision_points: dict[str, torch.Tensor] = {}
-        rng = np.random.default_rng(0)
-        for link in self.link_names:
-            prims = _link_primitives(link)
-            if not prims:
-                continue
-            m = trimesh.util.concatenate(prims)
-            n = max(8, int(m.area / collision_spacing**2))
-            pts, _ = trimesh.sample.sample_surface(m, n, seed=rng)
-            self.collision_points[link] = torch.as_tensor(pts, dtype=dtype)
         # GraspIt!'s three SDH eigengrasps as joint-space directions: spread, proximal, distal
         E = torch.zeros(3, 7, dtype=dtype)
         E[0, 0] = 1.0
@@ -142,25 +118,10 @@ class SDH(Hand):
                              pad.normals.to(T) @ R.transpose(-1, -2))
         return out
 
-    def collision_samples(self, q, T_world_palm=None, *, limits: str = "clamp") -> torch.Tensor:
-        """``(B, P, 3)`` world positions of the collision sample points of every link."""
-        T = self.frames(q, T_world_palm, limits=limits)
-        return torch.cat([self.points(None, link, p, frames=T) for link, p in self.collision_points.items()], dim=1)
-
     def from_eigengrasps(self, amplitudes: torch.Tensor) -> torch.Tensor:
         """``(B, 3)`` eigengrasp amplitudes (spread, proximal, distal) → ``(B, 7)`` joints (clamped to limits)."""
         q = self.eigengrasp_origin + amplitudes @ self.eigengrasps
         return torch.maximum(torch.minimum(q, self.upper), self.lower)
-
-    def meshes(self, q, T_world_palm=None) -> list[trimesh.Trimesh]:
-        """Posed primitive meshes of every link (world frame), for figures and GLB export."""
-        T = self.frames(q, T_world_palm)[:, 0].detach().cpu().numpy()
-        out = []
-        for link in self.link_names:
-            for m in _link_primitives(link):
-                m.apply_transform(T[self.link_index(link)])
-                out.append(m)
-        return out
 
 
 @lru_cache(maxsize=1)

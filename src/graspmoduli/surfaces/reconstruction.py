@@ -41,6 +41,7 @@ def reconstruct(
     resolution: int = 64,
     seed: int = 0,
     fit_hyperparameters: bool = False,
+    sensor=None,
     **gp_kwargs,
 ) -> Reconstruction:
     """See an object once, touch it ``touches`` times at random, fit a GPIS and score its zero level set.
@@ -53,10 +54,11 @@ def reconstruct(
         resolution: marching-cubes grid points per axis.
         seed: seeds the sensing.
         fit_hyperparameters: fit the Matérn length-scale by marginal likelihood first.
+        sensor: the touch sensor (default the point probe; e.g. ``graspmoduli.hands.SDHTouch()``).
         **gp_kwargs: further :class:`GPImplicitSurface` arguments.
     """
     t0 = time.perf_counter()
-    obs = observe(obj.mesh, n_visual=n_visual, touches=touches, seed=seed)
+    obs = observe(obj.mesh, n_visual=n_visual, touches=touches, seed=seed, sensor=sensor)
     t1 = time.perf_counter()
     gp = GPImplicitSurface(obs, kernel=kernel, **gp_kwargs)
     if fit_hyperparameters:
