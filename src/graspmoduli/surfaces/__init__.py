@@ -1,5 +1,6 @@
 """Implicit surfaces: GP implicit surfaces and kernels, shape paths, level sets and shape metrics."""
 
+from graspmoduli.surfaces.analytic import EllipsoidSurface, SphereSurface
 from graspmoduli.surfaces.base import ImplicitSurface
 from graspmoduli.surfaces.gp import GPImplicitSurface, fibonacci_sphere, make_kernel
 from graspmoduli.surfaces.kernels import ThinPlateKernel, dprofile_over_r, matern32_kernel
@@ -8,12 +9,14 @@ from graspmoduli.surfaces.metrics import ShapeMetrics, chamfer_distance, fscore,
 from graspmoduli.surfaces.paths import PathSurface, ShapePath, fit_shape_pair
 
 __all__ = [
+    "EllipsoidSurface",
     "GPImplicitSurface",
     "ImplicitSurface",
     "LevelSet",
     "PathSurface",
     "ShapeMetrics",
     "ShapePath",
+    "SphereSurface",
     "ThinPlateKernel",
     "chamfer_distance",
     "dprofile_over_r",

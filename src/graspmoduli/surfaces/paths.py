@@ -37,13 +37,14 @@ class ShapePath:
     """The linear path γ(t) = (1 - t) m₁ + t m₂ between two surfaces in one model frame.
 
     Args:
-        start, end: surfaces with ``value``/``gradient`` (and optionally ``variance``) sharing ``frame``.
+        start, end: :class:`~graspmoduli.surfaces.ImplicitSurface` objects (GP surfaces, analytic ones)
+            sharing ``frame``; ``variance`` works when both have one.
 
     Raises:
         FrameMismatchError: the two surfaces have different model frames.
     """
 
-    def __init__(self, start: GPImplicitSurface, end: GPImplicitSurface) -> None:
+    def __init__(self, start, end) -> None:
         if not start.frame.same_as(end.frame):
             raise FrameMismatchError(
                 "the two surfaces live in different model frames "
@@ -66,8 +67,8 @@ class ShapePath:
     def value_and_gradient(self, x: torch.Tensor, t: float) -> tuple[torch.Tensor, torch.Tensor]:
         """Both at once (one kernel evaluation per end)."""
         t = _check_t(t)
-        m1, g1 = self.start.value_and_gradient(x)
-        m2, g2 = self.end.value_and_gradient(x)
+        m1, g1 = _value_and_gradient(self.start, x)
+        m2, g2 = _value_and_gradient(self.end, x)
         return (1 - t) * m1 + t * m2, (1 - t) * g1 + t * g2
 
     def variance(self, x: torch.Tensor, t: float) -> torch.Tensor:
@@ -82,6 +83,12 @@ class ShapePath:
     def at(self, t: float) -> "PathSurface":
         """The surface S_t = {γ(t) = 0} as an :class:`~graspmoduli.surfaces.ImplicitSurface`."""
         return PathSurface(self, _check_t(t))
+
+
+def _value_and_gradient(surface, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    if hasattr(surface, "value_and_gradient"):
+        return surface.value_and_gradient(x)
+    return surface.value(x), surface.gradient(x)
 
 
 class PathSurface:
