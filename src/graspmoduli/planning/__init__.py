@@ -1,5 +1,23 @@
-"""Planning: grasp transfer along shape paths (contact level so far)."""
+"""Planning: grasp transfer along shape paths (contact level and SDH hand level) and a sampling planner."""
 
 from graspmoduli.planning.contact_transfer import ContactStep, project_to_surface, transfer_contacts, volume_centroid
+from graspmoduli.planning.hand_transfer import DEFAULT_TEXELS, HandStep, grasp_record, plan_grasp, transfer_hand
+from graspmoduli.planning.objective import GraspTerms, HandGraspObjective, SurfaceValue
+from graspmoduli.planning.optimizers import METHODS, minimize
 
-__all__ = ["ContactStep", "project_to_surface", "transfer_contacts", "volume_centroid"]
+__all__ = [
+    "DEFAULT_TEXELS",
+    "METHODS",
+    "ContactStep",
+    "GraspTerms",
+    "HandGraspObjective",
+    "HandStep",
+    "SurfaceValue",
+    "grasp_record",
+    "minimize",
+    "plan_grasp",
+    "project_to_surface",
+    "transfer_contacts",
+    "transfer_hand",
+    "volume_centroid",
+]

@@ -41,7 +41,7 @@ from graspmoduli.errors import (
 )
 from graspmoduli.objects.frame import ModelFrame
 from graspmoduli.sensing.observation import Observation
-from graspmoduli.surfaces.kernels import ThinPlateKernel, dprofile_over_r, matern32_kernel
+from graspmoduli.surfaces.kernels import ThinPlateKernel, dprofile_over_r, matern32_kernel, radial_profile
 
 __all__ = ["GPImplicitSurface", "fibonacci_sphere", "make_kernel"]
 
@@ -192,6 +192,7 @@ class GPImplicitSurface(torch.nn.Module):
                                  self.prior_mean).to(dtype)
         self.model.eval()
         self._dk = dprofile_over_r(self.kernel)
+        self._k = radial_profile(self.kernel)
         self.register_buffer("L", torch.empty(0, 0, dtype=dtype))
         self.register_buffer("alpha", torch.empty(0, dtype=dtype))
         self.register_buffer("z", torch.empty(0, dtype=dtype))
@@ -383,14 +384,22 @@ class GPImplicitSurface(torch.nn.Module):
         X = self.train_x
         out: dict[str, list[torch.Tensor]] = {k: [] for k, w in
                                               (("mean", mean), ("variance", variance), ("gradient", gradient)) if w}
+        fused = gradient and self._dk is not None and self._k is not None
         for c in self._chunks(xm, chunk_size):
-            Ks = self._kernel_matrix(c, X)  # (m, N)
+            if fused:  # one distance matrix for k and ∇k (|a|²+|b|²-2ab: faster than cdist here)
+                r = ((c * c).sum(-1, keepdim=True) + (X * X).sum(-1) - 2.0 * c @ X.T).clamp_min_(0.0).sqrt_()
+                Ks = self._k(r)
+                D = self._dk(r)
+                out["gradient"].append((c * (D @ self.alpha).unsqueeze(-1) - D @ (self.alpha.unsqueeze(-1) * X))
+                                       * self.frame.scale)
+            elif mean or variance:
+                Ks = self._kernel_matrix(c, X)  # (m, N)
             if mean:
                 out["mean"].append(Ks @ self.alpha + self.prior_mean)
             if variance:
                 V = torch.linalg.solve_triangular(self.L, Ks.T, upper=False)  # (N, m)
                 out["variance"].append(torch.clamp(self._kernel_diag(c) - (V * V).sum(0), min=0.0))
-            if gradient:
+            if gradient and not fused:
                 out["gradient"].append(self._mean_gradient_model(c, X) * self.frame.scale)
         res = {}
         for k, parts in out.items():
@@ -402,7 +411,7 @@ class GPImplicitSurface(torch.nn.Module):
     def _mean_gradient_model(self, c: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
         """``(m, 3)`` ∇_model m at model points ``c``."""
         if self._dk is not None:
-            D = self._dk(torch.cdist(c, X))  # (m, N): k'(r)/r
+            D = self._dk(torch.cdist(c, X))  # (m, N): k'(r)/r (only for kernels without a profile)
             # Σ_i α_i (k'/r)_i (c - X_i) = c (D α) - D (α ⊙ X)
             return c * (D @ self.alpha).unsqueeze(-1) - D @ (self.alpha.unsqueeze(-1) * X)
         c = c.detach().clone().requires_grad_(True)

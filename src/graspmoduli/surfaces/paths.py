@@ -57,6 +57,8 @@ class ShapePath:
     def value(self, x: torch.Tensor, t: float) -> torch.Tensor:
         """``(*B,)`` γ(t)(x) at ``(*B, 3)`` world points."""
         t = _check_t(t)
+        if t in (0.0, 1.0):
+            return (self.start if t == 0.0 else self.end).value(x)
         return (1 - t) * self.start.value(x) + t * self.end.value(x)
 
     def gradient(self, x: torch.Tensor, t: float) -> torch.Tensor:
@@ -67,6 +69,10 @@ class ShapePath:
     def value_and_gradient(self, x: torch.Tensor, t: float) -> tuple[torch.Tensor, torch.Tensor]:
         """Both at once (one kernel evaluation per end)."""
         t = _check_t(t)
+        if t == 0.0:
+            return _value_and_gradient(self.start, x)
+        if t == 1.0:
+            return _value_and_gradient(self.end, x)
         m1, g1 = _value_and_gradient(self.start, x)
         m2, g2 = _value_and_gradient(self.end, x)
         return (1 - t) * m1 + t * m2, (1 - t) * g1 + t * g2

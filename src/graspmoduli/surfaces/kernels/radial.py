@@ -19,7 +19,7 @@ from gpytorch.kernels import Kernel, MaternKernel, RBFKernel, ScaleKernel
 
 from graspmoduli.surfaces.kernels.thin_plate import ThinPlateKernel
 
-__all__ = ["dprofile_over_r", "matern32_kernel"]
+__all__ = ["dprofile_over_r", "matern32_kernel", "radial_profile"]
 
 
 def matern32_kernel(lengthscale: float = 1.0) -> MaternKernel:
@@ -37,6 +37,8 @@ def dprofile_over_r(kernel: Kernel) -> Callable[[torch.Tensor], torch.Tensor] | 
         scale = lambda: outer.outputscale  # noqa: E731
         kernel = kernel.base_kernel
     if isinstance(kernel, ThinPlateKernel):
+        if scale() == 1.0:
+            return kernel.dprofile_over_r
         return lambda r: scale() * kernel.dprofile_over_r(r)
     ls_ok = getattr(kernel, "lengthscale", None) is not None and kernel.lengthscale.numel() == 1
     if isinstance(kernel, MaternKernel) and ls_ok and kernel.nu in (1.5, 2.5):
@@ -60,4 +62,32 @@ def dprofile_over_r(kernel: Kernel) -> Callable[[torch.Tensor], torch.Tensor] | 
             return -scale() / l2 * torch.exp(-0.5 * r * r / l2)
 
         return g
+    return None
+
+
+def radial_profile(kernel: Kernel) -> Callable[[torch.Tensor], torch.Tensor] | None:
+    """``r -> k(r)`` for the kernels :func:`dprofile_over_r` supports (so k and ∇k share one distance
+    computation), else None."""
+    scale: Callable[[], torch.Tensor | float] = lambda: 1.0  # noqa: E731
+    if isinstance(kernel, ScaleKernel):
+        outer = kernel
+        scale = lambda: outer.outputscale  # noqa: E731
+        kernel = kernel.base_kernel
+    if isinstance(kernel, ThinPlateKernel):
+        if scale() == 1.0:
+            return kernel.profile
+        return lambda r: scale() * kernel.profile(r)
+    ls_ok = getattr(kernel, "lengthscale", None) is not None and kernel.lengthscale.numel() == 1
+    if isinstance(kernel, MaternKernel) and ls_ok and kernel.nu in (1.5, 2.5):
+        k = kernel
+
+        def f(r: torch.Tensor) -> torch.Tensor:
+            a = math.sqrt(2 * k.nu) / k.lengthscale.reshape(()).to(r)
+            poly = 1 + a * r if k.nu == 1.5 else 1 + a * r + (a * r) ** 2 / 3
+            return scale() * poly * torch.exp(-a * r)
+
+        return f
+    if isinstance(kernel, RBFKernel) and ls_ok:
+        k = kernel
+        return lambda r: scale() * torch.exp(-0.5 * r * r / k.lengthscale.reshape(()).to(r) ** 2)
     return None

@@ -59,9 +59,9 @@ class ThinPlateKernel(Kernel):
 
     def profile(self, r: torch.Tensor) -> torch.Tensor:
         """k as a function of the distance ``r``."""
-        R = self.R.to(r)
-        return (2.0 * r - 3.0 * R) * r * r + R**3
+        R = float(self.R)
+        return r.mul(2.0).sub_(3.0 * R).mul_(r).mul_(r).add_(R**3)  # one allocation: a hot loop
 
     def dprofile_over_r(self, r: torch.Tensor) -> torch.Tensor:
         """k'(r) / r = 6 r - 6 R (finite at r = 0)."""
-        return 6.0 * (r - self.R.to(r))
+        return r.sub(float(self.R)).mul_(6.0)

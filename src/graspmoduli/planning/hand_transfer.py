@@ -1,0 +1,181 @@
+"""Hand-level grasp transfer and the sampling planner from scratch, with the SDH.
+
+**Transfer** (:func:`transfer_hand`). The unknowns are the palm pose and the 7 joint angles; the contacts
+are fixed texels on the pads (one per finger). For each t of the schedule the objective of
+:class:`~graspmoduli.planning.objective.HandGraspObjective` is built on S_t (centre of mass and torque
+radius of {γ_t < 0}) and minimised from the previous t's solution by the chosen optimiser. Batches run
+several transfers at once.
+
+**Planner** (:func:`plan_grasp`, the seed's contrast: GraspIt!-style sampling re-run for every object).
+Simulated annealing over the approach direction (2 angles), the palm's roll and distance, and the three
+SDH eigengrasp amplitudes, on the same energy, with parallel chains; the best state is refined by the
+local optimiser. It supplies source grasps and is the baseline the transfer must beat.
+
+A grasp state is ``x = [palm pose (9), q (7)]``; :func:`grasp_record` turns it into the JSON-ready
+record of ``grasp.json``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from graspmoduli.errors import InvalidArgumentError
+from graspmoduli.grasps import Grasp, l1_quality
+from graspmoduli.hands.hand import matrix_to_palm_pose
+from graspmoduli.hands.sdh import SDH, load_sdh
+from graspmoduli.hands.touch import palm_frame_along
+from graspmoduli.planning.contact_transfer import volume_centroid
+from graspmoduli.planning.objective import GraspTerms, HandGraspObjective
+from graspmoduli.planning.optimizers import minimize
+
+__all__ = ["DEFAULT_TEXELS", "HandStep", "grasp_record", "plan_grasp", "transfer_hand"]
+
+#: the contact point of each finger: the middle of the distal pad's planar part (row 10, column 2)
+DEFAULT_TEXELS: dict[str, tuple[str, int]] = {f: (f"{f}_distal", 10 * 6 + 2) for f in ("F1", "F2", "F3")}
+
+
+@dataclass(frozen=True, eq=False)
+class HandStep:
+    """One t of a hand-level transfer (batch of B transfers)."""
+
+    t: float
+    x: torch.Tensor  # (B, 16)
+    quality: np.ndarray  # (B,) Q of the pad contacts on S_t
+    signed_quality: np.ndarray
+    residual: np.ndarray  # (B,) max contact distance to S_t, metres
+    penetration: np.ndarray  # (B,) max penetration of the hand into S_t, metres
+    seconds: float
+    terms: GraspTerms
+
+
+def _objective(hand: SDH, vg, bounds, texels, **kw) -> HandGraspObjective:
+    z, rho = volume_centroid(vg, bounds)
+    return HandGraspObjective(hand, vg, z, rho, texels, **kw)
+
+
+def _quality(terms: GraspTerms, obj: HandGraspObjective) -> np.ndarray:
+    B = terms.contacts.shape[0]
+    g = Grasp(terms.contacts.detach(), terms.normals.detach(), obj.z.expand(B, 3), torque_radius=obj.rho)
+    return l1_quality(g, mu=obj.mu, n_edges=obj.n_edges, torsion=obj.torsion).numpy()
+
+
+def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = "lbfgs", iters: int = 20,
+                  texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
+                  progress: Callable[[int, int, str], None] | None = None, **objective_kw) -> list[HandStep]:
+    """Carry hand grasps ``x0 (B, 16)`` (or ``(16,)``) along ``path`` over the increasing ``ts``."""
+    hand = hand or load_sdh()
+    texels = texels or DEFAULT_TEXELS
+    ts = [float(t) for t in ts]
+    if not ts or any(not 0 <= t <= 1 for t in ts) or any(b <= a for a, b in zip(ts, ts[1:])):
+        raise InvalidArgumentError(f"ts must increase within [0, 1]; received {ts}")
+    x = x0.reshape(-1, 16).detach().clone().to(torch.float64)
+    bounds = path.frame.bounds_world()
+    trace = []
+    for k, t in enumerate(ts):
+        t0 = time.perf_counter()
+        obj = _objective(hand, lambda p, t=t: path.value_and_gradient(p, t), bounds, texels, **objective_kw)
+        x, _ = minimize(obj, x, method=method, iters=iters)
+        with torch.no_grad():
+            terms = obj.terms(x)
+        q = _quality(terms, obj)
+        trace.append(HandStep(t, x.clone(), q, terms.signed_quality.detach().numpy(), terms.contact_residual.numpy(),
+                              terms.penetration.numpy(), time.perf_counter() - t0, terms))
+        if progress is not None:
+            progress(k + 1, len(ts), f"t={t:.2f} Q={q.max():.3f} res={terms.contact_residual.min() * 1000:.1f}mm")
+    return trace
+
+
+def _state_to_x(hand: SDH, center: np.ndarray, params: torch.Tensor) -> torch.Tensor:
+    """``(B, 7)`` [azimuth, elevation, roll, distance, spread, proximal, distal] → ``(B, 16)``."""
+    xs = []
+    for p in params.numpy():
+        az, el, roll, dist = p[:4]
+        u = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])  # palm -> object
+        T = palm_frame_along(center - dist * u, u)
+        c, s = math.cos(roll), math.sin(roll)
+        Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+        T[:3, :3] = T[:3, :3] @ Rz
+        pose = matrix_to_palm_pose(torch.from_numpy(T)[None])[0]
+        xs.append(torch.cat([pose, torch.zeros(7, dtype=torch.float64)]))
+    x = torch.stack(xs)
+    x[:, 9:] = hand.from_eigengrasps(params[:, 4:])
+    return x
+
+
+def plan_grasp(value_and_gradient, bounds: np.ndarray, *, chains: int = 16, iters: int = 100, refine: int = 150,
+               seed: int = 0, texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
+               method: str = "lbfgs", progress: Callable[[int, int, str], None] | None = None,
+               **objective_kw) -> tuple[torch.Tensor, HandGraspObjective, dict]:
+    """Simulated annealing over approach, roll, distance and eigengrasps, then local refinement.
+
+    Args:
+        value_and_gradient: the surface ``x -> (f, ∇f)``.
+        bounds: ``(2, 3)`` world box for the centre of mass grid (the model cube).
+        chains: parallel annealing chains; iters: annealing steps; refine: optimiser iterations after.
+        seed: seeds the proposals.
+
+    Returns:
+        ``(x (1, 16) best grasp, its objective, info)`` with the energies and timings in ``info``.
+    """
+    hand = hand or load_sdh()
+    texels = texels or DEFAULT_TEXELS
+    t0 = time.perf_counter()
+    obj = _objective(hand, value_and_gradient, bounds, texels, **objective_kw)
+    g = torch.Generator().manual_seed(seed)
+    center = obj.z.numpy()
+    lo = torch.tensor([-math.pi, -0.3, -math.pi, 0.10, -0.8, -0.3, -0.3], dtype=torch.float64)
+    hi = torch.tensor([math.pi, 1.2, math.pi, 0.20, 0.8, 1.2, 1.2], dtype=torch.float64)
+    scale = (hi - lo) * 0.08
+    state = lo + (hi - lo) * torch.rand(chains, 7, generator=g, dtype=torch.float64)
+    with torch.no_grad():
+        e = obj.terms(_state_to_x(hand, center, state)).energy
+    best_state, best_e = state.clone(), e.clone()
+    for k in range(iters):
+        T = 50.0 * 0.97**k
+        prop = state + scale * torch.randn(chains, 7, generator=g, dtype=torch.float64)
+        prop = torch.maximum(torch.minimum(prop, hi), lo)
+        with torch.no_grad():
+            e_new = obj.terms(_state_to_x(hand, center, prop)).energy
+        accept = (e_new < e) | (torch.rand(chains, generator=g, dtype=torch.float64) < torch.exp(-(e_new - e) / T))
+        state = torch.where(accept[:, None], prop, state)
+        e = torch.where(accept, e_new, e)
+        improved = e < best_e
+        best_state = torch.where(improved[:, None], state, best_state)
+        best_e = torch.where(improved, e, best_e)
+        if progress is not None and (k + 1) % 10 == 0:
+            progress(k + 1, iters + refine, f"anneal E={float(best_e.min()):.2f}")
+    t_anneal = time.perf_counter() - t0
+    top = torch.argsort(best_e)[: max(1, min(4, chains))]  # refine the best few chains only
+    x = _state_to_x(hand, center, best_state[top])
+    x, _ = minimize(obj, x, method=method, iters=refine)
+    with torch.no_grad():
+        terms = obj.terms(x)
+    q = _quality(terms, obj)
+    ok = (q > 0) & (terms.contact_residual.numpy() < 0.002) & (terms.penetration.numpy() < 0.002)
+    score = np.where(ok, q, -1.0) - 1e-3 * terms.energy.numpy()
+    i = int(np.argmax(score))
+    info = {"anneal_s": t_anneal, "total_s": time.perf_counter() - t0, "energy": float(terms.energy[i]),
+            "chains_successful": int(ok.sum()), "chains": chains}
+    return x[i : i + 1], obj, info
+
+
+def grasp_record(hand: SDH, x: torch.Tensor, terms: GraspTerms, quality: float, i: int = 0) -> dict:
+    """The ``grasp.json`` record of batch element i: palm pose, joints, contacts, normals, Q."""
+    T_palm, q = HandGraspObjective.split(None, x[i : i + 1])  # split does not use self
+    return {
+        "hand": hand.name,
+        "actuated_joints": list(hand.actuated),
+        "q": q[0].tolist(),
+        "T_world_palm": T_palm[0].tolist(),
+        "palm_pose_9d": x[i, :9].tolist(),
+        "contacts": terms.contacts[i].detach().tolist(),
+        "normals": terms.normals[i].detach().tolist(),
+        "quality": float(quality),
+        "units": {"positions": "m", "angles": "rad"},
+    }

@@ -1,0 +1,143 @@
+"""The hand-grasp objective on an implicit surface, differentiable in the palm pose and the joints.
+
+Unknowns ``x = [palm pose (9: translation, 6-D rotation), q (7)]`` per batch element. With the surface
+S = {f = 0} (f < 0 inside) and the first-order distance ``d(p) = f(p) / |∇f(p)|`` (metres):
+
+* **contact residuals** ``d(c_k)`` of one chosen texel per finger (the contact points ``c_k``, on the pads);
+* **normal opposition** ``1 + n_pad,k · n_S(c_k)`` (0 when the pad faces the surface);
+* **penetration** ``relu(-d(p))`` of every hand collision sample p;
+* **joint limits** (the hand's smooth penalty);
+* **quality**: the signed L1 quality of the contacts c_k with the surface normals n_S(c_k), the centre of
+  mass and torque radius of the shape.
+
+    E = Σ_k d(c_k)² / σ² + w_n Σ_k (1 + n_pad·n_S)² + Σ_p relu(-d(p))² / σ² + w_l · limits − w_q · Q_signed
+
+with σ = 2 mm by default. :class:`SurfaceValue` makes f differentiable in the points through the surface's
+own analytic gradient (first order: the normals n_S are held fixed within a step).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from graspmoduli.grasps import Grasp, l1_quality
+from graspmoduli.hands.hand import palm_pose_to_matrix
+from graspmoduli.hands.sdh import SDH
+
+__all__ = ["GraspTerms", "HandGraspObjective", "SurfaceValue"]
+
+
+class SurfaceValue(torch.autograd.Function):
+    """f(x) with ``∂f/∂x = ∇f(x)``, from values and gradients the surface computed (``forward(x, f, ∇f)``)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, value: torch.Tensor, gradient: torch.Tensor) -> torch.Tensor:  # noqa: D102
+        ctx.save_for_backward(gradient)
+        return value.clone()
+
+    @staticmethod
+    def backward(ctx, grad_out: torch.Tensor):  # noqa: D102
+        (g,) = ctx.saved_tensors
+        return grad_out.unsqueeze(-1) * g, None, None
+
+
+def _distance(value_and_gradient, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """First-order signed distance (metres) at points x, differentiable, and the unit normals (detached)."""
+    with torch.no_grad():
+        v, g = value_and_gradient(x.detach())
+    gn = torch.linalg.norm(g, dim=-1).clamp_min(1e-12)
+    f = SurfaceValue.apply(x, v, g)
+    return f / gn, g / gn.unsqueeze(-1)
+
+
+@dataclass(frozen=True, eq=False)
+class GraspTerms:
+    """The objective's terms for a batch (all ``(B,)`` unless noted)."""
+
+    energy: torch.Tensor
+    contact_residual: torch.Tensor  # max_k |d(c_k)|, metres
+    penetration: torch.Tensor  # max_p relu(-d(p)), metres
+    opposition: torch.Tensor  # max_k (1 + n_pad · n_S)
+    signed_quality: torch.Tensor
+    contacts: torch.Tensor  # (B, K, 3)
+    normals: torch.Tensor  # (B, K, 3) surface normals at the contacts
+
+
+class HandGraspObjective:
+    """E(x) for the SDH on one implicit surface (see the module docstring).
+
+    Args:
+        hand: the SDH.
+        value_and_gradient: the surface's ``x -> (f, ∇f)`` on ``(..., 3)`` world points.
+        center_of_mass: ``(3,)`` z of the shape; ``torque_radius``: its ρ.
+        contact_texels: ``{finger: (pad name, texel index)}`` — the pad point that makes each contact.
+        mu, n_edges: the quality's friction model.
+        torsion: soft-contact torsion length γ (metres) of the pads (the SDH's pads are 20 mm wide
+            elastic matrices, not points); None for hard point contacts.
+        sigma: length scale of the residuals (metres).
+        w_normal, w_limits, w_quality: weights.
+    """
+
+    def __init__(self, hand: SDH, value_and_gradient, center_of_mass: torch.Tensor, torque_radius: float,
+                 contact_texels: dict[str, tuple[str, int]], *, mu: float = 0.5, n_edges: int = 8,
+                 torsion: float | None = 0.005, sigma: float = 0.002, w_normal: float = 1.0, w_limits: float = 100.0, w_quality: float = 10.0) -> None:
+        self.hand, self.vg = hand, value_and_gradient
+        self.z, self.rho = center_of_mass.detach(), float(torque_radius)
+        self.contact_texels = dict(contact_texels)
+        self.mu, self.n_edges, self.torsion, self.sigma = mu, n_edges, torsion, sigma
+        self.w_normal, self.w_limits, self.w_quality = w_normal, w_limits, w_quality
+        pads = {p.name: p for p in hand.pads}
+        self._pts = [(pads[name].link, pads[name].points[i], pads[name].normals[i])
+                     for name, i in self.contact_texels.values()]
+
+    def split(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(B, 16)`` → ``(B, 4, 4)`` T_world_palm and ``(B, 7)`` q."""
+        return palm_pose_to_matrix(x[:, :9]), x[:, 9:]
+
+    def terms(self, x: torch.Tensor, *, with_quality: bool = True) -> GraspTerms:
+        T_palm, q = self.split(x)
+        frames = self.hand.frames(q, T_palm, limits="ignore")
+        cs, nps = [], []
+        for link, p, n in self._pts:
+            Tl = frames[self.hand.link_index(link)]
+            cs.append(Tl[:, :3, :3] @ p.to(Tl) + Tl[:, :3, 3])
+            nps.append(Tl[:, :3, :3] @ n.to(Tl))
+        c = torch.stack(cs, dim=1)  # (B, K, 3)
+        n_pad = torch.stack(nps, dim=1)
+        d_c, n_s = _distance(self.vg, c)
+        opp = 1.0 + (n_pad * n_s).sum(-1)  # (B, K)
+        samples = torch.cat([self.hand.points(None, link, pts, frames=frames)
+                             for link, pts in self.hand.collision_points.items()], dim=1)
+        d_p, _ = _distance(self.vg, samples)
+        pen = torch.relu(-d_p)
+        s2 = self.sigma**2
+        energy = (d_c**2).sum(-1) / s2 + self.w_normal * (opp**2).sum(-1) + (pen**2).sum(-1) / s2
+        energy = energy + self.w_limits * self.hand.limit_penalty(q)
+        if with_quality:
+            g = Grasp(c, n_s.detach(), self.z.expand(c.shape[0], 3), torque_radius=self.rho)
+            qs = l1_quality(g, mu=self.mu, n_edges=self.n_edges, torsion=self.torsion, signed=True)
+            energy = energy - self.w_quality * qs
+        else:
+            qs = torch.zeros(c.shape[0], dtype=c.dtype)
+        return GraspTerms(energy, d_c.abs().amax(-1), pen.amax(-1), opp.amax(-1), qs, c, n_s)
+
+    def residuals(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, R)`` the least-squares part as a residual vector (Gauss–Newton / Levenberg–Marquardt)."""
+        T_palm, q = self.split(x)
+        frames = self.hand.frames(q, T_palm, limits="ignore")
+        cs, nps = [], []
+        for link, p, n in self._pts:
+            Tl = frames[self.hand.link_index(link)]
+            cs.append(Tl[:, :3, :3] @ p.to(Tl) + Tl[:, :3, 3])
+            nps.append(Tl[:, :3, :3] @ n.to(Tl))
+        c = torch.stack(cs, dim=1)
+        d_c, n_s = _distance(self.vg, c)
+        opp = 1.0 + (torch.stack(nps, dim=1) * n_s).sum(-1)
+        samples = torch.cat([self.hand.points(None, link, pts, frames=frames)
+                             for link, pts in self.hand.collision_points.items()], dim=1)
+        d_p, _ = _distance(self.vg, samples)
+        lim = torch.relu(self.hand.lower - q) + torch.relu(q - self.hand.upper)
+        return torch.cat([d_c / self.sigma, self.w_normal**0.5 * opp, torch.relu(-d_p) / self.sigma,
+                          self.w_limits**0.5 * lim], dim=-1)

@@ -1,0 +1,103 @@
+"""Optimisers for the hand-grasp objective, behind one interface (the seed's first open question).
+
+``minimize(objective, x0, method=..., iters=...)`` minimises :class:`HandGraspObjective` energies of a
+batch ``x (B, 16)`` (independent problems, summed) and returns the final x and the energy history.
+
+* ``"gd"`` — plain gradient descent with a fixed step (the seed's gradient ascent on -E);
+* ``"adam"`` — Adam (per-coordinate step sizes);
+* ``"lbfgs"`` — L-BFGS with a strong-Wolfe line search (``torch.optim.LBFGS``);
+* ``"lm"`` — Levenberg–Marquardt on the residual vector (contacts, opposition, penetration, limits),
+  Jacobian by central differences, with the quality as secondary objective: a step along ∇Q projected
+  onto the residual Jacobian's approximate null space, kept only if E does not increase.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from graspmoduli.errors import InvalidArgumentError
+from graspmoduli.planning.objective import HandGraspObjective
+
+__all__ = ["METHODS", "minimize"]
+
+METHODS = ("gd", "adam", "lbfgs", "lm")
+
+
+def _energy(obj: HandGraspObjective, x: torch.Tensor) -> torch.Tensor:
+    return obj.terms(x).energy
+
+
+def minimize(obj: HandGraspObjective, x0: torch.Tensor, *, method: str = "adam", iters: int = 30,
+             lr: float | None = None) -> tuple[torch.Tensor, list[float]]:
+    """Minimise the objective from ``x0 (B, 16)``; returns ``(x, [mean energy per iteration])``."""
+    if method not in METHODS:
+        raise InvalidArgumentError(f"method must be one of {METHODS}; received {method!r}")
+    x = x0.detach().clone()
+    hist: list[float] = []
+    if method in ("gd", "adam"):
+        x.requires_grad_(True)
+        opt = torch.optim.Adam([x], lr=lr or 1e-3) if method == "adam" else torch.optim.SGD([x], lr=lr or 2e-7)
+        for _ in range(iters):
+            opt.zero_grad()
+            e = _energy(obj, x)
+            e.sum().backward()
+            opt.step()
+            hist.append(float(e.detach().mean()))
+        return x.detach(), hist
+    if method == "lbfgs":
+        x.requires_grad_(True)
+        opt = torch.optim.LBFGS([x], lr=lr or 1.0, max_iter=iters, line_search_fn="strong_wolfe")
+
+        def closure():
+            opt.zero_grad()
+            e = _energy(obj, x).sum()
+            e.backward()
+            hist.append(float(e.detach()) / x.shape[0])
+            return e
+
+        opt.step(closure)
+        return x.detach(), hist
+    return _levenberg_marquardt(obj, x, iters, hist)
+
+
+def _jacobian(obj: HandGraspObjective, x: torch.Tensor, h: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:
+    r0 = obj.residuals(x).detach()
+    cols = []
+    for i in range(x.shape[1]):
+        e = torch.zeros_like(x)
+        e[:, i] = h
+        cols.append((obj.residuals(x + e).detach() - obj.residuals(x - e).detach()) / (2 * h))
+    return r0, torch.stack(cols, dim=-1)  # (B, R), (B, R, n)
+
+
+def _levenberg_marquardt(obj: HandGraspObjective, x: torch.Tensor, iters: int, hist: list[float]):
+    lam = torch.full((x.shape[0],), 1e-3, dtype=x.dtype)
+    with torch.no_grad():
+        e = _energy(obj, x)
+    for _ in range(iters):
+        r, J = _jacobian(obj, x)
+        JtJ = J.transpose(1, 2) @ J
+        g = (J.transpose(1, 2) @ r.unsqueeze(-1)).squeeze(-1)
+        A = JtJ + lam[:, None, None] * torch.diag_embed(JtJ.diagonal(dim1=1, dim2=2) + 1e-9)
+        delta = -torch.linalg.solve(A, g.unsqueeze(-1)).squeeze(-1)
+        # quality as secondary objective, in the residuals' approximate null space
+        xq = x.clone().requires_grad_(True)
+        (gq,) = torch.autograd.grad(obj.terms(xq).signed_quality.sum(), xq)
+        P = torch.eye(x.shape[1], dtype=x.dtype) - torch.linalg.pinv(J, rtol=1e-6) @ J
+        step_q = (P @ gq.unsqueeze(-1)).squeeze(-1)
+        nq = torch.linalg.norm(step_q, dim=-1, keepdim=True).clamp_min(1e-12)
+        step_q = 1e-3 * step_q / nq
+        with torch.no_grad():
+            x_try = x + delta
+            e_try = _energy(obj, x_try)
+            better = e_try < e
+            x = torch.where(better[:, None], x_try, x)
+            e = torch.where(better, e_try, e)
+            lam = torch.where(better, lam / 3, lam * 4).clamp(1e-9, 1e9)
+            x_q = x + step_q
+            e_q = _energy(obj, x_q)
+            keep = e_q <= e
+            x = torch.where(keep[:, None], x_q, x)
+            e = torch.where(keep, e_q, e)
+        hist.append(float(e.mean()))
+    return x.detach(), hist

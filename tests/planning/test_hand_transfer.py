@@ -1,0 +1,85 @@
+import numpy as np
+import pytest
+import torch
+
+from graspmoduli.errors import InvalidArgumentError
+from graspmoduli.hands import load_sdh
+from graspmoduli.objects import ModelFrame
+from graspmoduli.planning import (
+    METHODS,
+    HandGraspObjective,
+    SurfaceValue,
+    grasp_record,
+    minimize,
+    plan_grasp,
+    transfer_hand,
+)
+from graspmoduli.planning.hand_transfer import DEFAULT_TEXELS, _quality
+from graspmoduli.surfaces import EllipsoidSurface, ShapePath, SphereSurface
+
+FRAME = ModelFrame(center=(0.0, 0.0, 0.05), scale=1.5 / 0.1)
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    return SphereSurface(center=(0.0, 0.0, 0.05), radius=0.04, frame=FRAME)
+
+
+@pytest.fixture(scope="module")
+def planned(sphere):
+    x, obj, info = plan_grasp(sphere.value_and_gradient, FRAME.bounds_world(), chains=8, iters=40, seed=0)
+    return x, obj, info
+
+
+def test_surface_value_gradient(sphere):
+    x = torch.tensor([[0.05, 0.01, 0.06], [0.0, -0.03, 0.02]], dtype=torch.float64, requires_grad=True)
+    v, g = sphere.value_and_gradient(x.detach())
+    out = SurfaceValue.apply(x, v, g)
+    (grad,) = torch.autograd.grad(out.sum(), x)
+    assert torch.allclose(grad, sphere.gradient(x.detach()))
+    assert torch.allclose(out, sphere.value(x.detach()))
+
+
+def test_planner_finds_a_force_closed_grasp_on_a_sphere(planned):
+    x, obj, info = planned
+    terms = obj.terms(x)
+    assert float(terms.contact_residual) < 0.002 and float(terms.penetration) < 0.002
+    assert _quality(terms, obj)[0] > 0
+    rec = grasp_record(load_sdh(), x, terms, float(_quality(terms, obj)[0]))
+    assert len(rec["q"]) == 7 and len(rec["contacts"]) == 3 and rec["quality"] > 0
+
+
+def test_optimizers_reduce_the_energy(sphere, planned):
+    x, obj, _ = planned
+    start = x.clone()
+    start[:, :3] += torch.tensor([0.004, -0.003, 0.002], dtype=torch.float64)  # knock the palm off
+    e0 = float(obj.terms(start).energy)
+    for m in METHODS:
+        xx, hist = minimize(obj, start, method=m, iters=8 if m == "lm" else 30)
+        assert float(obj.terms(xx).energy) < e0, m
+    with pytest.raises(InvalidArgumentError):
+        minimize(obj, start, method="newton")
+
+
+def test_transfer_sphere_to_ellipsoid_keeps_contact_and_closure(sphere, planned):
+    x, _, _ = planned
+    ell = EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=(0.04, 0.035, 0.05), frame=FRAME)
+    path = ShapePath(sphere, ell)
+    trace = transfer_hand(path, x, np.linspace(0, 1, 6))
+    for st in trace:
+        assert st.residual[0] < 0.002 and st.penetration[0] < 0.002
+    assert trace[-1].quality[0] > 0
+    again = transfer_hand(path, x, np.linspace(0, 1, 6))
+    assert torch.equal(trace[-1].x, again[-1].x)  # deterministic
+    with pytest.raises(InvalidArgumentError):
+        transfer_hand(path, x, [0.5, 0.1])
+
+
+def test_objective_terms_are_batched(sphere, planned):
+    x, obj, _ = planned
+    xb = x.repeat(3, 1)
+    xb[1, 9:] += 0.05
+    t = obj.terms(xb)
+    assert t.energy.shape == (3,) and t.contacts.shape == (3, 3, 3)
+    assert torch.allclose(t.energy[0], obj.terms(x).energy[0])
+    assert isinstance(obj, HandGraspObjective) and set(DEFAULT_TEXELS) == {"F1", "F2", "F3"}
