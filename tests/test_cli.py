@@ -122,3 +122,61 @@ def test_hand_bad_input(tmp_path, capsys, args, needle):
     code = main([a.replace("{tmp}", str(tmp_path)) for a in args])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and needle in err
+
+
+@pytest.fixture(scope="module")
+def planned_sphere(tmp_path_factory):
+    out = tmp_path_factory.mktemp("plan")
+    code = main(["plan", "--object", "sphere", "--hand", "sdh", "--chains", "8", "--iters", "40", "--out", str(out)])
+    return code, out
+
+
+def test_plan_writes_grasp_and_metrics(planned_sphere):
+    code, out = planned_sphere
+    assert code == 0
+    g = json.loads((out / "grasp.json").read_text())
+    assert g["hand"] == "sdh" and len(g["q"]) == 7 and len(g["palm_pose_9d"]) == 9 and len(g["contacts"]) == 3
+    m = json.loads((out / "metrics.json").read_text())
+    for key in ("quality", "residual_m", "penetration_m", "success", "true_mesh"):
+        assert key in m
+    assert m["success"] and m["quality"] > 0
+    assert (out / "grasp.glb").stat().st_size > 1000
+
+
+def test_transfer_from_a_grasp_file(planned_sphere, tmp_path, capsys):
+    _, plan_out = planned_sphere
+    out = tmp_path / "t"
+    code = main(["transfer", "--source", "sphere", "--target", "cylinder", "--hand", "sdh", "--steps", "2",
+                 "--grasp", str(plan_out / "grasp.json"), "--out", str(out)])
+    assert code == 0
+    trace = json.loads((out / "trace.json").read_text())["steps"]
+    assert [s["t"] for s in trace] == [0.0, 0.5, 1.0]
+    for s in trace:
+        for key in ("quality", "signed_quality", "max_contact_residual_m", "max_penetration_m", "q", "T_world_palm",
+                    "time_s"):
+            assert key in s
+    m = json.loads((out / "metrics.json").read_text())
+    assert set(m) >= {"final_quality", "success", "total_time_s", "true_mesh"}
+    assert m["success"] == (m["final_quality"] > 0 and m["final_residual_m"] < 0.002 and m["final_penetration_m"] < 0.002)
+    assert (out / "transfer.png").stat().st_size > 10_000 and (out / "final.glb").exists()
+
+
+def test_transfer_bad_grasp_files(tmp_path, capsys):
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"hand": "allegro", "q": [0] * 16, "palm_pose_9d": [0] * 9}))
+    nan = tmp_path / "nan.json"
+    nan.write_text(json.dumps({"hand": "sdh", "q": [float("nan")] * 7, "palm_pose_9d": [0] * 9}).replace("NaN", "NaN"))
+    for path, needle in ((other, "allegro"), (nan, "NaN"), (tmp_path / "missing.json", "cannot read")):
+        code = main(["transfer", "--source", "box", "--target", "bottle", "--grasp", str(path), "--out", str(tmp_path)])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and needle in err[-1] and err[-1].startswith("graspmoduli: error:")
+
+
+def test_transfer_rejects_a_source_grasp_without_force_closure(tmp_path, capsys):
+    far = tmp_path / "far.json"  # the hand 1 m away: no contact, Q = 0
+    far.write_text(json.dumps({"hand": "sdh", "q": [1.0, 0, 0, 0, 0, 0, 0],
+                               "palm_pose_9d": [1.0, 1.0, 1.0, 1, 0, 0, 0, 1, 0]}))
+    code = main(["transfer", "--source", "box", "--target", "bottle", "--grasp", str(far), "--steps", "1",
+                 "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and "not force closed" in err[-1]

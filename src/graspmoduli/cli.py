@@ -14,6 +14,7 @@ import argparse
 import json
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -202,6 +203,101 @@ def _cmd_hand(args: argparse.Namespace) -> int:
     return 0
 
 
+def _warn_line(w: warnings.WarningMessage) -> None:
+    print(f"graspmoduli: warning: {w.message}", file=sys.stderr)
+
+
+def _export_hand_scene(path: Path, hand, x, surface_mesh) -> None:
+    import trimesh
+
+    from graspmoduli.hands.hand import palm_pose_to_matrix
+
+    scene = trimesh.Scene()
+    scene.add_geometry(surface_mesh, geom_name="surface")
+    for i, m in enumerate(hand.meshes(x[:1, 9:], palm_pose_to_matrix(x[:1, :9]))):
+        scene.add_geometry(m, geom_name=f"hand_part_{i}")
+    scene.export(path)
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from graspmoduli.planning.jobs import plan_job
+    from graspmoduli.surfaces.level_sets import extract_level_set
+
+    hand = _hand(args.hand)
+    obj = _object_from(args)
+    out = _out_dir(args.out)
+    update, close = _progress("plan")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            r = plan_job(obj, touches=args.touches, seed=args.seed, chains=args.chains, iters=args.iters,
+                         progress=update)
+        finally:
+            close()
+    for w in caught:
+        _warn_line(w)
+    _write_json(out / "grasp.json", r["grasp"])
+    surf = extract_level_set(r["surface"], resolution=49).mesh
+    _export_hand_scene(out / "grasp.glb", hand, r["x"], surf)
+    metrics = {k: r[k] for k in ("quality", "residual_m", "penetration_m", "success", "true_mesh", "time_s", "planner")}
+    metrics.update({"object": obj.name, "hand": hand.name, "seed": args.seed,
+                    "success_rule": "Q > 0, residual < 2 mm and penetration < 2 mm",
+                    "files": {"grasp": "grasp.json", "glb": "grasp.glb"}})
+    _write_json(out / "metrics.json", metrics)
+    verdict = "success" if r["success"] else "FAILED"
+    print(f"{obj.name}: planned grasp {verdict}: Q {r['quality']:.3f}, residual {r['residual_m'] * 1000:.2f} mm, "
+          f"penetration {r['penetration_m'] * 1000:.2f} mm (true mesh: Q {r['true_mesh']['quality']:.3f}) "
+          f"in {r['time_s']:.1f} s -> {out}")
+    return 0
+
+
+def _cmd_transfer(args: argparse.Namespace) -> int:
+    from graspmoduli.figures import save_transfer_figure
+    from graspmoduli.hands.hand import palm_pose_to_matrix
+    from graspmoduli.objects import resolve_object
+    from graspmoduli.planning.jobs import load_grasp, trace_records, transfer_job
+    from graspmoduli.surfaces.level_sets import extract_level_set
+
+    hand = _hand(args.hand)
+    src = resolve_object(args.source, scale=args.scale)
+    tgt = resolve_object(args.target, scale=args.scale)
+    x0 = load_grasp(args.grasp, hand) if args.grasp else None
+    out = _out_dir(args.out)
+    update, close = _progress("transfer")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            r = transfer_job(src, tgt, steps=args.steps, grasp=x0, method=args.method, seed=args.seed,
+                             touches=args.touches, progress=update)
+        finally:
+            close()
+    for w in caught:
+        _warn_line(w)
+    recs = trace_records(r.trace)
+    _write_json(out / "trace.json", {"steps": recs, "units": {"residual": "m", "penetration": "m", "q": "rad"}})
+    _write_json(out / "grasp.json", r.grasp)
+    picks = sorted({0, len(r.trace) // 2, len(r.trace) - 1})
+    snaps = []
+    for i in picks:
+        st = r.trace[i]
+        surf = extract_level_set(r.path.at(st.t), resolution=41).mesh
+        snaps.append((st.t, surf, hand.meshes(st.x[:1, 9:], palm_pose_to_matrix(st.x[:1, :9]))))
+    _export_hand_scene(out / "final.glb", hand, r.trace[-1].x, extract_level_set(r.path.at(1.0), resolution=49).mesh)
+    fig = save_transfer_figure(out / "transfer.png", ts=[s["t"] for s in recs], quality=[s["quality"] for s in recs],
+                               residual_mm=[s["max_contact_residual_m"] * 1000 for s in recs],
+                               penetration_mm=[s["max_penetration_m"] * 1000 for s in recs], snapshots=snaps,
+                               title=f"{src.name} -> {tgt.name}: SDH grasp transfer ({args.method})")
+    m = dict(r.metrics)
+    m["files"] = {"trace": "trace.json", "grasp": "grasp.json", "figure": fig.name, "glb": "final.glb"}
+    _write_json(out / "metrics.json", m)
+    verdict = "success" if m["success"] else "FAILED"
+    print(f"{src.name} -> {tgt.name}: transfer {verdict}: Q {m['final_quality']:.3f}, residual "
+          f"{m['final_residual_m'] * 1000:.2f} mm, penetration {m['final_penetration_m'] * 1000:.2f} mm "
+          f"(true mesh: Q {m['true_mesh']['quality']:.3f}, residual {m['true_mesh']['residual_m'] * 1000:.1f} mm), "
+          f"transfer {m['transfer_time_s']:.1f} s -> {out}")
+    return 0
+
+
 def _cmd_deform(args: argparse.Namespace) -> int:
     from graspmoduli.figures import save_deformation_figure
     from graspmoduli.objects import resolve_object
@@ -274,6 +370,32 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True, help="output folder")
     s.set_defaults(func=_cmd_reconstruct)
+
+    s = sub.add_parser("plan", help="plan an SDH grasp from scratch (simulated annealing; the baseline)")
+    g = s.add_mutually_exclusive_group(required=True)
+    g.add_argument("--object", help="built-in object name or a mesh path")
+    g.add_argument("--mesh", help="mesh file (OBJ, STL, PLY, GLB)")
+    s.add_argument("--scale", type=float, default=1.0, help="scale applied to a mesh file (0.001 for mm)")
+    s.add_argument("--hand", default="sdh")
+    s.add_argument("--touches", type=int, default=5)
+    s.add_argument("--chains", type=int, default=16, help="annealing chains (default 16)")
+    s.add_argument("--iters", type=int, default=100, help="annealing iterations (default 100)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=_cmd_plan)
+
+    s = sub.add_parser("transfer", help="carry an SDH grasp from one shape to another along γ(t)")
+    s.add_argument("--source", required=True, help="built-in name or mesh path")
+    s.add_argument("--target", required=True, help="built-in name or mesh path")
+    s.add_argument("--hand", default="sdh")
+    s.add_argument("--steps", type=int, default=20, help="steps in t (default 20)")
+    s.add_argument("--grasp", help="source grasp.json (default: plan one on the source)")
+    s.add_argument("--method", choices=["lbfgs", "adam", "gd", "lm"], default="lbfgs", help="optimiser per step")
+    s.add_argument("--touches", type=int, default=5)
+    s.add_argument("--scale", type=float, default=1.0, help="scale applied to mesh files")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=_cmd_transfer)
 
     s = sub.add_parser("hand", help="pose a hand and write its figure (PNG), GLB and fingertip positions")
     s.add_argument("--hand", default="sdh", help="hand model (sdh)")

@@ -16,7 +16,8 @@ import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
-__all__ = ["draw_mesh", "draw_points", "save_deformation_figure", "save_hand_figure", "save_reconstruction_figure"]
+__all__ = ["draw_mesh", "draw_points", "save_deformation_figure", "save_hand_figure", "save_reconstruction_figure",
+           "save_transfer_figure"]
 
 VISUAL_COLOR = "#d62728"
 HAPTIC_COLOR = "#1f4fd6"
@@ -153,6 +154,44 @@ def save_hand_figure(path: str | Path, *, meshes: Sequence[trimesh.Trimesh], tex
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def save_transfer_figure(path: str | Path, *, ts: Sequence[float], quality: Sequence[float],
+                         residual_mm: Sequence[float], penetration_mm: Sequence[float],
+                         snapshots: Sequence[tuple[float, trimesh.Trimesh, Sequence[trimesh.Trimesh]]],
+                         title: str = "") -> Path:
+    """Q and contact residual / penetration against t, above hand-and-surface snapshots."""
+    path = Path(path)
+    n = len(snapshots)
+    fig = plt.figure(figsize=(3.6 * max(n, 2), 7.2), dpi=110)
+    ax = fig.add_subplot(2, 2, 1)
+    ax.plot(ts, quality, "o-", color="#1f77b4")
+    ax.set_xlabel("t")
+    ax.set_ylabel("Q (L1, soft pads)")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.grid(alpha=0.3)
+    ax = fig.add_subplot(2, 2, 2)
+    ax.plot(ts, residual_mm, "o-", label="max contact residual")
+    ax.plot(ts, penetration_mm, "s-", label="max penetration")
+    ax.axhline(2.0, color="r", lw=0.8, ls="--", label="2 mm success limit")
+    ax.set_xlabel("t")
+    ax.set_ylabel("mm")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    for j, (t, surface, hand_meshes) in enumerate(snapshots):
+        ax = fig.add_subplot(2, n, n + j + 1, projection="3d")
+        draw_mesh(ax, surface, color=(0.7, 0.85, 0.7), alpha=0.8)
+        for m in hand_meshes:
+            draw_mesh(ax, m, color=(0.72, 0.74, 0.78), alpha=0.5)
+        allv = np.vstack([surface.vertices] + [m.vertices for m in hand_meshes])
+        _set_equal(ax, allv.min(0), allv.max(0))
+        _clean(ax, f"t = {t:g}")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.subplots_adjust(left=0.07, right=0.97, top=0.92, bottom=0.04, wspace=0.25, hspace=0.25)
     fig.savefig(path)
     plt.close(fig)
     return path

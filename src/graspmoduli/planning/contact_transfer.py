@@ -30,7 +30,7 @@ from graspmoduli.errors import EmptyLevelSetError, InvalidArgumentError
 from graspmoduli.grasps import Grasp, l1_quality
 from graspmoduli.surfaces.level_sets import grid_points
 
-__all__ = ["ContactStep", "project_to_surface", "transfer_contacts", "volume_centroid"]
+__all__ = ["ContactStep", "path_grid_values", "project_to_surface", "transfer_contacts", "volume_centroid"]
 
 ValueGrad = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
@@ -51,18 +51,22 @@ def project_to_surface(value_and_gradient: ValueGrad, x: torch.Tensor, *, iters:
     return x, f.abs() / torch.linalg.norm(g, dim=-1).clamp_min(1e-300)
 
 
-def volume_centroid(value_and_gradient: ValueGrad, bounds: np.ndarray, resolution: int = 40
-                    ) -> tuple[torch.Tensor, float]:
+def volume_centroid(value_and_gradient: ValueGrad, bounds: np.ndarray, resolution: int = 40,
+                    grid_values: torch.Tensor | None = None) -> tuple[torch.Tensor, float]:
     """Centroid z of {value < 0} on a grid over ``bounds``, and the largest distance from z to the surface.
 
     The distance is refined: the 64 interior grid points farthest from z are Newton-projected onto the
     surface and the farthest projection counts (exact for a sphere, not limited by the grid).
 
+    Args:
+        grid_values: the values on that grid if already known (e.g. a linear path's mix of two cached
+            grids), to skip evaluating the surface there.
+
     Raises:
         EmptyLevelSetError: no grid point is inside.
     """
     pts = grid_points(bounds, resolution).reshape(-1, 3)
-    inside = value_and_gradient(pts)[0] < 0
+    inside = (value_and_gradient(pts)[0] if grid_values is None else grid_values.reshape(-1)) < 0
     if not bool(inside.any()):
         raise EmptyLevelSetError(f"the surface encloses no volume on the {resolution}^3 grid (the path tears?)")
     p = pts[inside]
@@ -71,6 +75,16 @@ def volume_centroid(value_and_gradient: ValueGrad, bounds: np.ndarray, resolutio
     far = p[torch.topk(d, min(64, d.numel())).indices]
     proj, _ = project_to_surface(value_and_gradient, far)
     return z, float(torch.linalg.norm(proj - z, dim=-1).max())
+
+
+def path_grid_values(path, bounds: np.ndarray, resolution: int) -> Callable[[float], torch.Tensor | None]:
+    """``t -> values of γ(t) on the grid``: for a linear :class:`~graspmoduli.surfaces.ShapePath` both ends
+    are evaluated once and mixed per t; for any other path it returns None (evaluate per t)."""
+    if not (hasattr(path, "start") and hasattr(path, "end")):
+        return lambda t: None
+    pts = grid_points(bounds, resolution).reshape(-1, 3)
+    v1, v2 = path.start.value(pts), path.end.value(pts)
+    return lambda t: (1 - t) * v1 + t * v2
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,12 +142,13 @@ def transfer_contacts(
     if not ts or any(not 0 <= t <= 1 for t in ts) or any(b <= a for a, b in zip(ts, ts[1:])):
         raise InvalidArgumentError(f"ts must increase within [0, 1]; received {ts}")
     bounds = path.frame.bounds_world()
+    grid_value = path_grid_values(path, bounds, com_resolution)
     c = grasp.contacts.detach().clone()
     trace: list[ContactStep] = []
     for k, t in enumerate(ts):
         t0 = time.perf_counter()
         vg = lambda x, t=t: path.value_and_gradient(x, t)  # noqa: E731
-        z, rho = volume_centroid(vg, bounds, com_resolution)
+        z, rho = volume_centroid(vg, bounds, com_resolution, grid_value(t))
         c, res = project_to_surface(vg, c, tol=tol)
 
         def signed_q(cc: torch.Tensor, nn: torch.Tensor) -> torch.Tensor:

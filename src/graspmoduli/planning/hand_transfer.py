@@ -30,7 +30,7 @@ from graspmoduli.grasps import Grasp, l1_quality
 from graspmoduli.hands.hand import matrix_to_palm_pose
 from graspmoduli.hands.sdh import SDH, load_sdh
 from graspmoduli.hands.touch import palm_frame_along
-from graspmoduli.planning.contact_transfer import volume_centroid
+from graspmoduli.planning.contact_transfer import path_grid_values, volume_centroid
 from graspmoduli.planning.objective import GraspTerms, HandGraspObjective
 from graspmoduli.planning.optimizers import minimize
 
@@ -54,8 +54,8 @@ class HandStep:
     terms: GraspTerms
 
 
-def _objective(hand: SDH, vg, bounds, texels, **kw) -> HandGraspObjective:
-    z, rho = volume_centroid(vg, bounds)
+def _objective(hand: SDH, vg, bounds, texels, grid_values=None, **kw) -> HandGraspObjective:
+    z, rho = volume_centroid(vg, bounds, 40, grid_values)
     return HandGraspObjective(hand, vg, z, rho, texels, **kw)
 
 
@@ -76,11 +76,15 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         raise InvalidArgumentError(f"ts must increase within [0, 1]; received {ts}")
     x = x0.reshape(-1, 16).detach().clone().to(torch.float64)
     bounds = path.frame.bounds_world()
+    grid_value = path_grid_values(path, bounds, 40)
     trace = []
     for k, t in enumerate(ts):
         t0 = time.perf_counter()
-        obj = _objective(hand, lambda p, t=t: path.value_and_gradient(p, t), bounds, texels, **objective_kw)
+        obj = _objective(hand, lambda p, t=t: path.value_and_gradient(p, t), bounds, texels, grid_value(t),
+                         **objective_kw)
+        obj.restrict_to_near(x)
         x, _ = minimize(obj, x, method=method, iters=iters)
+        obj.active = None  # report against every sample
         with torch.no_grad():
             terms = obj.terms(x)
         q = _quality(terms, obj)

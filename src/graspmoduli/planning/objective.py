@@ -5,7 +5,8 @@ S = {f = 0} (f < 0 inside) and the first-order distance ``d(p) = f(p) / |∇f(p)
 
 * **contact residuals** ``d(c_k)`` of one chosen texel per finger (the contact points ``c_k``, on the pads);
 * **normal opposition** ``1 + n_pad,k · n_S(c_k)`` (0 when the pad faces the surface);
-* **penetration** ``relu(-d(p))`` of every hand collision sample p;
+* **penetration** ``relu(-d(p))`` of every hand collision sample p, into the object and below the
+  table plane z = ``table_height`` (built-in objects stand on it; None: no table);
 * **joint limits** (the hand's smooth penalty);
 * **quality**: the signed L1 quality of the contacts c_k with the surface normals n_S(c_k), the centre of
   mass and torque radius of the shape.
@@ -76,21 +77,40 @@ class HandGraspObjective:
         mu, n_edges: the quality's friction model.
         torsion: soft-contact torsion length γ (metres) of the pads (the SDH's pads are 20 mm wide
             elastic matrices, not points); None for hard point contacts.
+        table_height: z of the table plane the hand must stay above (None: no table).
         sigma: length scale of the residuals (metres).
         w_normal, w_limits, w_quality: weights.
     """
 
     def __init__(self, hand: SDH, value_and_gradient, center_of_mass: torch.Tensor, torque_radius: float,
                  contact_texels: dict[str, tuple[str, int]], *, mu: float = 0.5, n_edges: int = 8,
-                 torsion: float | None = 0.005, sigma: float = 0.002, w_normal: float = 1.0, w_limits: float = 100.0, w_quality: float = 10.0) -> None:
+                 torsion: float | None = 0.005, table_height: float | None = 0.0, sigma: float = 0.002, w_normal: float = 1.0, w_limits: float = 100.0, w_quality: float = 10.0) -> None:
         self.hand, self.vg = hand, value_and_gradient
         self.z, self.rho = center_of_mass.detach(), float(torque_radius)
         self.contact_texels = dict(contact_texels)
         self.mu, self.n_edges, self.torsion, self.sigma = mu, n_edges, torsion, sigma
+        self.table_height = table_height
         self.w_normal, self.w_limits, self.w_quality = w_normal, w_limits, w_quality
+        self.active: torch.Tensor | None = None  # collision samples checked for penetration (None: all)
         pads = {p.name: p for p in hand.pads}
         self._pts = [(pads[name].link, pads[name].points[i], pads[name].normals[i])
                      for name, i in self.contact_texels.values()]
+
+    def restrict_to_near(self, x: torch.Tensor, margin: float = 0.01) -> int:
+        """Check penetration only on collision samples within ``margin`` (metres) of the surface at ``x``
+        (any batch element) from now on — a local optimisation moves the hand far less than that.
+        Returns the number of samples kept."""
+        T_palm, q = self.split(x)
+        with torch.no_grad():
+            samples = self.hand.collision_samples(q, T_palm, limits="ignore")
+            d, _ = _distance(self.vg, samples)
+        self.active = (d < margin).any(0)
+        return int(self.active.sum())
+
+    def _samples(self, frames: torch.Tensor) -> torch.Tensor:
+        samples = torch.cat([self.hand.points(None, link, pts, frames=frames)
+                             for link, pts in self.hand.collision_points.items()], dim=1)
+        return samples if self.active is None else samples[:, self.active]
 
     def split(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, 16)`` → ``(B, 4, 4)`` T_world_palm and ``(B, 7)`` q."""
@@ -108,10 +128,14 @@ class HandGraspObjective:
         n_pad = torch.stack(nps, dim=1)
         d_c, n_s = _distance(self.vg, c)
         opp = 1.0 + (n_pad * n_s).sum(-1)  # (B, K)
-        samples = torch.cat([self.hand.points(None, link, pts, frames=frames)
-                             for link, pts in self.hand.collision_points.items()], dim=1)
-        d_p, _ = _distance(self.vg, samples)
-        pen = torch.relu(-d_p)
+        samples = self._samples(frames)
+        if samples.shape[1]:
+            d_p, _ = _distance(self.vg, samples)
+            pen = torch.relu(-d_p)
+            if self.table_height is not None:
+                pen = torch.maximum(pen, torch.relu(self.table_height - samples[..., 2]))
+        else:
+            pen = torch.zeros(c.shape[0], 1, dtype=c.dtype)
         s2 = self.sigma**2
         energy = (d_c**2).sum(-1) / s2 + self.w_normal * (opp**2).sum(-1) + (pen**2).sum(-1) / s2
         energy = energy + self.w_limits * self.hand.limit_penalty(q)
@@ -135,9 +159,14 @@ class HandGraspObjective:
         c = torch.stack(cs, dim=1)
         d_c, n_s = _distance(self.vg, c)
         opp = 1.0 + (torch.stack(nps, dim=1) * n_s).sum(-1)
-        samples = torch.cat([self.hand.points(None, link, pts, frames=frames)
-                             for link, pts in self.hand.collision_points.items()], dim=1)
-        d_p, _ = _distance(self.vg, samples)
+        samples = self._samples(frames)
+        if samples.shape[1]:
+            d_p, _ = _distance(self.vg, samples)
+            pen = torch.relu(-d_p)
+            if self.table_height is not None:
+                pen = torch.maximum(pen, torch.relu(self.table_height - samples[..., 2]))
+        else:
+            pen = torch.zeros(c.shape[0], 1, dtype=c.dtype)
         lim = torch.relu(self.hand.lower - q) + torch.relu(q - self.hand.upper)
-        return torch.cat([d_c / self.sigma, self.w_normal**0.5 * opp, torch.relu(-d_p) / self.sigma,
+        return torch.cat([d_c / self.sigma, self.w_normal**0.5 * opp, pen / self.sigma,
                           self.w_limits**0.5 * lim], dim=-1)

@@ -1,0 +1,85 @@
+"""Benchmark: SDH grasp transfer vs planning from scratch on six pairs of built-in objects, one run.
+
+For each pair (source -> target): observe both (one depth view + 5 probe touches), fit the GP pair in
+one frame, plan a source grasp (simulated annealing + L-BFGS), transfer it along γ(t) in 20 steps
+(L-BFGS, 20 iterations per step), and — the seed's contrast — plan from scratch on the target surface.
+Success: Q > 0, contact residual < 2 mm and penetration < 2 mm at t = 1 on the estimated surface; the
+true-mesh Q and residual are printed beside. Then the optimiser table: the first pair transferred with
+each optimiser.
+
+Run:  python scripts/bench_transfer.py          (about 10 minutes on a 2-core CPU)
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from graspmoduli.objects import make_object
+from graspmoduli.planning.hand_transfer import _quality, plan_grasp
+from graspmoduli.planning.jobs import transfer_job
+
+PAIRS = [
+    (("box", {}), ("spray_bottle", {})),
+    (("bottle", {}), ("cylinder", {})),
+    (("mug", {"radius": 0.035, "height": 0.085}), ("mug", {"radius": 0.045, "height": 0.105})),
+    (("cylinder", {}), ("bottle", {})),
+    (("box", {}), ("cylinder", {})),
+    (("sphere", {}), ("box", {"width": 0.06, "depth": 0.06, "height": 0.09})),
+]
+
+
+def label(spec) -> str:
+    name, params = spec
+    return name if not params else f"{name}({', '.join(f'{k}={v:g}' for k, v in params.items())})"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--pairs", type=int, default=len(PAIRS))
+    ap.add_argument("--steps", type=int, default=20)
+    a = ap.parse_args()
+    rows = []
+    print("| pair | transfer: success, Q, true-mesh Q / residual | transfer (s) | plan from scratch: success, Q | "
+          "plan (s) | plan / transfer time |")
+    print("|---|---|---|---|---|---|")
+    for src_spec, tgt_spec in PAIRS[: a.pairs]:
+        src, tgt = make_object(src_spec[0], **src_spec[1]), make_object(tgt_spec[0], **tgt_spec[1])
+        r = transfer_job(src, tgt, steps=a.steps)
+        m = r.metrics
+        t0 = time.perf_counter()
+        path = r.path
+        x, obj, info = plan_grasp(lambda p: path.value_and_gradient(p, 1.0), path.frame.bounds_world(), seed=1)
+        terms = obj.terms(x)
+        q_plan = float(_quality(terms, obj)[0])
+        ok_plan = bool(q_plan > 0 and float(terms.contact_residual[0]) < 0.002 and float(terms.penetration[0]) < 0.002)
+        t_plan = time.perf_counter() - t0
+        rows.append((m["success"], m["final_quality"], m["transfer_time_s"], ok_plan, q_plan, t_plan))
+        print(f"| {label(src_spec)} -> {label(tgt_spec)} | {'yes' if m['success'] else 'no'}, {m['final_quality']:.3f}, "
+              f"{m['true_mesh']['quality']:.3f} / {m['true_mesh']['residual_m'] * 1000:.1f} mm | "
+              f"{m['transfer_time_s']:.1f} | {'yes' if ok_plan else 'no'}, {q_plan:.3f} | {t_plan:.1f} | "
+              f"{t_plan / m['transfer_time_s']:.1f}x |", flush=True)
+    s = np.array(rows, dtype=float)
+    print(f"\ntransfer success {s[:, 0].mean():.0%} (target >= 90 %), mean Q {s[:, 1].mean():.3f}; planner success "
+          f"{s[:, 3].mean():.0%}, mean Q {s[:, 4].mean():.3f}; median time ratio plan/transfer "
+          f"{np.median(s[:, 5] / s[:, 2]):.1f}x (target >= 10x)")
+    src_spec, tgt_spec = PAIRS[0]
+    src, tgt = make_object(src_spec[0], **src_spec[1]), make_object(tgt_spec[0], **tgt_spec[1])
+    base = transfer_job(src, tgt, steps=1)
+    x0 = base.source_x
+    print(f"\noptimisers on {label(src_spec)} -> {label(tgt_spec)} ({a.steps} steps, same source grasp)")
+    print("| optimiser | success | final Q | max residual (mm) | max penetration (mm) | transfer time (s) |")
+    print("|---|---|---|---|---|---|")
+    for method in ("gd", "adam", "lbfgs", "lm"):
+        iters = 8 if method == "lm" else 20
+        r = transfer_job(src, tgt, steps=a.steps, grasp=x0, method=method, iters=iters)
+        m = r.metrics
+        print(f"| {method} ({iters} it/step) | {'yes' if m['success'] else 'no'} | {m['final_quality']:.3f} | "
+              f"{m['final_residual_m'] * 1000:.2f} | {m['final_penetration_m'] * 1000:.2f} | {m['transfer_time_s']:.1f} |",
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()

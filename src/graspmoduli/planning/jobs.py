@@ -1,0 +1,183 @@
+"""End-to-end planning and transfer jobs (what ``graspmoduli plan`` and ``graspmoduli transfer`` run).
+
+Both sense the objects (one depth view + random probe touches), fit GP surfaces (thin plate), and
+report every grasp twice: against the estimated surface the optimiser saw, and — where the true mesh
+is known (built-in objects, mesh files) — against the true mesh: contact residual (distance of the pad
+contacts to the mesh), penetration (deepest hand collision sample inside the mesh) and Q with the mesh's
+normals, centre of mass and radius. Success means Q > 0, residual < 2 mm and penetration < 2 mm.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import trimesh
+
+from graspmoduli.errors import InvalidArgumentError
+from graspmoduli.grasps import Grasp, l1_quality
+from graspmoduli.hands.sdh import SDH, load_sdh
+from graspmoduli.objects.model import ObjectModel
+from graspmoduli.planning.hand_transfer import HandStep, _quality, grasp_record, plan_grasp, transfer_hand
+from graspmoduli.sensing.observation import observe
+from graspmoduli.surfaces.gp import GPImplicitSurface
+from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
+
+__all__ = ["GraspabilityWarning", "TransferResult", "check_graspable", "load_grasp", "mesh_metrics",
+           "plan_job", "trace_records", "transfer_job"]
+
+SUCCESS_RESIDUAL = 0.002
+SUCCESS_PENETRATION = 0.002
+#: object sizes (largest extent, metres) the SDH can reasonably grasp: its fingertips span ~0.25 m
+GRASPABLE_RANGE = (0.02, 0.25)
+
+
+class GraspabilityWarning(UserWarning):
+    """The object is outside the size range the SDH can grasp (wrong units?)."""
+
+
+def check_graspable(obj: ObjectModel) -> None:
+    """Warn if the object's largest extent is outside :data:`GRASPABLE_RANGE`."""
+    size = float(obj.extent.max())
+    if not GRASPABLE_RANGE[0] <= size <= GRASPABLE_RANGE[1]:
+        warnings.warn(
+            f"{obj.name} is {size:.3g} m across, outside the SDH's graspable range {GRASPABLE_RANGE} m; "
+            "is the mesh in other units? (use --scale)", GraspabilityWarning, stacklevel=2)
+
+
+def mesh_metrics(hand: SDH, mesh: trimesh.Trimesh, x: torch.Tensor, contacts: np.ndarray, *, mu: float = 0.5,
+                 n_edges: int = 8, torsion: float | None = 0.005) -> dict:
+    """Residual, penetration and Q of one hand grasp against a true mesh (metres)."""
+    cp, dist, tri = trimesh.proximity.closest_point(mesh, contacts)
+    T_palm, q = x[:, :9], x[:, 9:]
+    from graspmoduli.hands.hand import palm_pose_to_matrix
+
+    samples = hand.collision_samples(q, palm_pose_to_matrix(T_palm), limits="ignore")[0].detach().numpy()
+    inside = mesh.contains(samples) if mesh.is_watertight else np.zeros(len(samples), dtype=bool)
+    pen = 0.0
+    if inside.any():
+        _, d_in, _ = trimesh.proximity.closest_point(mesh, samples[inside])
+        pen = float(d_in.max())
+    z = mesh.center_mass if mesh.is_watertight else mesh.bounds.mean(axis=0)
+    rho = float(np.linalg.norm(mesh.vertices - z, axis=1).max())
+    g = Grasp(torch.from_numpy(cp), torch.from_numpy(mesh.face_normals[tri].copy()), torch.from_numpy(np.asarray(z)),
+              torque_radius=rho)
+    Q = float(l1_quality(g, mu=mu, n_edges=n_edges, torsion=torsion))
+    return {"residual_m": float(dist.max()), "penetration_m": pen, "quality": Q,
+            "success": bool(Q > 0 and dist.max() < SUCCESS_RESIDUAL and pen < SUCCESS_PENETRATION)}
+
+
+def _success(q: float, res: float, pen: float) -> bool:
+    return bool(q > 0 and res < SUCCESS_RESIDUAL and pen < SUCCESS_PENETRATION)
+
+
+def load_grasp(path: str | Path, hand: SDH) -> torch.Tensor:
+    """Read a ``grasp.json`` written by ``plan``/``transfer`` into a ``(1, 16)`` state.
+
+    Raises:
+        InvalidArgumentError: unreadable file, another hand, wrong sizes or non-finite values.
+    """
+    try:
+        rec = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise InvalidArgumentError(f"cannot read grasp file {str(path)!r}: {exc}") from exc
+    if rec.get("hand") != hand.name:
+        raise InvalidArgumentError(f"grasp file {str(path)!r} is for hand {rec.get('hand')!r}, not {hand.name!r}")
+    pose, q = np.asarray(rec.get("palm_pose_9d", []), dtype=float), np.asarray(rec.get("q", []), dtype=float)
+    if pose.shape != (9,) or q.shape != (hand.n_act,):
+        raise InvalidArgumentError(
+            f"grasp file {str(path)!r} needs palm_pose_9d (9 values) and q ({hand.n_act}); received "
+            f"{pose.shape[0] if pose.ndim else 0} and {q.shape[0] if q.ndim else 0}")
+    if not (np.isfinite(pose).all() and np.isfinite(q).all()):
+        raise InvalidArgumentError(f"grasp file {str(path)!r} contains NaN or inf")
+    return torch.from_numpy(np.concatenate([pose, q]))[None]
+
+
+def plan_job(obj: ObjectModel, *, touches: int = 5, seed: int = 0, chains: int = 16, iters: int = 100,
+             progress=None) -> dict:
+    """Plan a grasp from scratch on the GP surface of one observed object."""
+    check_graspable(obj)
+    hand = load_sdh()
+    t0 = time.perf_counter()
+    gp = GPImplicitSurface(observe(obj.mesh, touches=touches, seed=seed))
+    x, o, info = plan_grasp(gp.value_and_gradient, gp.frame.bounds_world(), chains=chains, iters=iters, seed=seed,
+                            progress=progress)
+    terms = o.terms(x)
+    q = float(_quality(terms, o)[0])
+    res, pen = float(terms.contact_residual[0]), float(terms.penetration[0])
+    true = mesh_metrics(hand, obj.mesh, x, terms.contacts[0].detach().numpy())
+    return {"x": x, "surface": gp, "grasp": grasp_record(hand, x, terms, q), "quality": q, "residual_m": res,
+            "penetration_m": pen, "success": _success(q, res, pen), "true_mesh": true,
+            "time_s": time.perf_counter() - t0, "planner": info}
+
+
+@dataclass(frozen=True, eq=False)
+class TransferResult:
+    """A transfer's trace, final grasp and metrics."""
+
+    path: ShapePath
+    trace: list[HandStep]
+    source_x: torch.Tensor
+    metrics: dict = field(default_factory=dict)
+    grasp: dict = field(default_factory=dict)
+
+
+def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, grasp: torch.Tensor | None = None,
+                 method: str = "lbfgs", iters: int = 20, touches: int = 5, seed: int = 0, progress=None
+                 ) -> TransferResult:
+    """Observe both objects, fit one shared-frame GP pair, plan (or take) a source grasp, transfer it.
+
+    Raises:
+        InvalidArgumentError: ``steps < 1``, or a source grasp that is not force closed on the source.
+    """
+    if steps < 1:
+        raise InvalidArgumentError(f"steps must be >= 1; received {steps}")
+    for o in (source, target):
+        check_graspable(o)
+    hand = load_sdh()
+    t0 = time.perf_counter()
+    path = fit_shape_pair(observe(source.mesh, touches=touches, seed=seed),
+                          observe(target.mesh, touches=touches, seed=seed + 1))
+    bounds = path.frame.bounds_world()
+    planned = None
+    if grasp is None:
+        x0, _, planned = plan_grasp(lambda p: path.value_and_gradient(p, 0.0), bounds, seed=seed)
+    else:
+        x0 = grasp
+    t_plan = time.perf_counter() - t0
+    ts = np.linspace(0.0, 1.0, steps + 1)
+    trace = transfer_hand(path, x0, ts[:1], method=method, iters=iters)  # settle on S_0 first
+    first = trace[0]
+    if first.quality[0] <= 0:
+        raise InvalidArgumentError(
+            f"the source grasp is not force closed on the source surface (Q = {first.quality[0]:.3g}); "
+            "plan one with `graspmoduli plan` or omit --grasp")
+    trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, progress=progress)
+    last = trace[-1]
+    q, res, pen = float(last.quality[0]), float(last.residual[0]), float(last.penetration[0])
+    true = mesh_metrics(hand, target.mesh, last.x, last.terms.contacts[0].detach().numpy())
+    metrics = {
+        "source": source.name, "target": target.name, "hand": hand.name, "steps": steps, "method": method,
+        "final_quality": q, "final_residual_m": res, "final_penetration_m": pen, "success": _success(q, res, pen),
+        "true_mesh": true, "source_quality": float(first.quality[0]),
+        "source_planned": planned is not None, "planner": planned,
+        "plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),
+        "total_time_s": time.perf_counter() - t0,
+        "success_rule": "Q > 0, residual < 2 mm and penetration < 2 mm at t = 1",
+    }
+    return TransferResult(path, trace, x0, metrics, grasp_record(hand, last.x, last.terms, q))
+
+
+def trace_records(trace: list[HandStep]) -> list[dict]:
+    """The per-step records of ``trace.json``."""
+    from graspmoduli.hands.hand import palm_pose_to_matrix
+
+    return [{"t": s.t, "quality": float(s.quality[0]), "signed_quality": float(s.signed_quality[0]),
+             "max_contact_residual_m": float(s.residual[0]), "max_penetration_m": float(s.penetration[0]),
+             "q": s.x[0, 9:].tolist(), "T_world_palm": palm_pose_to_matrix(s.x[:1, :9])[0].tolist(),
+             "time_s": s.seconds} for s in trace]
