@@ -66,9 +66,14 @@ def _quality(terms: GraspTerms, obj: HandGraspObjective) -> np.ndarray:
 
 
 def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = "lbfgs", iters: int = 20,
-                  texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
+                  retries: int = 0, texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
                   progress: Callable[[int, int, str], None] | None = None, **objective_kw) -> list[HandStep]:
-    """Carry hand grasps ``x0 (B, 16)`` (or ``(16,)``) along ``path`` over the increasing ``ts``."""
+    """Carry hand grasps ``x0 (B, 16)`` (or ``(16,)``) along ``path`` over the increasing ``ts``.
+
+    At a t where a grasp is not yet successful (Q <= 0, residual or penetration >= 2 mm) the optimiser
+    is restarted from where it stopped, at most ``retries`` more times (an L-BFGS restart drops a stale
+    curvature estimate).
+    """
     hand = hand or load_sdh()
     texels = texels or DEFAULT_TEXELS
     ts = [float(t) for t in ts]
@@ -82,12 +87,16 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         t0 = time.perf_counter()
         obj = _objective(hand, lambda p, t=t: path.value_and_gradient(p, t), bounds, texels, grid_value(t),
                          **objective_kw)
-        obj.restrict_to_near(x)
-        x, _ = minimize(obj, x, method=method, iters=iters)
-        obj.active = None  # report against every sample
-        with torch.no_grad():
-            terms = obj.terms(x)
-        q = _quality(terms, obj)
+        for attempt in range(1 + max(0, retries)):
+            obj.restrict_to_near(x)
+            x, _ = minimize(obj, x, method=method, iters=iters)
+            obj.active = None  # report against every sample
+            with torch.no_grad():
+                terms = obj.terms(x)
+            q = _quality(terms, obj)
+            good = (q > 0) & (terms.contact_residual.numpy() < 0.002) & (terms.penetration.numpy() < 0.002)
+            if bool(good.all()):
+                break
         trace.append(HandStep(t, x.clone(), q, terms.signed_quality.detach().numpy(), terms.contact_residual.numpy(),
                               terms.penetration.numpy(), time.perf_counter() - t0, terms))
         if progress is not None:

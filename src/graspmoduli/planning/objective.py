@@ -11,7 +11,10 @@ S = {f = 0} (f < 0 inside) and the first-order distance ``d(p) = f(p) / |∇f(p)
 * **quality**: the signed L1 quality of the contacts c_k with the surface normals n_S(c_k), the centre of
   mass and torque radius of the shape.
 
-    E = Σ_k d(c_k)² / σ² + w_n Σ_k (1 + n_pad·n_S)² + Σ_p relu(-d(p))² / σ² + w_l · limits − w_q · Q_signed
+    E = Σ_k d(c_k)² / σ² + w_n Σ_k (1 + n_pad·n_S)² + Σ_p relu(-d(p))² / σ² + w_l · limits
+        − w_q · Q_signed + w_m · relu(Q_margin − Q_signed)²
+
+(the last term keeps the grasp away from losing force closure while the shape deforms)
 
 with σ = 2 mm by default. :class:`SurfaceValue` makes f differentiable in the points through the surface's
 own analytic gradient (first order: the normals n_S are held fixed within a step).
@@ -80,17 +83,21 @@ class HandGraspObjective:
         table_height: z of the table plane the hand must stay above (None: no table).
         sigma: length scale of the residuals (metres).
         w_normal, w_limits, w_quality: weights.
+        q_margin, w_margin: the quality margin and the weight of falling below it.
     """
 
     def __init__(self, hand: SDH, value_and_gradient, center_of_mass: torch.Tensor, torque_radius: float,
                  contact_texels: dict[str, tuple[str, int]], *, mu: float = 0.5, n_edges: int = 8,
-                 torsion: float | None = 0.005, table_height: float | None = 0.0, sigma: float = 0.002, w_normal: float = 1.0, w_limits: float = 100.0, w_quality: float = 10.0) -> None:
+                 torsion: float | None = 0.005, table_height: float | None = 0.0, sigma: float = 0.002,
+                 w_normal: float = 1.0, w_limits: float = 100.0, w_quality: float = 10.0,
+                 q_margin: float = 0.02, w_margin: float = 0.0) -> None:
         self.hand, self.vg = hand, value_and_gradient
         self.z, self.rho = center_of_mass.detach(), float(torque_radius)
         self.contact_texels = dict(contact_texels)
         self.mu, self.n_edges, self.torsion, self.sigma = mu, n_edges, torsion, sigma
         self.table_height = table_height
         self.w_normal, self.w_limits, self.w_quality = w_normal, w_limits, w_quality
+        self.q_margin, self.w_margin = q_margin, w_margin
         self.active: torch.Tensor | None = None  # collision samples checked for penetration (None: all)
         pads = {p.name: p for p in hand.pads}
         self._pts = [(pads[name].link, pads[name].points[i], pads[name].normals[i])
@@ -142,7 +149,7 @@ class HandGraspObjective:
         if with_quality:
             g = Grasp(c, n_s.detach(), self.z.expand(c.shape[0], 3), torque_radius=self.rho)
             qs = l1_quality(g, mu=self.mu, n_edges=self.n_edges, torsion=self.torsion, signed=True)
-            energy = energy - self.w_quality * qs
+            energy = energy - self.w_quality * qs + self.w_margin * torch.relu(self.q_margin - qs) ** 2
         else:
             qs = torch.zeros(c.shape[0], dtype=c.dtype)
         return GraspTerms(energy, d_c.abs().amax(-1), pen.amax(-1), opp.amax(-1), qs, c, n_s)
