@@ -25,10 +25,9 @@ import numpy as np
 import torch
 import trimesh
 
-from graspmoduli._validation import as_points
-from graspmoduli.errors import DegenerateInputError, InvalidPointsError
+from graspmoduli.errors import InvalidPointsError
 from graspmoduli.hands.sdh import FINGERS, SDH, load_sdh
-from graspmoduli.sensing.touch import TouchResult
+from graspmoduli.sensing.touch import TouchResult, check_rays
 
 __all__ = ["HandContact", "HandTouchResult", "SDHTouch", "palm_frame_along"]
 
@@ -114,18 +113,13 @@ class SDHTouch:
     def touch(self, mesh: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarray) -> HandTouchResult:
         """Execute K touches from ``(K, 3)`` start points along ``(K, 3)`` approach directions."""
         hand = self.hand or load_sdh()
-        o = as_points(origins, "origins").numpy()
-        d = as_points(directions, "directions").numpy()
-        if o.shape != d.shape:
-            raise InvalidPointsError(f"origins and directions must have the same shape; received {o.shape} and {d.shape}")
-        if (np.linalg.norm(d, axis=1) < 1e-12).any():
-            raise DegenerateInputError("approach directions must be non-zero")
+        o, d = check_rays(origins, directions)
         K = o.shape[0]
         hit = np.zeros(K, dtype=bool)
         pts, nrms = np.full((K, 3), np.nan), np.full((K, 3), np.nan)
         touches, qs, palms = [], np.zeros((K, 7)), np.zeros((K, 4, 4))
         for k in range(K):
-            contacts, q, T = self._one(hand, mesh, o[k], d[k] / np.linalg.norm(d[k]))
+            contacts, q, T = self._one(hand, mesh, o[k], d[k])
             touches.append(tuple(contacts))
             qs[k], palms[k] = q, T
             if contacts:

@@ -123,7 +123,8 @@ class HandGraspObjective:
         """``(B, 16)`` → ``(B, 4, 4)`` T_world_palm and ``(B, 7)`` q."""
         return palm_pose_to_matrix(x[:, :9]), x[:, 9:]
 
-    def terms(self, x: torch.Tensor, *, with_quality: bool = True) -> GraspTerms:
+    def _geometry(self, x: torch.Tensor):
+        """Contacts, pad normals, contact distances, surface normals and penetrations at ``x``."""
         T_palm, q = self.split(x)
         frames = self.hand.frames(q, T_palm, limits="ignore")
         cs, nps = [], []
@@ -132,9 +133,8 @@ class HandGraspObjective:
             cs.append(Tl[:, :3, :3] @ p.to(Tl) + Tl[:, :3, 3])
             nps.append(Tl[:, :3, :3] @ n.to(Tl))
         c = torch.stack(cs, dim=1)  # (B, K, 3)
-        n_pad = torch.stack(nps, dim=1)
         d_c, n_s = _distance(self.vg, c)
-        opp = 1.0 + (n_pad * n_s).sum(-1)  # (B, K)
+        opp = 1.0 + (torch.stack(nps, dim=1) * n_s).sum(-1)  # (B, K)
         samples = self._samples(frames)
         if samples.shape[1]:
             d_p, _ = _distance(self.vg, samples)
@@ -143,6 +143,11 @@ class HandGraspObjective:
                 pen = torch.maximum(pen, torch.relu(self.table_height - samples[..., 2]))
         else:
             pen = torch.zeros(c.shape[0], 1, dtype=c.dtype)
+        return q, c, d_c, n_s, opp, pen
+
+    def terms(self, x: torch.Tensor, *, with_quality: bool = True) -> GraspTerms:
+        """Every term of the objective for ``x (B, 16)``."""
+        q, c, d_c, n_s, opp, pen = self._geometry(x)
         s2 = self.sigma**2
         energy = (d_c**2).sum(-1) / s2 + self.w_normal * (opp**2).sum(-1) + (pen**2).sum(-1) / s2
         energy = energy + self.w_limits * self.hand.limit_penalty(q)
@@ -156,24 +161,7 @@ class HandGraspObjective:
 
     def residuals(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, R)`` the least-squares part as a residual vector (Gauss–Newton / Levenberg–Marquardt)."""
-        T_palm, q = self.split(x)
-        frames = self.hand.frames(q, T_palm, limits="ignore")
-        cs, nps = [], []
-        for link, p, n in self._pts:
-            Tl = frames[self.hand.link_index(link)]
-            cs.append(Tl[:, :3, :3] @ p.to(Tl) + Tl[:, :3, 3])
-            nps.append(Tl[:, :3, :3] @ n.to(Tl))
-        c = torch.stack(cs, dim=1)
-        d_c, n_s = _distance(self.vg, c)
-        opp = 1.0 + (torch.stack(nps, dim=1) * n_s).sum(-1)
-        samples = self._samples(frames)
-        if samples.shape[1]:
-            d_p, _ = _distance(self.vg, samples)
-            pen = torch.relu(-d_p)
-            if self.table_height is not None:
-                pen = torch.maximum(pen, torch.relu(self.table_height - samples[..., 2]))
-        else:
-            pen = torch.zeros(c.shape[0], 1, dtype=c.dtype)
+        q, _, d_c, _, opp, pen = self._geometry(x)
         lim = torch.relu(self.hand.lower - q) + torch.relu(q - self.hand.upper)
         return torch.cat([d_c / self.sigma, self.w_normal**0.5 * opp, pen / self.sigma,
                           self.w_limits**0.5 * lim], dim=-1)

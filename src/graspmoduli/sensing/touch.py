@@ -20,7 +20,24 @@ import trimesh
 from graspmoduli._validation import as_points, as_positive_float
 from graspmoduli.errors import DegenerateInputError, InvalidPointsError
 
-__all__ = ["ProbeTouch", "TouchResult", "TouchSensor", "random_approach_rays"]
+__all__ = ["ProbeTouch", "TouchResult", "TouchSensor", "check_rays", "random_approach_rays"]
+
+
+def check_rays(origins, directions, names: tuple[str, str] = ("origins", "directions")) -> tuple[np.ndarray, np.ndarray]:
+    """Validate ``(K, 3)`` ray origins and directions; returns them with unit directions.
+
+    Raises:
+        InvalidPointsError: wrong or mismatched shapes, NaN/inf.
+        DegenerateInputError: a zero direction.
+    """
+    o = as_points(origins, names[0]).numpy()
+    d = as_points(directions, names[1]).numpy()
+    if o.shape != d.shape:
+        raise InvalidPointsError(f"{names[0]} and {names[1]} must have the same shape; received {o.shape} and {d.shape}")
+    nrm = np.linalg.norm(d, axis=1, keepdims=True)
+    if (nrm < 1e-12).any():
+        raise DegenerateInputError(f"{int((nrm < 1e-12).sum())} approach directions have zero length")
+    return o, d / nrm
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,14 +93,7 @@ class ProbeTouch:
             directions: ``(K, 3)`` approach directions (normalised here).
             seed: for the contact noise.
         """
-        o = as_points(origins, "origins").numpy()
-        d = as_points(directions, "directions").numpy()
-        if o.shape != d.shape:
-            raise InvalidPointsError(f"origins and directions must have the same shape; received {o.shape} and {d.shape}")
-        nrm = np.linalg.norm(d, axis=1, keepdims=True)
-        if (nrm < 1e-12).any():
-            raise DegenerateInputError(f"{int((nrm < 1e-12).sum())} approach directions have zero length")
-        d = d / nrm
+        o, d = check_rays(origins, directions)
         K = o.shape[0]
         hit = np.zeros(K, dtype=bool)
         pts = np.full((K, 3), np.nan)
@@ -111,14 +121,7 @@ class ProbeTouch:
             targets: ``(K, 3)`` points to reach, world frame.
             approach: ``(K, 3)`` approach directions (e.g. minus an estimated outward normal).
         """
-        t = as_points(targets, "targets").numpy()
-        a = as_points(approach, "approach").numpy()
-        if t.shape != a.shape:
-            raise InvalidPointsError(f"targets and approach must have the same shape; received {t.shape} and {a.shape}")
-        n = np.linalg.norm(a, axis=1, keepdims=True)
-        if (n < 1e-12).any():
-            raise DegenerateInputError(f"{int((n < 1e-12).sum())} approach directions have zero length")
-        a = a / n
+        t, a = check_rays(targets, approach, names=("targets", "approach"))
         return self.touch(mesh, t - as_positive_float(standoff, "standoff") * a, a, seed=seed)
 
 

@@ -29,13 +29,17 @@ def matern32_kernel(lengthscale: float = 1.0) -> MaternKernel:
     return k.double()
 
 
-def dprofile_over_r(kernel: Kernel) -> Callable[[torch.Tensor], torch.Tensor] | None:
-    """``r -> k'(r)/r`` for supported stationary isotropic kernels, else None."""
-    scale: Callable[[], torch.Tensor | float] = lambda: 1.0  # noqa: E731
+def _unwrap(kernel: Kernel) -> tuple[Kernel, Callable[[], torch.Tensor | float]]:
+    """The base kernel of an optional ``ScaleKernel`` and a getter of its output scale (1 without)."""
     if isinstance(kernel, ScaleKernel):
         outer = kernel
-        scale = lambda: outer.outputscale  # noqa: E731
-        kernel = kernel.base_kernel
+        return kernel.base_kernel, lambda: outer.outputscale
+    return kernel, lambda: 1.0
+
+
+def dprofile_over_r(kernel: Kernel) -> Callable[[torch.Tensor], torch.Tensor] | None:
+    """``r -> k'(r)/r`` for supported stationary isotropic kernels, else None."""
+    kernel, scale = _unwrap(kernel)
     if isinstance(kernel, ThinPlateKernel):
         if scale() == 1.0:
             return kernel.dprofile_over_r
@@ -68,11 +72,7 @@ def dprofile_over_r(kernel: Kernel) -> Callable[[torch.Tensor], torch.Tensor] | 
 def radial_profile(kernel: Kernel) -> Callable[[torch.Tensor], torch.Tensor] | None:
     """``r -> k(r)`` for the kernels :func:`dprofile_over_r` supports (so k and ∇k share one distance
     computation), else None."""
-    scale: Callable[[], torch.Tensor | float] = lambda: 1.0  # noqa: E731
-    if isinstance(kernel, ScaleKernel):
-        outer = kernel
-        scale = lambda: outer.outputscale  # noqa: E731
-        kernel = kernel.base_kernel
+    kernel, scale = _unwrap(kernel)
     if isinstance(kernel, ThinPlateKernel):
         if scale() == 1.0:
             return kernel.profile
