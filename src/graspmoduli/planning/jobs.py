@@ -146,7 +146,7 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
     bounds = path.frame.bounds_world()
     planned = None
     if grasp is None:
-        x0, _, planned = plan_grasp(lambda p: path.value_and_gradient(p, 0.0), bounds, seed=seed)
+        x0, _, planned = plan_grasp(lambda p: path.value_and_gradient(p, 0.0), bounds, seed=seed, progress=progress)
     else:
         x0 = grasp
     t_plan = time.perf_counter() - t0
