@@ -30,7 +30,6 @@ import statistics
 import time
 
 import gpytorch
-import numpy as np
 import torch
 
 from graspmoduli.objects import make_object

@@ -1,6 +1,5 @@
 import numpy as np
 import pytest
-import torch
 import trimesh
 
 from graspmoduli.errors import DegenerateInputError, InvalidArgumentError

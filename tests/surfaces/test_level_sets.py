@@ -1,6 +1,5 @@
 import numpy as np
 import pytest
-import torch
 
 from graspmoduli.errors import EmptyLevelSetError, InvalidArgumentError
 from graspmoduli.surfaces import extract_level_set

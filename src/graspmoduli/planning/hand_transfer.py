@@ -87,7 +87,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         t0 = time.perf_counter()
         obj = _objective(hand, lambda p, t=t: path.value_and_gradient(p, t), bounds, texels, grid_value(t),
                          **objective_kw)
-        for attempt in range(1 + max(0, retries)):
+        for _ in range(1 + max(0, retries)):
             obj.restrict_to_near(x)
             x, _ = minimize(obj, x, method=method, iters=iters)
             obj.active = None  # report against every sample
