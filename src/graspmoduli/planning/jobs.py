@@ -23,7 +23,15 @@ from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.grasps import Grasp, l1_quality
 from graspmoduli.hands.sdh import SDH, load_sdh
 from graspmoduli.objects.model import ObjectModel
-from graspmoduli.planning.hand_transfer import HandStep, _quality, grasp_record, plan_grasp, transfer_hand
+from graspmoduli.planning.hand_transfer import (
+    HandStep,
+    _objective,
+    _quality,
+    grasp_record,
+    nearest_texels,
+    plan_grasp,
+    transfer_hand,
+)
 from graspmoduli.sensing.observation import observe
 from graspmoduli.surfaces.gp import GPImplicitSurface
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
@@ -149,6 +157,14 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
         x0, _, planned = plan_grasp(lambda p: path.value_and_gradient(p, 0.0), bounds, seed=seed, progress=progress)
     else:
         x0 = grasp
+        vg0 = lambda p: path.value_and_gradient(p, 0.0)  # noqa: E731
+        obj0 = _objective(hand, vg0, bounds, nearest_texels(hand, vg0, x0))
+        with torch.no_grad():
+            q_given = float(_quality(obj0.terms(x0), obj0)[0])
+        if q_given <= 0:
+            raise InvalidArgumentError(
+                f"the given source grasp is not force closed on the source surface (Q = {q_given:.3g}); "
+                "plan one with `graspmoduli plan` or omit --grasp")
     t_plan = time.perf_counter() - t0
     ts = np.linspace(0.0, 1.0, steps + 1)
     trace = transfer_hand(path, x0, ts[:1], method=method, iters=iters)  # settle on S_0 first
