@@ -65,9 +65,11 @@ def _quality(terms: GraspTerms, obj: HandGraspObjective) -> np.ndarray:
     return l1_quality(g, mu=obj.mu, n_edges=obj.n_edges, torsion=obj.torsion).numpy()
 
 
-def nearest_texels(hand: SDH, vg, x: torch.Tensor) -> dict[str, tuple[str, int]]:
+def nearest_texels(hand: SDH, vg, x: torch.Tensor, current: dict[str, tuple[str, int]] | None = None,
+                   hysteresis: float = 0.0) -> dict[str, tuple[str, int]]:
     """Per finger, the texel (on either of its pads) closest to the surface with its normal facing it, at
-    the hand state ``x (1, 16)``: lets a contact roll along the pad as the shape changes."""
+    the hand state ``x (1, 16)``: lets a contact roll along the pad as the shape changes. With
+    ``current`` texels, a finger switches only if the new texel scores ``hysteresis`` (metres) better."""
     from graspmoduli.hands.hand import palm_pose_to_matrix
 
     tex = hand.texels(x[:1, 9:], palm_pose_to_matrix(x[:1, :9]), limits="ignore")
@@ -85,13 +87,18 @@ def nearest_texels(hand: SDH, vg, x: torch.Tensor) -> dict[str, tuple[str, int]]
             i = int(torch.argmin(score))
             if best is None or float(score[i]) < best[0]:
                 best = (float(score[i]), pad, i)
-        out[finger] = (best[1], best[2])
+            if current is not None and current.get(finger, ("", -1))[0] == pad:
+                cur_score = float(score[current[finger][1]])
+        if current is not None and finger in current and best[0] > cur_score - hysteresis:
+            out[finger] = current[finger]
+        else:
+            out[finger] = (best[1], best[2])
     return out
 
 
 def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = "lbfgs", iters: int = 20,
                   retries: int = 0, texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
-                  rolling: bool = True,
+                  rolling: bool = True, hysteresis: float = 0.0,
                   progress: Callable[[int, int, str], None] | None = None, **objective_kw) -> list[HandStep]:
     """Carry hand grasps ``x0 (B, 16)`` (or ``(16,)``) along ``path`` over the increasing ``ts``.
 
@@ -116,7 +123,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         t0 = time.perf_counter()
         vg_t = lambda p, t=t: path.value_and_gradient(p, t)  # noqa: E731
         if rolling and x.shape[0] == 1:
-            texels = nearest_texels(hand, vg_t, x)
+            texels = nearest_texels(hand, vg_t, x, texels if k > 0 else None, hysteresis)
         obj = _objective(hand, vg_t, bounds, texels, grid_value(t), **objective_kw)
         for _ in range(1 + max(0, retries)):
             obj.restrict_to_near(x)
