@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from graspmoduli.objects import make_object
-from graspmoduli.planning.hand_transfer import _quality, plan_grasp
+from graspmoduli.planning.hand_transfer import plan_grasp, succeeded
 from graspmoduli.planning.jobs import transfer_job
 
 PAIRS = [
@@ -53,8 +53,8 @@ def main() -> None:
         path = r.path
         x, obj, info = plan_grasp(lambda p: path.value_and_gradient(p, 1.0), path.frame.bounds_world(), seed=1)
         terms = obj.terms(x)
-        q_plan = float(_quality(terms, obj)[0])
-        ok_plan = bool(q_plan > 0 and float(terms.contact_residual[0]) < 0.002 and float(terms.penetration[0]) < 0.002)
+        q_plan = float(obj.quality(terms)[0])
+        ok_plan = bool(succeeded(q_plan, float(terms.contact_residual[0]), float(terms.penetration[0])))
         t_plan = time.perf_counter() - t0
         rows.append((m["success"], m["final_quality"], m["transfer_time_s"], ok_plan, q_plan, t_plan))
         print(f"| {label(src_spec)} -> {label(tgt_spec)} | {'yes' if m['success'] else 'no'}, {m['final_quality']:.3f}, "

@@ -14,7 +14,7 @@ from graspmoduli.planning import (
     plan_grasp,
     transfer_hand,
 )
-from graspmoduli.planning.hand_transfer import DEFAULT_TEXELS, _quality
+from graspmoduli.planning.hand_transfer import DEFAULT_TEXELS
 from graspmoduli.surfaces import EllipsoidSurface, ShapePath, SphereSurface
 
 FRAME = ModelFrame(center=(0.0, 0.0, 0.05), scale=1.5 / 0.1)
@@ -44,8 +44,8 @@ def test_planner_finds_a_force_closed_grasp_on_a_sphere(planned):
     x, obj, info = planned
     terms = obj.terms(x)
     assert float(terms.contact_residual) < 0.002 and float(terms.penetration) < 0.002
-    assert _quality(terms, obj)[0] > 0
-    rec = grasp_record(load_sdh(), x, terms, float(_quality(terms, obj)[0]))
+    assert obj.quality(terms)[0] > 0
+    rec = grasp_record(load_sdh(), x, terms, float(obj.quality(terms)[0]))
     assert len(rec["q"]) == 7 and len(rec["contacts"]) == 3 and rec["quality"] > 0
 
 

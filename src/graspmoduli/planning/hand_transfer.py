@@ -26,15 +26,19 @@ import numpy as np
 import torch
 
 from graspmoduli.errors import InvalidArgumentError
-from graspmoduli.grasps import Grasp, l1_quality
-from graspmoduli.hands.hand import matrix_to_palm_pose
+from graspmoduli.hands.hand import matrix_to_palm_pose, palm_pose_to_matrix
 from graspmoduli.hands.sdh import SDH, load_sdh
 from graspmoduli.hands.touch import palm_frame_along
 from graspmoduli.planning.contact_transfer import path_grid_values, volume_centroid
 from graspmoduli.planning.objective import GraspTerms, HandGraspObjective
 from graspmoduli.planning.optimizers import minimize
 
-__all__ = ["DEFAULT_TEXELS", "HandStep", "grasp_record", "nearest_texels", "plan_grasp", "transfer_hand"]
+__all__ = ["DEFAULT_TEXELS", "HandStep", "SUCCESS_PENETRATION", "SUCCESS_RESIDUAL", "grasp_record", "nearest_texels",
+           "plan_grasp", "succeeded", "transfer_hand"]
+
+SUCCESS_RESIDUAL = 0.002  # metres
+SUCCESS_PENETRATION = 0.002  # metres
+COM_RESOLUTION = 40  # grid points per axis for the centre of mass of {γ_t < 0}
 
 #: the contact point of each finger: the middle of the distal pad's planar part (row 10, column 2)
 DEFAULT_TEXELS: dict[str, tuple[str, int]] = {f: (f"{f}_distal", 10 * 6 + 2) for f in ("F1", "F2", "F3")}
@@ -55,14 +59,14 @@ class HandStep:
 
 
 def _objective(hand: SDH, vg, bounds, texels, grid_values=None, **kw) -> HandGraspObjective:
-    z, rho = volume_centroid(vg, bounds, 40, grid_values)
+    z, rho = volume_centroid(vg, bounds, COM_RESOLUTION, grid_values)
     return HandGraspObjective(hand, vg, z, rho, texels, **kw)
 
 
-def _quality(terms: GraspTerms, obj: HandGraspObjective) -> np.ndarray:
-    B = terms.contacts.shape[0]
-    g = Grasp(terms.contacts.detach(), terms.normals.detach(), obj.z.expand(B, 3), torque_radius=obj.rho)
-    return l1_quality(g, mu=obj.mu, n_edges=obj.n_edges, torsion=obj.torsion).numpy()
+def succeeded(quality, residual, penetration) -> np.ndarray:
+    """The success rule, elementwise: Q > 0, residual < 2 mm and penetration < 2 mm."""
+    return ((np.asarray(quality) > 0) & (np.asarray(residual) < SUCCESS_RESIDUAL)
+            & (np.asarray(penetration) < SUCCESS_PENETRATION))
 
 
 def nearest_texels(hand: SDH, vg, x: torch.Tensor, current: dict[str, tuple[str, int]] | None = None,
@@ -70,8 +74,6 @@ def nearest_texels(hand: SDH, vg, x: torch.Tensor, current: dict[str, tuple[str,
     """Per finger, the texel (on either of its pads) closest to the surface with its normal facing it, at
     the hand state ``x (1, 16)``: lets a contact roll along the pad as the shape changes. With
     ``current`` texels, a finger switches only if the new texel scores ``hysteresis`` (metres) better."""
-    from graspmoduli.hands.hand import palm_pose_to_matrix
-
     tex = hand.texels(x[:1, 9:], palm_pose_to_matrix(x[:1, :9]), limits="ignore")
     out = {}
     for finger in ("F1", "F2", "F3"):
@@ -117,7 +119,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         raise InvalidArgumentError(f"ts must increase within [0, 1]; received {ts}")
     x = x0.reshape(-1, 16).detach().clone().to(torch.float64)
     bounds = path.frame.bounds_world()
-    grid_value = path_grid_values(path, bounds, 40)
+    grid_value = path_grid_values(path, bounds, COM_RESOLUTION)
     trace = []
     for k, t in enumerate(ts):
         t0 = time.perf_counter()
@@ -131,9 +133,8 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
             obj.active = None  # report against every sample
             with torch.no_grad():
                 terms = obj.terms(x)
-            q = _quality(terms, obj)
-            good = (q > 0) & (terms.contact_residual.numpy() < 0.002) & (terms.penetration.numpy() < 0.002)
-            if bool(good.all()):
+            q = obj.quality(terms)
+            if bool(succeeded(q, terms.contact_residual.numpy(), terms.penetration.numpy()).all()):
                 break
         trace.append(HandStep(t, x.clone(), q, terms.signed_quality.detach().numpy(), terms.contact_residual.numpy(),
                               terms.penetration.numpy(), time.perf_counter() - t0, terms))
@@ -207,8 +208,8 @@ def plan_grasp(value_and_gradient, bounds: np.ndarray, *, chains: int = 16, iter
     x, _ = minimize(obj, x, method=method, iters=refine)
     with torch.no_grad():
         terms = obj.terms(x)
-    q = _quality(terms, obj)
-    ok = (q > 0) & (terms.contact_residual.numpy() < 0.002) & (terms.penetration.numpy() < 0.002)
+    q = obj.quality(terms)
+    ok = succeeded(q, terms.contact_residual.numpy(), terms.penetration.numpy())
     score = np.where(ok, q, -1.0) - 1e-3 * terms.energy.numpy()
     i = int(np.argmax(score))
     info = {"anneal_s": t_anneal, "total_s": time.perf_counter() - t0, "energy": float(terms.energy[i]),
@@ -218,7 +219,7 @@ def plan_grasp(value_and_gradient, bounds: np.ndarray, *, chains: int = 16, iter
 
 def grasp_record(hand: SDH, x: torch.Tensor, terms: GraspTerms, quality: float, i: int = 0) -> dict:
     """The ``grasp.json`` record of batch element i: palm pose, joints, contacts, normals, Q."""
-    T_palm, q = HandGraspObjective.split(None, x[i : i + 1])  # split does not use self
+    T_palm, q = palm_pose_to_matrix(x[i : i + 1, :9]), x[i : i + 1, 9:]
     return {
         "hand": hand.name,
         "actuated_joints": list(hand.actuated),

@@ -23,13 +23,14 @@ from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.grasps import Grasp, l1_quality
 from graspmoduli.hands.sdh import SDH, load_sdh
 from graspmoduli.objects.model import ObjectModel
+from graspmoduli.hands.hand import palm_pose_to_matrix
 from graspmoduli.planning.hand_transfer import (
     HandStep,
     _objective,
-    _quality,
     grasp_record,
     nearest_texels,
     plan_grasp,
+    succeeded,
     transfer_hand,
 )
 from graspmoduli.sensing.observation import observe
@@ -39,8 +40,6 @@ from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 __all__ = ["GraspabilityWarning", "TransferResult", "check_graspable", "load_grasp", "mesh_metrics",
            "plan_job", "trace_records", "transfer_job"]
 
-SUCCESS_RESIDUAL = 0.002
-SUCCESS_PENETRATION = 0.002
 #: object sizes (largest extent, metres) the SDH can reasonably grasp: its fingertips span ~0.25 m
 GRASPABLE_RANGE = (0.02, 0.25)
 
@@ -62,10 +61,7 @@ def mesh_metrics(hand: SDH, mesh: trimesh.Trimesh, x: torch.Tensor, contacts: np
                  n_edges: int = 8, torsion: float | None = 0.005) -> dict:
     """Residual, penetration and Q of one hand grasp against a true mesh (metres)."""
     cp, dist, tri = trimesh.proximity.closest_point(mesh, contacts)
-    T_palm, q = x[:, :9], x[:, 9:]
-    from graspmoduli.hands.hand import palm_pose_to_matrix
-
-    samples = hand.collision_samples(q, palm_pose_to_matrix(T_palm), limits="ignore")[0].detach().numpy()
+    samples = hand.collision_samples(x[:, 9:], palm_pose_to_matrix(x[:, :9]), limits="ignore")[0].detach().numpy()
     inside = mesh.contains(samples) if mesh.is_watertight else np.zeros(len(samples), dtype=bool)
     pen = 0.0
     if inside.any():
@@ -77,11 +73,7 @@ def mesh_metrics(hand: SDH, mesh: trimesh.Trimesh, x: torch.Tensor, contacts: np
               torque_radius=rho)
     Q = float(l1_quality(g, mu=mu, n_edges=n_edges, torsion=torsion))
     return {"residual_m": float(dist.max()), "penetration_m": pen, "quality": Q,
-            "success": bool(Q > 0 and dist.max() < SUCCESS_RESIDUAL and pen < SUCCESS_PENETRATION)}
-
-
-def _success(q: float, res: float, pen: float) -> bool:
-    return bool(q > 0 and res < SUCCESS_RESIDUAL and pen < SUCCESS_PENETRATION)
+            "success": bool(succeeded(Q, dist.max(), pen))}
 
 
 def load_grasp(path: str | Path, hand: SDH) -> torch.Tensor:
@@ -116,11 +108,11 @@ def plan_job(obj: ObjectModel, *, touches: int = 5, seed: int = 0, chains: int =
     x, o, info = plan_grasp(gp.value_and_gradient, gp.frame.bounds_world(), chains=chains, iters=iters, seed=seed,
                             progress=progress)
     terms = o.terms(x)
-    q = float(_quality(terms, o)[0])
+    q = float(o.quality(terms)[0])
     res, pen = float(terms.contact_residual[0]), float(terms.penetration[0])
     true = mesh_metrics(hand, obj.mesh, x, terms.contacts[0].detach().numpy())
     return {"x": x, "surface": gp, "grasp": grasp_record(hand, x, terms, q), "quality": q, "residual_m": res,
-            "penetration_m": pen, "success": _success(q, res, pen), "true_mesh": true,
+            "penetration_m": pen, "success": bool(succeeded(q, res, pen)), "true_mesh": true,
             "time_s": time.perf_counter() - t0, "planner": info}
 
 
@@ -160,7 +152,7 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
         vg0 = lambda p: path.value_and_gradient(p, 0.0)  # noqa: E731
         obj0 = _objective(hand, vg0, bounds, nearest_texels(hand, vg0, x0))
         with torch.no_grad():
-            q_given = float(_quality(obj0.terms(x0), obj0)[0])
+            q_given = float(obj0.quality(obj0.terms(x0))[0])
         if q_given <= 0:
             raise InvalidArgumentError(
                 f"the given source grasp is not force closed on the source surface (Q = {q_given:.3g}); "
@@ -179,7 +171,7 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
     true = mesh_metrics(hand, target.mesh, last.x, last.terms.contacts[0].detach().numpy())
     metrics = {
         "source": source.name, "target": target.name, "hand": hand.name, "steps": steps, "method": method,
-        "final_quality": q, "final_residual_m": res, "final_penetration_m": pen, "success": _success(q, res, pen),
+        "final_quality": q, "final_residual_m": res, "final_penetration_m": pen, "success": bool(succeeded(q, res, pen)),
         "true_mesh": true, "source_quality": float(first.quality[0]),
         "source_planned": planned is not None, "planner": planned,
         "plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),
@@ -191,8 +183,6 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
 
 def trace_records(trace: list[HandStep]) -> list[dict]:
     """The per-step records of ``trace.json``."""
-    from graspmoduli.hands.hand import palm_pose_to_matrix
-
     return [{"t": s.t, "quality": float(s.quality[0]), "signed_quality": float(s.signed_quality[0]),
              "max_contact_residual_m": float(s.residual[0]), "max_penetration_m": float(s.penetration[0]),
              "q": s.x[0, 9:].tolist(), "T_world_palm": palm_pose_to_matrix(s.x[:1, :9])[0].tolist(),

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from graspmoduli.grasps import Grasp, l1_quality
@@ -158,6 +159,12 @@ class HandGraspObjective:
         else:
             qs = torch.zeros(c.shape[0], dtype=c.dtype)
         return GraspTerms(energy, d_c.abs().amax(-1), pen.amax(-1), opp.amax(-1), qs, c, n_s)
+
+    def quality(self, terms: GraspTerms) -> np.ndarray:
+        """``(B,)`` the (unsigned) L1 quality of the terms' contacts under this objective's friction model."""
+        B = terms.contacts.shape[0]
+        g = Grasp(terms.contacts.detach(), terms.normals.detach(), self.z.expand(B, 3), torque_radius=self.rho)
+        return l1_quality(g, mu=self.mu, n_edges=self.n_edges, torsion=self.torsion).detach().numpy()
 
     def residuals(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, R)`` the least-squares part as a residual vector (Gauss–Newton / Levenberg–Marquardt)."""
