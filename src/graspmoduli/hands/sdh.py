@@ -107,9 +107,11 @@ class SDH(Hand):
         tip = torch.tensor([TIP], dtype=T.dtype)
         return torch.cat([self.points(None, FINGERS[f][1], tip, frames=T) for f in ("F1", "F2", "F3")], dim=1)
 
-    def texels(self, q, T_world_palm=None, *, limits: str = "clamp") -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
-        """``{pad: ((B, n, 3) centres, (B, n, 3) outward normals)}`` in the world frame."""
-        T = self.frames(q, T_world_palm, limits=limits)
+    def texels(self, q, T_world_palm=None, *, limits: str = "clamp", frames: torch.Tensor | None = None
+               ) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+        """``{pad: ((B, n, 3) centres, (B, n, 3) outward normals)}`` in the world frame (from ``frames``
+        of :meth:`frames` when given, to avoid a second forward-kinematics pass)."""
+        T = self.frames(q, T_world_palm, limits=limits) if frames is None else frames
         out = {}
         for pad in self.pads:
             Tl = T[self.link_index(pad.link)]

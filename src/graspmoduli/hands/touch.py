@@ -160,7 +160,7 @@ class SDHTouch:
             q[0, j] += self.step
             q[0, j + 1] = torch.clamp(q[0, j + 1] + self.distal_ratio * self.step, max=float(hand.upper[j + 1]))
             frames = hand.frames(q, Tt)
-            tex = hand.texels(q, Tt)
+            tex = hand.texels(None, frames=frames)
             for pad in pads:
                 p_world = tex[pad.name][0][0].numpy()
                 inside = mesh.contains(p_world)
