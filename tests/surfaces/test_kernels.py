@@ -118,3 +118,16 @@ def test_float32_and_pickling(tmp_path):
 def test_invalid_R():
     with pytest.raises(InvalidArgumentError):
         ThinPlateKernel(R=-1.0)
+
+
+def test_profiles_follow_a_changed_output_scale():
+    from graspmoduli.surfaces.kernels import radial_profile
+
+    k = ScaleKernel(ThinPlateKernel(R=R)).double()
+    f, g = radial_profile(k), dprofile_over_r(k)
+    r = torch.tensor([0.5, 1.0], dtype=torch.float64)
+    with torch.no_grad():
+        k.outputscale = 2.0
+        x = torch.tensor([[0.0, 0, 0], [0.5, 0, 0], [1.0, 0, 0]], dtype=torch.float64)
+        assert torch.allclose(f(r), k(x[:1], x[1:]).to_dense()[0], atol=1e-12)
+        assert torch.allclose(g(r), 2.0 * ThinPlateKernel(R=R).dprofile_over_r(r), atol=1e-12)

@@ -133,14 +133,12 @@ class GPImplicitSurface(torch.nn.Module):
         super().__init__()
         if isinstance(observation, Observation):
             pts = observation.points
-            self.n_visual = observation.n_visual
         else:
             if isinstance(observation, torch.Tensor) and observation.dtype != torch.float64:
                 warnings.warn(
                     f"points given as {observation.dtype}; the GP computes in float64", InputDataWarning, stacklevel=2
                 )
             pts = as_points(observation, "points", min_count=0)
-            self.n_visual = int(pts.shape[0])
         if pts.shape[0] < 3:
             raise DegenerateInputError(
                 f"a GP implicit surface needs at least 3 surface points; received {pts.shape[0]}"

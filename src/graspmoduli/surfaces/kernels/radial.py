@@ -29,65 +29,63 @@ def matern32_kernel(lengthscale: float = 1.0) -> MaternKernel:
     return k.double()
 
 
-def _unwrap(kernel: Kernel) -> tuple[Kernel, Callable[[], torch.Tensor | float]]:
-    """The base kernel of an optional ``ScaleKernel`` and a getter of its output scale (1 without)."""
-    if isinstance(kernel, ScaleKernel):
-        outer = kernel
-        return kernel.base_kernel, lambda: outer.outputscale
-    return kernel, lambda: 1.0
+Radial = Callable[[torch.Tensor], torch.Tensor]
 
 
-def dprofile_over_r(kernel: Kernel) -> Callable[[torch.Tensor], torch.Tensor] | None:
-    """``r -> k'(r)/r`` for supported stationary isotropic kernels, else None."""
-    kernel, scale = _unwrap(kernel)
+def _base_profiles(kernel: Kernel) -> tuple[Radial, Radial] | None:
+    """``(r -> k(r), r -> k'(r)/r)`` of a supported base kernel (no ScaleKernel), else None."""
     if isinstance(kernel, ThinPlateKernel):
-        if scale() == 1.0:
-            return kernel.dprofile_over_r
-        return lambda r: scale() * kernel.dprofile_over_r(r)
-    ls_ok = getattr(kernel, "lengthscale", None) is not None and kernel.lengthscale.numel() == 1
-    if isinstance(kernel, MaternKernel) and ls_ok and kernel.nu in (1.5, 2.5):
-        k = kernel
-        if k.nu == 1.5:
-            # k = (1 + a r) e^{-a r}, a = sqrt(3)/l  ->  k'/r = -a^2 e^{-a r}
-            def f(r: torch.Tensor) -> torch.Tensor:
-                a = math.sqrt(3.0) / k.lengthscale.reshape(()).to(r)
-                return -scale() * a * a * torch.exp(-a * r)
-        else:
-            # k = (1 + a r + a^2 r^2 / 3) e^{-a r}, a = sqrt(5)/l  ->  k'/r = -(a^2/3)(1 + a r) e^{-a r}
-            def f(r: torch.Tensor) -> torch.Tensor:
-                a = math.sqrt(5.0) / k.lengthscale.reshape(()).to(r)
-                return -scale() * (a * a / 3.0) * (1 + a * r) * torch.exp(-a * r)
-        return f
-    if isinstance(kernel, RBFKernel) and ls_ok:
-        k = kernel
+        return kernel.profile, kernel.dprofile_over_r
+    if getattr(kernel, "lengthscale", None) is None or kernel.lengthscale.numel() != 1:
+        return None
+    k = kernel
+    if isinstance(k, MaternKernel) and k.nu in (1.5, 2.5):
 
-        def g(r: torch.Tensor) -> torch.Tensor:
-            l2 = k.lengthscale.reshape(()).to(r) ** 2
-            return -scale() / l2 * torch.exp(-0.5 * r * r / l2)
-
-        return g
-    return None
-
-
-def radial_profile(kernel: Kernel) -> Callable[[torch.Tensor], torch.Tensor] | None:
-    """``r -> k(r)`` for the kernels :func:`dprofile_over_r` supports (so k and ∇k share one distance
-    computation), else None."""
-    kernel, scale = _unwrap(kernel)
-    if isinstance(kernel, ThinPlateKernel):
-        if scale() == 1.0:
-            return kernel.profile
-        return lambda r: scale() * kernel.profile(r)
-    ls_ok = getattr(kernel, "lengthscale", None) is not None and kernel.lengthscale.numel() == 1
-    if isinstance(kernel, MaternKernel) and ls_ok and kernel.nu in (1.5, 2.5):
-        k = kernel
-
-        def f(r: torch.Tensor) -> torch.Tensor:
+        def value(r: torch.Tensor) -> torch.Tensor:
             a = math.sqrt(2 * k.nu) / k.lengthscale.reshape(()).to(r)
             poly = 1 + a * r if k.nu == 1.5 else 1 + a * r + (a * r) ** 2 / 3
-            return scale() * poly * torch.exp(-a * r)
+            return poly * torch.exp(-a * r)
 
-        return f
-    if isinstance(kernel, RBFKernel) and ls_ok:
-        k = kernel
-        return lambda r: scale() * torch.exp(-0.5 * r * r / k.lengthscale.reshape(()).to(r) ** 2)
+        def dover_r(r: torch.Tensor) -> torch.Tensor:
+            a = math.sqrt(2 * k.nu) / k.lengthscale.reshape(()).to(r)
+            if k.nu == 1.5:  # k = (1 + a r) e^{-a r}  ->  k'/r = -a^2 e^{-a r}
+                return -a * a * torch.exp(-a * r)
+            # k = (1 + a r + a^2 r^2 / 3) e^{-a r}  ->  k'/r = -(a^2/3)(1 + a r) e^{-a r}
+            return -(a * a / 3.0) * (1 + a * r) * torch.exp(-a * r)
+
+        return value, dover_r
+    if isinstance(k, RBFKernel):
+        def rbf(r: torch.Tensor) -> torch.Tensor:
+            return torch.exp(-0.5 * r * r / k.lengthscale.reshape(()).to(r) ** 2)
+
+        def rbf_d(r: torch.Tensor) -> torch.Tensor:
+            l2 = k.lengthscale.reshape(()).to(r) ** 2
+            return -torch.exp(-0.5 * r * r / l2) / l2
+
+        return rbf, rbf_d
     return None
+
+
+def _profiles(kernel: Kernel) -> tuple[Radial, Radial] | None:
+    """The base kernel's profiles, multiplied by a ``ScaleKernel``'s output scale (read at call time, so
+    a fitted scale is honoured) when there is one."""
+    if not isinstance(kernel, ScaleKernel):
+        return _base_profiles(kernel)
+    base = _base_profiles(kernel.base_kernel)
+    if base is None:
+        return None
+    outer = kernel
+    return (lambda r: outer.outputscale * base[0](r)), (lambda r: outer.outputscale * base[1](r))
+
+
+def dprofile_over_r(kernel: Kernel) -> Radial | None:
+    """``r -> k'(r)/r`` for supported stationary isotropic kernels, else None."""
+    p = _profiles(kernel)
+    return None if p is None else p[1]
+
+
+def radial_profile(kernel: Kernel) -> Radial | None:
+    """``r -> k(r)`` for the kernels :func:`dprofile_over_r` supports (so k and ∇k share one distance
+    computation), else None."""
+    p = _profiles(kernel)
+    return None if p is None else p[0]
