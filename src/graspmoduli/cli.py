@@ -203,8 +203,18 @@ def _cmd_hand(args: argparse.Namespace) -> int:
     return 0
 
 
-def _warn_line(w: warnings.WarningMessage) -> None:
-    print(f"graspmoduli: warning: {w.message}", file=sys.stderr)
+def _run_job(label: str, job, **kwargs):
+    """Run ``job(progress=..., **kwargs)`` with a progress bar; its warnings become one line each."""
+    update, close = _progress(label)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            result = job(progress=update, **kwargs)
+        finally:
+            close()
+    for w in caught:
+        print(f"graspmoduli: warning: {w.message}", file=sys.stderr)
+    return result
 
 
 def _export_hand_scene(path: Path, hand, x, surface_mesh) -> None:
@@ -226,16 +236,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     hand = _hand(args.hand)
     obj = _object_from(args)
     out = _out_dir(args.out)
-    update, close = _progress("plan")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            r = plan_job(obj, touches=args.touches, seed=args.seed, chains=args.chains, iters=args.iters,
-                         progress=update)
-        finally:
-            close()
-    for w in caught:
-        _warn_line(w)
+    r = _run_job("plan", plan_job, obj=obj, touches=args.touches, seed=args.seed, chains=args.chains,
+                 iters=args.iters)
     _write_json(out / "grasp.json", r["grasp"])
     surf = extract_level_set(r["surface"], resolution=49).mesh
     _export_hand_scene(out / "grasp.glb", hand, r["x"], surf)
@@ -263,16 +265,8 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
     tgt = resolve_object(args.target, scale=args.scale)
     x0 = load_grasp(args.grasp, hand) if args.grasp else None
     out = _out_dir(args.out)
-    update, close = _progress("transfer")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            r = transfer_job(src, tgt, steps=args.steps, grasp=x0, method=args.method, seed=args.seed,
-                             touches=args.touches, progress=update)
-        finally:
-            close()
-    for w in caught:
-        _warn_line(w)
+    r = _run_job("transfer", transfer_job, source=src, target=tgt, steps=args.steps, grasp=x0,
+                 method=args.method, seed=args.seed, touches=args.touches)
     recs = trace_records(r.trace)
     _write_json(out / "trace.json", {"steps": recs, "units": {"residual": "m", "penetration": "m", "q": "rad"}})
     _write_json(out / "grasp.json", r.grasp)
@@ -309,12 +303,8 @@ def _cmd_deform(args: argparse.Namespace) -> int:
     kernels = ["matern32", "thin_plate"] if args.kernel == "both" else [args.kernel]
     out = _out_dir(args.out)
     t0 = time.perf_counter()
-    update, close = _progress("deform")
-    try:
-        d = deform(src, tgt, ts=ts, kernels=kernels, touches=args.touches, n_visual=args.n_visual,
-                   resolution=args.resolution, seed=args.seed, progress=update)
-    finally:
-        close()
+    d = _run_job("deform", deform, source=src, target=tgt, ts=ts, kernels=kernels, touches=args.touches,
+                 n_visual=args.n_visual, resolution=args.resolution, seed=args.seed)
     files = {}
     for k, sets in d.level_sets.items():
         for t, ls in zip(ts, sets):

@@ -33,6 +33,17 @@ def _set_equal(ax, lo: np.ndarray, hi: np.ndarray) -> None:
     ax.set_box_aspect((1, 1, 1), zoom=1.35)
 
 
+def _finish(fig, path: Path, title: str, *, tight: bool = True) -> Path:
+    """Title, layout, save and close a figure."""
+    if title:
+        fig.suptitle(title, fontsize=10)
+    if tight:
+        fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def draw_mesh(ax, mesh: trimesh.Trimesh, color=(0.75, 0.78, 0.85), max_faces: int = 12000, alpha: float = 1.0) -> None:
     """Add a Lambert-shaded mesh to a 3D axes (faces subsampled beyond ``max_faces``)."""
     faces = mesh.faces
@@ -90,12 +101,7 @@ def save_reconstruction_figure(path: str | Path, *, visual: np.ndarray, haptic: 
         draw_mesh(ax, truth, color=(0.7, 0.85, 0.7))
         _set_equal(ax, lo, hi)
         _clean(ax, "ground truth")
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _finish(fig, path, title)
 
 
 def save_deformation_figure(path: str | Path, *, observations: Sequence[tuple[np.ndarray, np.ndarray]],
@@ -121,28 +127,21 @@ def save_deformation_figure(path: str | Path, *, observations: Sequence[tuple[np
             _set_equal(ax, lo, hi)
             label = (row_labels or {}).get(key, key)
             _clean(ax, f"{label}, t = {t:g}")
-    if title:
-        fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _finish(fig, path, title)
 
 
 def save_hand_figure(path: str | Path, *, meshes: Sequence[trimesh.Trimesh], texels: dict[str, np.ndarray],
-                     tips: np.ndarray, title: str = "", extra: trimesh.Trimesh | None = None) -> Path:
+                     tips: np.ndarray, title: str = "") -> Path:
     """Two views of a posed hand: link primitives (grey), tactile texels (coloured by pad), fingertips."""
     path = Path(path)
     fig = plt.figure(figsize=(10, 5), dpi=110)
-    allv = np.vstack([m.vertices for m in meshes] + ([extra.vertices] if extra is not None else []))
+    allv = np.vstack([m.vertices for m in meshes])
     lo, hi = allv.min(0), allv.max(0)
     colors = plt.get_cmap("tab10")
     for k, view in enumerate(({"elev": 20, "azim": -60}, {"elev": 5, "azim": 30})):
         ax = fig.add_subplot(1, 2, k + 1, projection="3d")
         for m in meshes:
             draw_mesh(ax, m, color=(0.72, 0.74, 0.78), alpha=0.55)
-        if extra is not None:
-            draw_mesh(ax, extra, color=(0.7, 0.85, 0.7), alpha=0.7)
         for i, (name, pts) in enumerate(texels.items()):
             ax.scatter(*pts.T, s=2.5, color=colors(i), depthshade=False, label=name if k == 0 else None)
         ax.scatter(*tips.T, s=30, c="k", marker="^", depthshade=False, label="fingertips" if k == 0 else None)
@@ -151,12 +150,7 @@ def save_hand_figure(path: str | Path, *, meshes: Sequence[trimesh.Trimesh], tex
         ax.set_axis_off()
         if k == 0:
             ax.legend(loc="upper left", fontsize=6, markerscale=2)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _finish(fig, path, title)
 
 
 def save_transfer_figure(path: str | Path, *, ts: Sequence[float], quality: Sequence[float],
@@ -189,9 +183,5 @@ def save_transfer_figure(path: str | Path, *, ts: Sequence[float], quality: Sequ
         allv = np.vstack([surface.vertices] + [m.vertices for m in hand_meshes])
         _set_equal(ax, allv.min(0), allv.max(0))
         _clean(ax, f"t = {t:g}")
-    if title:
-        fig.suptitle(title, fontsize=10)
     fig.subplots_adjust(left=0.07, right=0.97, top=0.92, bottom=0.04, wspace=0.25, hspace=0.25)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _finish(fig, path, title, tight=False)
