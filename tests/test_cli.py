@@ -179,3 +179,57 @@ def test_transfer_rejects_a_source_grasp_without_force_closure(tmp_path, capsys)
                  "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and "not force closed" in err[-1]
+
+
+def _grasp_file(path, T, q, hand="sdh"):
+    import numpy as np
+    import torch
+
+    from graspmoduli.hands.hand import matrix_to_palm_pose
+
+    pose = matrix_to_palm_pose(torch.from_numpy(np.asarray(T))[None])[0]
+    path.write_text(json.dumps({"hand": hand, "palm_pose_9d": pose.tolist(), "q": list(map(float, q))}))
+    return path
+
+
+def test_validate_writes_metrics_frames_and_plot(small_box, three_finger_grasp, one_side_grasp, tmp_path, capsys):
+    mesh = tmp_path / "small_box.stl"
+    small_box.mesh.export(mesh)
+    good = _grasp_file(tmp_path / "good.json", *three_finger_grasp[:2])
+    out = tmp_path / "val"
+    code, stdout, _ = _run(["validate", "--grasp", str(good), "--mesh", str(mesh), "--out", str(out)], capsys)
+    assert code == 0 and "PASS" in stdout
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["success"] and m["n_success"] == 1 and m["protocol"]["force_N"] == pytest.approx(0.981)
+    assert [d["direction"] for d in m["directions"]] == ["+x", "-x", "+y", "-y", "+z", "-z"]
+    assert all(d["passed"] for d in m["directions"]) and m["shake"]["passed"]
+    assert (out / "displacement.png").stat().st_size > 10_000
+    assert m["files"]["frames"] is None or (out / "frames.png").exists()
+    # batch mode: two grasps, two processes, one result each in input order
+    bad = _grasp_file(tmp_path / "bad.json", *one_side_grasp[:2])
+    out2 = tmp_path / "val2"
+    code, stdout, _ = _run(["validate", "--grasp", str(good), str(bad), "--mesh", str(mesh), "--no-shake",
+                            "--out", str(out2)], capsys)
+    assert code == 0
+    m2 = json.loads((out2 / "metrics.json").read_text())
+    assert [g["success"] for g in m2["grasps"]] == [True, False] and m2["n_success"] == 1
+    assert all(g["shake"] is None for g in m2["grasps"])
+
+
+@pytest.mark.parametrize("case, needle", [
+    ("missing_mesh", "not found"),
+    ("other_hand", "for hand 'allegro'"),
+    ("nan", "NaN"),
+    ("unknown_object", "neither a built-in object"),
+])
+def test_validate_bad_input_one_line_nonzero(case, needle, three_finger_grasp, tmp_path, capsys):
+    T, q = three_finger_grasp[:2]
+    grasp = _grasp_file(tmp_path / "g.json", T, q, hand="allegro" if case == "other_hand" else "sdh")
+    if case == "nan":
+        rec = json.loads(grasp.read_text())
+        rec["q"][2] = float("nan")
+        grasp.write_text(json.dumps(rec))
+    target = {"missing_mesh": ["--mesh", str(tmp_path / "nope.stl")],
+              "unknown_object": ["--object", "teapot"]}.get(case, ["--object", "box"])
+    code, out, err = _run(["validate", "--grasp", str(grasp), *target, "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err

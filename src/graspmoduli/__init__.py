@@ -1,8 +1,19 @@
 """graspmoduli: learning-augmented grasp transfer through Grasp Moduli Spaces.
 
-Subpackages follow the data flow: ``objects`` → ``sensing`` → ``surfaces``. See the README and
+Subpackages follow the data flow: ``objects`` → ``sensing`` → ``surfaces`` → ``grasps`` / ``hands`` →
+``planning`` → ``sim`` (MuJoCo validation) and ``envs`` (touch exploration). See the README and
 ``graspmoduli --help``.
+
+MuJoCo chooses its OpenGL backend once, when it is first imported (pytorch-kinematics imports it
+with the hand models). On a headless machine (no ``DISPLAY``) and with ``MUJOCO_GL`` unset, this
+package sets ``MUJOCO_GL=egl`` before that happens, so offscreen rendering works; set ``MUJOCO_GL``
+yourself (``osmesa``, ``glfw``) to override.
 """
+
+import os as _os
+
+if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
+    _os.environ["MUJOCO_GL"] = "egl"
 
 __version__ = "0.1.0"
 

@@ -6,6 +6,7 @@ PNG figure, and exits non-zero with one line on bad input::
     graspmoduli objects
     graspmoduli reconstruct --object spray_bottle --kernel thin_plate --touches 5 --out out/recon
     graspmoduli deform --source box --target spray_bottle --t 0,0.06,0.12,0.5,1 --out out/deform
+    graspmoduli validate --grasp out/plan/grasp.json --object box --out out/validate
 """
 
 from __future__ import annotations
@@ -139,7 +140,7 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
         "fscore_2mm": m.fscore[0.002],
         "fscore_threshold_m": 0.005,
         "resolution": rec.level_set.values.shape[0],
-        "n_vertices": int(len(rec.level_set.mesh.vertices)),
+        "n_vertices": len(rec.level_set.mesh.vertices),
         "watertight": bool(rec.level_set.mesh.is_watertight),
         "lengthscale": float(rec.surface.kernel.lengthscale.detach()) if hasattr(rec.surface.kernel, "lengthscale") and
         rec.surface.kernel.lengthscale is not None else None,
@@ -196,7 +197,7 @@ def _cmd_hand(args: argparse.Namespace) -> int:
     _write_json(out / "metrics.json", {
         "hand": args.hand, "q": q[0].tolist(), "actuated_joints": list(hand.actuated),
         "fingertips_m": {f: tips[i].tolist() for i, f in enumerate(("F1", "F2", "F3"))},
-        "n_texels": int(len(pts)), "pads": {k: int(len(v)) for k, v in tex.items()},
+        "n_texels": len(pts), "pads": {k: len(v) for k, v in tex.items()},
         "files": {"figure": fig.name, "glb": "hand.glb"},
     })
     print(f"{args.hand}: fingertips at z = {', '.join(f'{t[2]:.4f}' for t in tips)} m -> {out}")
@@ -316,7 +317,7 @@ def _cmd_deform(args: argparse.Namespace) -> int:
                                   rows={k: [ls.mesh for ls in v] for k, v in d.level_sets.items()}, ts=ts,
                                   row_labels={"matern32": "Matérn 3/2", "thin_plate": "thin plate"},
                                   title=f"γ(t) = (1-t) m_{src.name} + t m_{tgt.name}")
-    per_t = {k: [{"t": t, "n_vertices": int(len(ls.mesh.vertices)), "area_m2": float(ls.mesh.area),
+    per_t = {k: [{"t": t, "n_vertices": len(ls.mesh.vertices), "area_m2": float(ls.mesh.area),
                   "volume_m3": float(ls.mesh.volume) if ls.mesh.is_watertight else None}
                  for t, ls in zip(ts, v)] for k, v in d.level_sets.items()}
     ends = {k: {which: {"chamfer": m.chamfer, "chamfer_mm": m.chamfer * 1000, "fscore": m.fscore[0.005]}
@@ -331,6 +332,102 @@ def _cmd_deform(args: argparse.Namespace) -> int:
     summary = ", ".join(f"{k}: t=0 {v['source']['chamfer_mm']:.1f} mm / t=1 {v['target']['chamfer_mm']:.1f} mm"
                         for k, v in ends.items() if "source" in v and "target" in v)
     print(f"{src.name} -> {tgt.name}: {len(ts)} shapes per kernel ({summary}) -> {out}")
+    return 0
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    import numpy as np
+    import trimesh
+
+    from graspmoduli.figures import save_image_strip, save_validation_figure
+    from graspmoduli.hands.hand import palm_pose_to_matrix
+    from graspmoduli.planning.jobs import load_grasp
+    from graspmoduli.sim import (
+        Protocol,
+        RenderUnavailableError,
+        ValidationJob,
+        build_scene,
+        render_keyframes,
+        validate_grasp,
+        validate_many,
+    )
+
+    hand = _hand("sdh")
+    obj = _object_from(args)
+    protocol = Protocol(mass=args.mass, friction=(args.friction, args.torsional_friction, 1e-4), squeeze=args.squeeze,
+                        shake=not args.no_shake, decomposition=args.decomposition)
+    states = []
+    for path in args.grasp:
+        x = load_grasp(path, hand)
+        rec = json.loads(Path(path).read_text())
+        contacts = np.asarray(rec.get("contacts", []), dtype=float).reshape(-1, 3)
+        if len(contacts) and np.isfinite(contacts).all():
+            far = float(trimesh.proximity.closest_point(obj.mesh, contacts)[1].max())
+            if far > 0.02:
+                print(f"graspmoduli: warning: {path}: the grasp's contacts are up to {far * 1000:.0f} mm from "
+                      f"{obj.name}; is it the object the grasp was made for?", file=sys.stderr)
+        states.append((palm_pose_to_matrix(x[:, :9])[0].numpy(), x[0, 9:].numpy()))
+    out = _out_dir(args.out)
+    t0 = time.perf_counter()
+    files: dict[str, Any] = {}
+    if len(states) == 1:
+        scene = build_scene(obj.mesh, mass=protocol.mass, friction=protocol.friction, kp=protocol.kp,
+                            timestep=protocol.timestep, decomposition=protocol.decomposition)
+        results = [validate_grasp(obj.mesh, *states[0], protocol=protocol, scene=scene, keyframes=True)]
+        r = results[0]
+        if r.rejected is None:
+            try:
+                picks = ["pre-grasp", "grasp", "squeezed", "force -z", "shake"]
+                imgs = render_keyframes(scene, {k: r.keyframes[k] for k in picks if k in r.keyframes})
+                files["frames"] = save_image_strip(out / "frames.png", imgs, title=f"{obj.name}: validation").name
+            except RenderUnavailableError as exc:
+                files["frames"] = None
+                files["frames_note"] = str(exc)
+                print(f"graspmoduli: warning: no frames: {exc}", file=sys.stderr)
+    else:
+        update, close = _progress("validate")
+        try:
+            results = validate_many([ValidationJob(obj.mesh, T, q, label=p) for (T, q), p in zip(states, args.grasp)],
+                                    protocol=protocol, processes=args.jobs, progress=update)
+        finally:
+            close()
+    for i, r in enumerate(results):
+        name = "displacement.png" if len(results) == 1 else f"displacement_{i}.png"
+        if r.traces:
+            save_validation_figure(out / name, traces=r.traces, max_displacement=protocol.max_displacement,
+                                   max_rotation_deg=protocol.max_rotation_deg, directions=r.directions,
+                                   title=f"{obj.name}: {args.grasp[i]}")
+            files.setdefault("displacement", []).append(name)
+    wall = time.perf_counter() - t0
+    per = [dict(r.to_json(), grasp=str(p)) for r, p in zip(results, args.grasp)]
+    for rec in per:
+        rec.pop("protocol")
+    metrics: dict[str, Any] = {"object": obj.name, "hand": hand.name, "protocol": protocol.describe(),
+                               "decomposition_parts": None, "n_grasps": len(per), "n_success": sum(r.success for r in results),
+                               "n_hold_success": sum(r.hold_success for r in results),
+                               "n_shake_success": sum(r.shake_success for r in results), "wall_s": wall,
+                               "grasps_per_s": len(per) / wall, "files": files,
+                               "units": {"displacement": "m", "rotation": "deg", "time": "s"}}
+    from graspmoduli.sim import convex_parts
+
+    metrics["decomposition_parts"] = len(convex_parts(obj.mesh, method=protocol.decomposition))
+    if len(per) == 1:
+        metrics.update(per[0])
+    else:
+        metrics["grasps"] = per
+    _write_json(out / "metrics.json", metrics)
+    for r, p in zip(results, args.grasp):
+        if r.rejected:
+            print(f"{obj.name}: {p}: REJECTED ({r.rejected})")
+            continue
+        worst = max(r.directions, key=lambda d: d["displacement_m"])
+        verdict = "PASS" if r.success else "FAIL"
+        shake = "" if r.shake is None else f", shake {'pass' if r.shake_success else 'fail'}"
+        print(f"{obj.name}: {p}: {verdict} ({sum(d['passed'] for d in r.directions)}/6 directions, worst "
+              f"{worst['displacement_m'] * 1000:.1f} mm / {max(d['rotation_deg'] for d in r.directions):.1f} deg "
+              f"from the placed pose; holds once closed: {'yes' if r.hold_success else 'no'}{shake})")
+    print(f"{metrics['n_success']}/{len(per)} pass the disturbance test ({metrics['n_hold_success']} hold once closed, "
+          f"{metrics['n_shake_success']} pass the shake) in {wall:.1f} s -> {out}")
     return 0
 
 
@@ -406,6 +503,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--out", required=True)
     s.set_defaults(func=_cmd_deform)
+
+    s = sub.add_parser("validate", help="check grasps in MuJoCo: approach, squeeze, disturb along +-x/y/z, shake")
+    s.add_argument("--grasp", required=True, nargs="+", help="grasp.json file(s) written by plan or transfer")
+    g = s.add_mutually_exclusive_group(required=True)
+    g.add_argument("--object", help="built-in object name or a mesh path (the object the grasp was made for)")
+    g.add_argument("--mesh", help="mesh file (OBJ, STL, PLY, GLB)")
+    s.add_argument("--scale", type=float, default=1.0, help="scale applied to a mesh file (0.001 for mm)")
+    s.add_argument("--mass", type=float, default=0.1, help="object mass in kg (default 0.1); the force is its weight")
+    s.add_argument("--friction", type=float, default=0.6, help="sliding friction (default 0.6)")
+    s.add_argument("--torsional-friction", type=float, default=0.02, help="torsional friction (default 0.02)")
+    s.add_argument("--squeeze", type=float, default=0.2,
+                   help="joint targets past the grasp on the 6 flexion joints, rad (default 0.2: ~1 N·m per joint)")
+    s.add_argument("--decomposition", choices=["auto", "coacd", "hull"], default="auto",
+                   help="object collision shape: auto (convex as is, else CoACD parts), coacd, hull")
+    s.add_argument("--no-shake", action="store_true", help="skip the harder shake tier")
+    s.add_argument("--jobs", type=int, default=2, help="processes for several grasps (default 2)")
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=_cmd_validate)
     return p
 
 

@@ -11,13 +11,13 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import trimesh  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import trimesh
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 __all__ = ["draw_mesh", "draw_points", "save_deformation_figure", "save_hand_figure", "save_reconstruction_figure",
-           "save_transfer_figure"]
+           "save_image_strip", "save_transfer_figure", "save_validation_figure"]
 
 VISUAL_COLOR = "#d62728"
 HAPTIC_COLOR = "#1f4fd6"
@@ -185,3 +185,47 @@ def save_transfer_figure(path: str | Path, *, ts: Sequence[float], quality: Sequ
         _clean(ax, f"t = {t:g}")
     fig.subplots_adjust(left=0.07, right=0.97, top=0.92, bottom=0.04, wspace=0.25, hspace=0.25)
     return _finish(fig, path, title, tight=False)
+
+
+def save_validation_figure(path: str | Path, *, traces: dict[str, tuple[Sequence[float], ...]],
+                           max_displacement: float, max_rotation_deg: float, directions: Sequence[dict],
+                           title: str = "") -> Path:
+    """Object displacement (mm) and rotation (deg) against time for each protocol phase, thresholds
+    dashed, and the worst values per disturbance direction (green: passed)."""
+    path = Path(path)
+    fig, axes = plt.subplots(2, 2, figsize=(10, 5.4), gridspec_kw={"width_ratios": [3, 1.3]}, sharex="col")
+    offset = 0.0
+    for name, tr in traces.items():
+        ts = np.asarray(tr[0], dtype=float)
+        if not len(ts):
+            continue
+        ts = ts - ts[0] + offset
+        axes[0, 0].plot(ts, np.asarray(tr[1]) * 1000, lw=1.2, label=name)
+        if len(tr) > 2:
+            axes[1, 0].plot(ts, np.asarray(tr[2]), lw=1.2)
+        offset = float(ts[-1]) + 0.1
+    axes[0, 0].axhline(max_displacement * 1000, color="k", ls="--", lw=0.8)
+    axes[1, 0].axhline(max_rotation_deg, color="k", ls="--", lw=0.8)
+    axes[0, 0].set_ylabel("displacement (mm)")
+    axes[1, 0].set_ylabel("rotation (deg)")
+    axes[1, 0].set_xlabel("time (s; phases one after another, each direction from the squeezed state)")
+    axes[0, 0].legend(fontsize=7, ncol=3)
+    names = [d["direction"] for d in directions]
+    colors = ["tab:green" if d["passed"] else "tab:red" for d in directions]
+    axes[0, 1].bar(names, [d["displacement_m"] * 1000 for d in directions], color=colors)
+    axes[0, 1].axhline(max_displacement * 1000, color="k", ls="--", lw=0.8)
+    axes[0, 1].set_title("worst per direction (green: pass)", fontsize=9)
+    axes[1, 1].bar(names, [d["rotation_deg"] for d in directions], color=colors)
+    axes[1, 1].axhline(max_rotation_deg, color="k", ls="--", lw=0.8)
+    return _finish(fig, path, title)
+
+
+def save_image_strip(path: str | Path, images: dict[str, np.ndarray], title: str = "") -> Path:
+    """Rendered frames side by side, each with its name."""
+    path = Path(path)
+    fig, axes = plt.subplots(1, len(images), figsize=(2.6 * len(images), 2.4))
+    for ax, (name, img) in zip(np.atleast_1d(axes), images.items()):
+        ax.imshow(img)
+        ax.set_title(name, fontsize=8)
+        ax.axis("off")
+    return _finish(fig, path, title)

@@ -141,13 +141,33 @@ class SDHTouch:
             return [], q[0].numpy(), T
         travel = np.einsum("ij,j->i", locs - samples[ridx], d).min()
         T[:3, 3] = origin + max(travel - self.clearance, 0.0) * d
+        contacts, q_closed = self.close(mesh, T, q[0].numpy(), hand=hand)
+        return contacts, q_closed, T
+
+    def close(self, mesh: trimesh.Trimesh, T_world_palm: np.ndarray, q: np.ndarray, *, hand: SDH | None = None
+              ) -> tuple[list[HandContact], np.ndarray]:
+        """Steps 3–4 alone: from joint angles ``q`` (7,) at palm pose ``T_world_palm`` (4, 4), close each
+        finger in :attr:`fingers` until a pad meets ``mesh``; returns the pad contacts and the final ``q``.
+
+        Raises:
+            InvalidPointsError: wrong shapes or non-finite values.
+        """
+        hand = hand or self.hand or load_sdh()
+        T = np.asarray(T_world_palm, dtype=float)
+        qv = np.asarray(q, dtype=float)
+        if T.shape != (4, 4) or qv.shape != (hand.n_act,):
+            raise InvalidPointsError(f"close needs T_world_palm (4, 4) and q ({hand.n_act},); received "
+                                     f"{T.shape} and {qv.shape}")
+        if not (np.isfinite(T).all() and np.isfinite(qv).all()):
+            raise InvalidPointsError("close: the palm pose or q contains NaN or inf")
         Tt = torch.from_numpy(T)[None]
+        qt = torch.from_numpy(qv.copy())[None]
         contacts = []
         for finger in self.fingers:
-            contact, q = self._close(hand, mesh, finger, q, Tt)
+            contact, qt = self._close(hand, mesh, finger, qt, Tt)
             if contact is not None:
                 contacts.append(contact)
-        return contacts, q[0].numpy(), T
+        return contacts, qt[0].numpy()
 
     def _close(self, hand: SDH, mesh: trimesh.Trimesh, finger: str, q: torch.Tensor, Tt: torch.Tensor):
         prox_link, dist_link = FINGERS[finger]
