@@ -22,16 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
+from bench_transfer import PAIRS  # scripts/ is on sys.path when this runs as a script
+
 from graspmoduli.objects import BUILTIN_OBJECTS, make_object
 
-TRANSFER_PAIRS = [
-    (("box", {}), ("spray_bottle", {})),
-    (("bottle", {}), ("cylinder", {})),
-    (("mug", {"radius": 0.035, "height": 0.085}), ("mug", {"radius": 0.045, "height": 0.105})),
-    (("cylinder", {}), ("bottle", {})),
-    (("box", {}), ("cylinder", {})),
-    (("sphere", {}), ("box", {"width": 0.06, "depth": 0.06, "height": 0.09})),
-]
+TRANSFER_PAIRS = PAIRS  # the six pairs of bench_transfer.py
 BINS = [(-np.inf, 1e-12, "Q = 0"), (1e-12, 0.01, "0 < Q < 0.01"), (0.01, 0.03, "0.01 <= Q < 0.03"),
         (0.03, np.inf, "Q >= 0.03")]
 

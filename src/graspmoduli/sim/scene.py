@@ -187,23 +187,22 @@ class SimScene:
         T[:3, :3], T[:3, 3] = self.data.xmat[b].reshape(3, 3), self.data.xpos[b]
         return T
 
-    def hand_object_penetration(self) -> float:
-        """Deepest hand–object contact penetration in the current state, metres (0 if none)."""
-        deepest = 0.0
+    def _hand_object(self) -> list:
+        """The current contacts between a hand geom and an object geom."""
+        out = []
         for c in self.data.contact[: self.data.ncon]:
             pair = {int(c.geom1), int(c.geom2)}
             if pair & self.hand_geoms and pair & self.object_geoms:
-                deepest = max(deepest, -float(c.dist))
-        return deepest
+                out.append(c)
+        return out
+
+    def hand_object_penetration(self) -> float:
+        """Deepest hand–object contact penetration in the current state, metres (0 if none)."""
+        return max([0.0] + [-float(c.dist) for c in self._hand_object()])
 
     def hand_object_contacts(self) -> int:
         """Number of hand–object contacts in the current state."""
-        n = 0
-        for c in self.data.contact[: self.data.ncon]:
-            pair = {int(c.geom1), int(c.geom2)}
-            if pair & self.hand_geoms and pair & self.object_geoms:
-                n += 1
-        return n
+        return len(self._hand_object())
 
 
 def _pose(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
