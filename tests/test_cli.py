@@ -233,3 +233,51 @@ def test_validate_bad_input_one_line_nonzero(case, needle, three_finger_grasp, t
               "unknown_object": ["--object", "teapot"]}.get(case, ["--object", "box"])
     code, out, err = _run(["validate", "--grasp", str(grasp), *target, "--out", str(tmp_path / "o")], capsys)
     assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_explore_writes_curves_metrics_and_plot(tmp_path, capsys):
+    out = tmp_path / "ex"
+    code, stdout, _ = _run(["explore", "--strategy", "random", "max_variance", "--objects", "heldout", "--touches", "2",
+                            "--episodes", "2", "--out", str(out)], capsys)
+    assert code == 0 and "max_variance" in stdout
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["strategies"] == ["random", "max_variance"] and len(m["objects"]) == 2
+    for name in ("random", "max_variance"):
+        curves = m["chamfer_mm"][name]
+        assert len(curves) == 2 and all(len(c) == 3 for c in curves)
+        s = m["per_strategy"][name]
+        assert len(s["mean_mm"]) == 3 and s["ci95_low_mm"][2] <= s["mean_mm"][2] <= s["ci95_high_mm"][2]
+    # same objects and seeds: identical Chamfer before the first touch
+    assert [c[0] for c in m["chamfer_mm"]["random"]] == [c[0] for c in m["chamfer_mm"]["max_variance"]]
+    assert (out / "exploration.png").stat().st_size > 10_000
+
+
+def test_explore_on_mesh_files(tmp_path, capsys):
+    mesh = tmp_path / "cyl.stl"
+    trimesh.creation.cylinder(radius=0.03, height=0.1).apply_translation([0, 0, 0.05]).export(mesh)
+    code, stdout, _ = _run(["explore", "--strategy", "max_variance", "--objects", str(mesh), "--touches", "1",
+                            "--episodes", "1", "--out", str(tmp_path / "o")], capsys)
+    assert code == 0 and "cyl" in json.loads((tmp_path / "o" / "metrics.json").read_text())["objects"]
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--strategy", "greedy"], "strategy must be"),
+    (["--strategy", "nope.zip"], "not found"),
+    (["--objects", "missing.stl"], "not found"),
+    (["--objects", "nosuchset"], "no shipped object set"),
+    (["--episodes", "0"], "must be >= 1"),
+])
+def test_explore_bad_input_one_line_nonzero(args, needle, tmp_path, capsys):
+    code, _, err = _run(["explore", *args, "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_explore_object_set_naming_a_missing_mesh(tmp_path, capsys):
+    bad = tmp_path / "set.toml"
+    bad.write_text('[[objects]]\nmesh = "gone.stl"\n')
+    code, _, err = _run(["explore", "--objects", str(bad), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "not found" in err
+    empty = tmp_path / "empty.toml"
+    empty.write_text('name = "empty"\n')
+    code, _, err = _run(["explore", "--objects", str(empty), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "lists no" in err

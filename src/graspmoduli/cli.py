@@ -7,6 +7,7 @@ PNG figure, and exits non-zero with one line on bad input::
     graspmoduli reconstruct --object spray_bottle --kernel thin_plate --touches 5 --out out/recon
     graspmoduli deform --source box --target spray_bottle --t 0,0.06,0.12,0.5,1 --out out/deform
     graspmoduli validate --grasp out/plan/grasp.json --object box --out out/validate
+    graspmoduli explore --strategy random max_variance --objects heldout --touches 10 --episodes 20 --out out/explore
 """
 
 from __future__ import annotations
@@ -431,6 +432,51 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_explore(args: argparse.Namespace) -> int:
+    from graspmoduli.exploration import ObjectSet, ObjectSpec, load_object_set, make_strategy
+    from graspmoduli.exploration.evaluate import evaluate_strategies
+    from graspmoduli.figures import save_exploration_figure
+    from graspmoduli.objects import MESH_SUFFIXES
+
+    if args.episodes < 1 or args.touches < 1:
+        raise InvalidArgumentError(f"--episodes and --touches must be >= 1; received {args.episodes} and {args.touches}")
+    if all(Path(o).suffix.lower() in MESH_SUFFIXES for o in args.objects):
+        missing = [o for o in args.objects if not Path(o).exists()]
+        if missing:
+            raise InvalidArgumentError(f"mesh file(s) not found: {', '.join(missing)}")
+        objects = ObjectSet(name="meshes", specs=tuple(ObjectSpec(None, {}, Path(o).resolve(), (1.0, 1.0), 1.0)
+                                                       for o in args.objects), source="command line")
+    elif len(args.objects) == 1:
+        objects = load_object_set(args.objects[0])
+    else:
+        raise InvalidArgumentError(f"--objects takes one object set (name or TOML) or mesh files; received {args.objects}")
+    strategies = {}
+    for spec in args.strategy:
+        st = make_strategy(spec, seed=args.seed)
+        strategies[st.name] = st
+    out = _out_dir(args.out)
+    r = _run_job("explore", lambda progress: evaluate_strategies(
+        strategies, objects, touches=args.touches, episodes=args.episodes, seed=args.seed,
+        n_directions=args.n_directions, sensor=args.sensor, progress=progress))
+    fig = save_exploration_figure(out / "exploration.png", r.summary,
+                                  title=f"touch strategies on '{objects.name}' ({args.episodes} episodes, mean and 95 % CI)")
+    at = min(5, args.touches)
+    _write_json(out / "metrics.json", {
+        "object_set": objects.name, "object_set_source": objects.source, "strategies": list(strategies),
+        "touches": args.touches, "episodes": args.episodes, "seed": args.seed, "sensor": args.sensor,
+        "n_directions": args.n_directions, "objects": r.objects, "episode_seeds": r.seeds,
+        "per_strategy": r.summary, "chamfer_mm": {k: v.tolist() for k, v in r.chamfer_mm.items()},
+        "env_steps_per_s": r.env_steps_per_s, "wall_s": r.wall_s,
+        "units": {"chamfer": "mm, mean L2 both directions", "ratio": "% of the Chamfer before the first touch"},
+        "files": {"figure": fig.name}})
+    for name, s in r.summary.items():
+        print(f"{name}: Chamfer {s['mean_mm'][0]:.2f} mm -> {s[f'after_{at}_mm']:.2f} mm after {at} touches "
+              f"(95% CI {s[f'after_{at}_ci95_mm'][0]:.2f}-{s[f'after_{at}_ci95_mm'][1]:.2f}; "
+              f"{s[f'ratio_after_{at}']:.0f}% of no touch)")
+    print(f"{args.episodes} episodes on '{objects.name}', env {r.env_steps_per_s:.0f} steps/s, {r.wall_s:.0f} s -> {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for documentation and tests)."""
     p = _ArgumentParser(prog="graspmoduli", description="Learning-augmented grasp transfer: GP shapes from "
@@ -521,6 +567,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--jobs", type=int, default=2, help="processes for several grasps (default 2)")
     s.add_argument("--out", required=True)
     s.set_defaults(func=_cmd_validate)
+
+    s = sub.add_parser("explore", help="compare touch strategies: Chamfer after each touch, same objects and seeds")
+    s.add_argument("--strategy", nargs="+", default=["random", "max_variance"],
+                   help="random, max_variance and/or policy .zip files (default: random max_variance)")
+    s.add_argument("--objects", nargs="+", default=["heldout"],
+                   help="an object set (train, heldout, or a TOML file) or mesh files (default heldout)")
+    s.add_argument("--touches", type=int, default=10)
+    s.add_argument("--episodes", type=int, default=20)
+    s.add_argument("--n-directions", type=int, default=48, help="candidate touches (must match a policy's)")
+    s.add_argument("--sensor", choices=["probe", "sdh"], default="probe")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=_cmd_explore)
     return p
 
 

@@ -17,7 +17,7 @@ import trimesh
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 __all__ = ["draw_mesh", "draw_points", "save_deformation_figure", "save_hand_figure", "save_reconstruction_figure",
-           "save_image_strip", "save_transfer_figure", "save_validation_figure"]
+           "save_exploration_figure", "save_image_strip", "save_transfer_figure", "save_validation_figure"]
 
 VISUAL_COLOR = "#d62728"
 HAPTIC_COLOR = "#1f4fd6"
@@ -228,4 +228,24 @@ def save_image_strip(path: str | Path, images: dict[str, np.ndarray], title: str
         ax.imshow(img)
         ax.set_title(name, fontsize=8)
         ax.axis("off")
+    return _finish(fig, path, title)
+
+
+def save_exploration_figure(path: str | Path, summary: dict[str, dict], *, title: str = "") -> Path:
+    """Chamfer (mm) and Chamfer ratio (% of no touch) against the number of touches, mean and 95 %
+    interval per strategy (``summary`` from :func:`graspmoduli.exploration.evaluate.summarise`)."""
+    path = Path(path)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for name, s in summary.items():
+        k = np.arange(len(s["mean_mm"]))
+        for ax, key, lo, hi in ((axes[0], "mean_mm", "ci95_low_mm", "ci95_high_mm"),
+                                (axes[1], "ratio_mean", "ratio_ci95_low", "ratio_ci95_high")):
+            line, = ax.plot(k, s[key], marker="o", ms=3, lw=1.5, label=name)
+            ax.fill_between(k, s[lo], s[hi], color=line.get_color(), alpha=0.18)
+    axes[0].set_ylabel("Chamfer distance (mm)")
+    axes[1].set_ylabel("Chamfer / Chamfer with no touch (%)")
+    for ax in axes:
+        ax.set_xlabel("touches")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
     return _finish(fig, path, title)

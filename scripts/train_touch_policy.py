@@ -1,0 +1,104 @@
+"""Train a touch policy with PPO (stable-baselines3) on graspmoduli/HapticExploration-v0.
+
+Vectorised environments (``SubprocVecEnv``, one process per env, each env on the ``train`` object set
+with its own seed), the :class:`~graspmoduli.exploration.policy.CandidateScorerPolicy` actor-critic,
+TensorBoard logs (when tensorboard is installed: ``pip install -e '.[train]'``), a checkpoint every
+``--checkpoint-every`` steps, and ``--resume CHECKPOINT.zip`` to continue a run (the step counter
+continues). The final policy goes to ``--save`` (default ``models/policies/touch_ppo.zip``) with its
+training record next to it (``.json``).
+
+Run:  python scripts/train_touch_policy.py --timesteps 150000 --out runs/touch_ppo     (~30 min, 2-core CPU)
+Then: graspmoduli explore --strategy random max_variance models/policies/touch_ppo.zip --objects heldout
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+
+def make_env(rank: int, seed: int, object_set: str, touches: int, n_directions: int, reward: str):
+    def _init():
+        import torch
+
+        torch.set_num_threads(1)
+        import gymnasium as gym
+        from stable_baselines3.common.monitor import Monitor
+
+        import graspmoduli.envs  # noqa: F401  (registers the env)
+
+        env = gym.make("graspmoduli/HapticExploration-v0", object_set=object_set, touches=touches,
+                       n_directions=n_directions, reward=reward)
+        env = Monitor(env)
+        env.reset(seed=seed + 1000 * rank)
+        return env
+
+    return _init
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--timesteps", type=int, default=150_000)
+    ap.add_argument("--n-envs", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--object-set", default="train")
+    ap.add_argument("--touches", type=int, default=10)
+    ap.add_argument("--n-directions", type=int, default=48)
+    ap.add_argument("--reward", choices=["shape", "variance"], default="shape")
+    ap.add_argument("--out", default="runs/touch_ppo", help="logs and checkpoints")
+    ap.add_argument("--checkpoint-every", type=int, default=20_000)
+    ap.add_argument("--resume", help="checkpoint .zip to continue from")
+    ap.add_argument("--save", default="models/policies/touch_ppo.zip")
+    a = ap.parse_args()
+
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CheckpointCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from graspmoduli.exploration.policy import CandidateScorerPolicy
+
+    torch.set_num_threads(1)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    fns = [make_env(i, a.seed, a.object_set, a.touches, a.n_directions, a.reward) for i in range(a.n_envs)]
+    venv = SubprocVecEnv(fns, start_method="fork") if a.n_envs > 1 else DummyVecEnv(fns)
+    venv.seed(a.seed)
+    try:
+        import tensorboard  # noqa: F401
+
+        tb = str(out / "tb")
+    except ImportError:
+        tb = None
+        print("tensorboard not installed (pip install -e '.[train]'): no TensorBoard logs")
+    if a.resume:
+        model = PPO.load(a.resume, env=venv, device="cpu", tensorboard_log=tb)
+        print(f"resumed from {a.resume} at {model.num_timesteps} steps")
+    else:
+        model = PPO(CandidateScorerPolicy, venv, policy_kwargs={"n_directions": a.n_directions}, n_steps=256,
+                    batch_size=128, n_epochs=10, gamma=0.9, gae_lambda=0.95, learning_rate=3e-4, ent_coef=0.01,
+                    clip_range=0.2, seed=a.seed, device="cpu", tensorboard_log=tb, verbose=1)
+    ckpt = CheckpointCallback(save_freq=max(1, a.checkpoint_every // a.n_envs), save_path=str(out / "checkpoints"),
+                              name_prefix="touch_ppo")
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=a.timesteps, callback=ckpt, reset_num_timesteps=not a.resume,
+                tb_log_name="ppo", progress_bar=False)
+    wall = time.perf_counter() - t0
+    save = Path(a.save)
+    save.parent.mkdir(parents=True, exist_ok=True)
+    model.save(str(save))
+    record = {"algorithm": "PPO (stable-baselines3)", "policy": "CandidateScorerPolicy", "timesteps": model.num_timesteps,
+              "n_envs": a.n_envs, "seed": a.seed, "object_set": a.object_set, "touches": a.touches,
+              "n_directions": a.n_directions, "reward": a.reward, "wall_s": wall,
+              "steps_per_s": a.timesteps / wall, "hyperparameters": {
+                  "n_steps": model.n_steps, "batch_size": model.batch_size, "n_epochs": model.n_epochs,
+                  "gamma": model.gamma, "gae_lambda": model.gae_lambda, "learning_rate": 3e-4, "ent_coef": model.ent_coef}}
+    save.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
+    print(f"saved {save} after {model.num_timesteps} steps in {wall / 60:.1f} min ({a.timesteps / wall:.0f} steps/s)")
+    venv.close()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,224 @@
+"""One exploration episode: a depth view, a GP, D candidate touches, touches that update the GP.
+
+**Candidates.** D fixed approach directions u_k (a golden-spiral cap of the unit sphere above
+``min_elevation_deg`` = −10°, world frame) around c, the centre of the visual cloud's bounding box
+(what the robot knows). For each k the candidate point p_k is where the ray from outside towards c,
+``c + s·u_k`` with s decreasing from the model cube's edge, first crosses the GP mean's zero level
+(linear interpolation between the 48 samples around the first sign change); n_k = ∇m/|∇m| there, the
+outward GP normal; v_k the posterior variance of the latent f at p_k. If the mean never crosses zero
+on the ray the candidate is a *miss*: p_k is the sample with the smallest |m|.
+
+**A touch at candidate k** approaches p_k along −n_k from ``standoff`` (default 3 cloud radii) away:
+the probe (:class:`~graspmoduli.sensing.ProbeTouch`) records the first contact with the true mesh; the
+SDH (:class:`~graspmoduli.hands.SDHTouch`) closes its fingers there and records every pad contact.
+Contacts enter the GP by a rank-k Cholesky update (no refit); a contact outside the model cube, or no
+contact, leaves the GP as it was.
+
+**Shape error.** :meth:`TouchExplorer.chamfer` is the evaluation metric (mean L2 Chamfer, both
+directions, mm, of the 0-level set at ``chamfer_resolution`` against the true mesh). Training uses
+:meth:`TouchExplorer.proxy_error` (cheap, privileged): with 400 points x_i sampled on the true surface
+and 400 points y_j uniform in the true mesh's bounding box enlarged by 20 %,
+
+    e = mean_i min(|m(x_i)| / |∇m(x_i)|, 30 mm)  +  20 mm · mean_j [sign m(y_j) ≠ sign sdf(y_j)],
+
+the first term a first-order distance from the true surface to the GP's surface (the completeness half
+of Chamfer), the second the fraction of space the GP puts on the wrong side (what catches surface
+blobs away from the object). :meth:`TouchExplorer.variance_error` is the label-free alternative: the
+mean posterior variance over the D candidate points.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import trimesh
+
+from graspmoduli.errors import EmptyLevelSetError, InvalidArgumentError
+from graspmoduli.objects import ObjectModel
+from graspmoduli.sensing import ProbeTouch, observe
+from graspmoduli.surfaces.gp import GPImplicitSurface
+from graspmoduli.surfaces.level_sets import extract_level_set
+from graspmoduli.surfaces.metrics import shape_metrics
+
+__all__ = ["Candidates", "TouchExplorer", "candidate_directions"]
+
+_RAY_SAMPLES = 48
+_PROXY_CLIP = 0.03
+_SIGN_WEIGHT = 0.02
+
+
+def candidate_directions(n: int, min_elevation_deg: float = -10.0) -> np.ndarray:
+    """``(n, 3)`` unit vectors, a golden spiral on the sphere cap above ``min_elevation_deg`` (equal area)."""
+    if int(n) != n or n < 1:
+        raise InvalidArgumentError(f"n_directions must be a positive integer; received {n!r}")
+    zmin = math.sin(math.radians(min_elevation_deg))
+    i = np.arange(n) + 0.5
+    z = 1.0 - (1.0 - zmin) * i / n
+    rho = np.sqrt(np.clip(1 - z * z, 0, None))
+    phi = math.pi * (3 - math.sqrt(5)) * i
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """The D candidate touches for the current GP (world frame, metres)."""
+
+    points: np.ndarray  # (D, 3) p_k
+    normals: np.ndarray  # (D, 3) n_k
+    variance: np.ndarray  # (D,) v_k
+    radius: np.ndarray  # (D,) |p_k - c|
+    hit: np.ndarray  # (D,) bool: the mean crosses zero on the ray
+
+
+class TouchExplorer:
+    """State of one exploration episode on one object (module docstring).
+
+    Args:
+        obj: the object (true mesh, world frame).
+        n_directions: D, the number of candidate touches.
+        sensor: ``"probe"`` or ``"sdh"``.
+        n_visual: depth points after subsampling.
+        kernel: GP kernel name.
+        seed: seeds the depth noise and subsampling, and the proxy's samples.
+        chamfer_resolution: marching-cubes grid for :meth:`chamfer`.
+    """
+
+    def __init__(self, obj: ObjectModel, *, n_directions: int = 48, sensor: str = "probe", n_visual: int = 200,
+                 kernel: str = "thin_plate", seed: int = 0, chamfer_resolution: int = 40) -> None:
+        if sensor not in ("probe", "sdh"):
+            raise InvalidArgumentError(f"sensor must be 'probe' or 'sdh'; received {sensor!r}")
+        self.obj = obj
+        self.sensor = sensor
+        self.chamfer_resolution = int(chamfer_resolution)
+        self.observation = observe(obj.mesh, n_visual=n_visual, touches=0, seed=seed)
+        self.gp = GPImplicitSurface(self.observation, kernel=kernel)
+        vis = self.observation.visual.numpy()
+        lo, hi = vis.min(axis=0), vis.max(axis=0)
+        self.center = (lo + hi) / 2
+        self.cloud_radius = max(float(np.linalg.norm(vis - self.center, axis=1).max()), 1e-3)
+        self.standoff = 3.0 * self.cloud_radius
+        self.directions = candidate_directions(n_directions)
+        # rays stay inside the model cube: its inscribed radius is L/2 / scale
+        s_max = 0.97 * (self.gp.frame.side / 2) / self.gp.frame.scale
+        self._s = np.linspace(s_max, 0.0, _RAY_SAMPLES)
+        rng = np.random.default_rng([seed, 7])
+        self._surf = trimesh.sample.sample_surface(obj.mesh, 400, seed=int(rng.integers(2**31)))[0]
+        b = obj.mesh.bounds
+        mid, half = b.mean(axis=0), 0.6 * (b[1] - b[0])
+        self._vol = rng.uniform(mid - half, mid + half, size=(400, 3))
+        self._inside = obj.mesh.contains(self._vol)
+        self.haptic: list[np.ndarray] = []
+        self.touched: list[int] = []
+        self.misses = 0
+        self._cand: Candidates | None = None
+
+    # ------------------------------------------------------------------ candidates
+    def candidates(self) -> Candidates:
+        """The D candidates for the current GP (cached until the next touch)."""
+        if self._cand is None:
+            self._cand = self._compute_candidates()
+        return self._cand
+
+    def _compute_candidates(self) -> Candidates:
+        D, S = len(self.directions), len(self._s)
+        pts = self.center[None, None, :] + self._s[None, :, None] * self.directions[:, None, :]  # (D, S, 3)
+        m = self.gp.mean(torch.from_numpy(pts.reshape(-1, 3))).numpy().reshape(D, S)
+        neg = m < 0
+        hit = neg.any(axis=1)
+        j = np.argmax(neg, axis=1)  # first sample inside, coming from outside
+        s = np.empty(D)
+        for k in range(D):
+            if not hit[k]:
+                s[k] = self._s[int(np.argmin(np.abs(m[k])))]
+            elif j[k] == 0:
+                s[k] = self._s[0]
+            else:
+                a, b = m[k, j[k] - 1], m[k, j[k]]
+                w = a / (a - b)
+                s[k] = self._s[j[k] - 1] + w * (self._s[j[k]] - self._s[j[k] - 1])
+        p = self.center + s[:, None] * self.directions
+        r = self.gp.predict(torch.from_numpy(p), mean=False, variance=True, gradient=True)
+        g = r["gradient"].numpy()
+        norm = np.linalg.norm(g, axis=1, keepdims=True)
+        n = np.where(norm > 1e-12, g / np.maximum(norm, 1e-12), self.directions)
+        return Candidates(points=p, normals=n, variance=r["variance"].numpy(), radius=s, hit=hit)
+
+    # ------------------------------------------------------------------ touching
+    def touch(self, k: int) -> dict:
+        """Execute candidate k; returns ``{"hit", "contacts" (C, 3), "added"}`` and updates the GP."""
+        D = len(self.directions)
+        if not (isinstance(k, (int, np.integer)) and 0 <= int(k) < D):
+            raise InvalidArgumentError(f"candidate index must be an integer in [0, {D}); received {k!r}")
+        c = self.candidates()
+        p, n = c.points[int(k)], c.normals[int(k)]
+        if self.sensor == "probe":
+            res = ProbeTouch().reach(self.obj.mesh, p[None], -n[None], standoff=self.standoff)
+        else:
+            from graspmoduli.hands.touch import SDHTouch
+
+            res = SDHTouch().touch(self.obj.mesh, (p + self.standoff * n)[None], -n[None])
+        pts, _ = res.contacts
+        pts = pts[np.isfinite(pts).all(axis=1)] if len(pts) else np.zeros((0, 3))
+        added = 0
+        if len(pts):
+            ok = self._in_cube(pts)
+            if ok.any():
+                self.gp.add_observations(torch.from_numpy(pts[ok]))
+                added = int(ok.sum())
+                self.haptic.extend(pts[ok])
+        if not len(pts):
+            self.misses += 1
+        self.touched.append(int(k))
+        self._cand = None
+        return {"hit": bool(len(pts)), "contacts": pts, "added": added}
+
+    def _in_cube(self, pts: np.ndarray) -> np.ndarray:
+        xm = self.gp.frame.to_model(torch.from_numpy(pts)).numpy()
+        return (np.abs(xm) <= self.gp.frame.side / 2).all(axis=1)
+
+    # ------------------------------------------------------------------ errors
+    def proxy_error(self, gp: GPImplicitSurface | None = None) -> float:
+        """The proxy shape error (metres; module docstring) of the current GP (or of ``gp``)."""
+        gp = gp or self.gp
+        r = gp.predict(torch.from_numpy(self._surf), mean=True, gradient=True)
+        m, g = r["mean"].numpy(), np.linalg.norm(r["gradient"].numpy(), axis=1)
+        d = np.minimum(np.abs(m) / np.maximum(g, 1e-9), _PROXY_CLIP)
+        wrong = (gp.mean(torch.from_numpy(self._vol)).numpy() < 0) != self._inside
+        return float(d.mean() + _SIGN_WEIGHT * wrong.mean())
+
+    def lookahead_errors(self) -> np.ndarray:
+        """``(D,)`` the proxy error after touching each candidate, without touching (privileged: it
+        uses the true mesh; the greedy oracle's one-step look-ahead). Probe touches only.
+
+        Raises:
+            InvalidArgumentError: the explorer uses the SDH sensor.
+        """
+        if self.sensor != "probe":
+            raise InvalidArgumentError("the look-ahead oracle simulates probe touches only; use sensor='probe'")
+        c = self.candidates()
+        res = ProbeTouch().reach(self.obj.mesh, c.points, -c.normals, standoff=self.standoff)
+        now = self.proxy_error()
+        out = np.full(len(c.points), now)
+        ok = res.hit.copy()
+        ok[ok] = self._in_cube(res.points[ok])
+        for k in np.flatnonzero(ok):
+            gp = copy.deepcopy(self.gp)
+            gp.add_observations(torch.from_numpy(res.points[k : k + 1]))
+            out[k] = self.proxy_error(gp)
+        return out
+
+    def variance_error(self) -> float:
+        """Mean posterior variance over the D candidate points (no ground truth needed)."""
+        return float(self.candidates().variance.mean())
+
+    def chamfer(self, n_samples: int = 5000) -> float:
+        """Chamfer distance (metres) of the GP's 0-level set against the true mesh (inf if it is empty)."""
+        try:
+            mesh = extract_level_set(self.gp, resolution=self.chamfer_resolution).mesh
+        except EmptyLevelSetError:
+            return math.inf
+        return shape_metrics(mesh, self.obj.mesh, n_samples=n_samples).chamfer

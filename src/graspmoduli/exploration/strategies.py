@@ -1,0 +1,125 @@
+"""Touch-selection strategies behind one interface: ``choose(env) -> candidate index``.
+
+All three pick among the same D candidates of the environment (:mod:`graspmoduli.exploration.explorer`),
+so they are compared on equal terms:
+
+* :class:`RandomStrategy` — a candidate uniformly at random (its own generator, seeded per episode).
+* :class:`MaxVarianceStrategy` — the seed's heuristic (Björkman et al., the seed's ref. [3]): **the
+  candidate whose point p_k on the current zero level set has the highest posterior variance of the
+  latent f** (ties: the lowest index), touched along its GP normal −n_k. The D = 48 candidates sample
+  the zero level set along 48 equal-area directions from the visual cloud's centre.
+* :class:`PolicyStrategy` — a stable-baselines3 policy loaded from a ``.zip``; deterministic actions.
+* :class:`GreedyOracleStrategy` — privileged reference (uses the true mesh): the best one-step touch.
+
+:func:`make_strategy` turns ``"random"``, ``"max_variance"`` or a path into one of them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from graspmoduli.errors import InvalidArgumentError
+
+__all__ = ["GreedyOracleStrategy", "MaxVarianceStrategy", "PolicyStrategy", "RandomStrategy", "TouchStrategy", "make_strategy"]
+
+
+class TouchStrategy(Protocol):
+    """``name``; ``reset(seed)`` at the start of an episode; ``choose(env, obs)`` → action."""
+
+    name: str
+
+    def reset(self, seed: int | None = None) -> None: ...
+
+    def choose(self, env, obs: np.ndarray) -> int: ...
+
+
+class RandomStrategy:
+    """Uniformly random candidate."""
+
+    name = "random"
+
+    def __init__(self, seed: int | None = 0) -> None:
+        self._rng = np.random.default_rng(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self._rng = np.random.default_rng([seed, 11])
+
+    def choose(self, env, obs: np.ndarray) -> int:
+        return int(self._rng.integers(env.unwrapped.n_directions))
+
+
+class MaxVarianceStrategy:
+    """Highest posterior variance on the zero level set (module docstring)."""
+
+    name = "max_variance"
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def choose(self, env, obs: np.ndarray) -> int:
+        return int(np.argmax(env.unwrapped.explorer.candidates().variance))
+
+
+class GreedyOracleStrategy:
+    """Privileged reference, not a strategy a robot can run: the candidate whose touch lowers the proxy
+    shape error most (one-step look-ahead against the true mesh; Smith et al.'s "Oracle" is the same idea
+    with the Chamfer distance). Shows the headroom any touch-selection rule has in this action space."""
+
+    name = "oracle"
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def choose(self, env, obs: np.ndarray) -> int:
+        return int(np.argmin(env.unwrapped.explorer.lookahead_errors()))
+
+
+class PolicyStrategy:
+    """A trained stable-baselines3 policy (``.zip``)."""
+
+    def __init__(self, path: str | Path) -> None:
+        p = Path(path)
+        if not p.exists():
+            raise InvalidArgumentError(f"policy file {str(p)!r} not found")
+        from stable_baselines3 import PPO
+
+        try:
+            self.model = PPO.load(str(p), device="cpu")
+        except Exception as exc:  # noqa: BLE001 - any load failure: not a usable policy file
+            raise InvalidArgumentError(f"cannot load policy {str(p)!r}: {type(exc).__name__}: {exc}") from exc
+        self.name = p.stem
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def choose(self, env, obs: np.ndarray) -> int:
+        space = env.observation_space
+        if self.model.observation_space.shape != space.shape:
+            raise InvalidArgumentError(
+                f"policy {self.name!r} expects observations of shape {self.model.observation_space.shape}; "
+                f"the environment gives {space.shape} (different n_directions?)")
+        action, _ = self.model.predict(obs, deterministic=True)
+        return int(action)
+
+
+def make_strategy(spec: str | Path, seed: int | None = 0) -> TouchStrategy:
+    """``"random"``, ``"max_variance"``, ``"oracle"`` (privileged reference) or a path to an SB3 policy ``.zip``.
+
+    Raises:
+        InvalidArgumentError: anything else, or a policy file that cannot be loaded.
+    """
+    s = str(spec)
+    if s == "random":
+        return RandomStrategy(seed)
+    if s == "max_variance":
+        return MaxVarianceStrategy()
+    if s == "oracle":
+        return GreedyOracleStrategy()
+    if s.endswith(".zip") or Path(s).exists():
+        return PolicyStrategy(s)
+    raise InvalidArgumentError(
+        f"strategy must be 'random', 'max_variance', 'oracle' or a policy .zip file; received {s!r}")

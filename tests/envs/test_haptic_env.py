@@ -1,0 +1,113 @@
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import graspmoduli.envs  # noqa: F401
+from graspmoduli.envs import ENV_ID, HapticExplorationEnv
+from graspmoduli.errors import InvalidArgumentError
+
+
+def _checker_warnings(caught):
+    return [str(w.message) for w in caught if not issubclass(w.category, DeprecationWarning)]
+
+
+def test_gymnasium_and_sb3_checkers_pass_without_warnings():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make(ENV_ID, touches=3)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+        sb3_check_env(HapticExplorationEnv(touches=3), warn=True)
+    assert _checker_warnings(caught) == []
+
+
+def test_same_seed_same_episode():
+    def run(seed):
+        env = HapticExplorationEnv(touches=4)
+        obs, info = env.reset(seed=seed)
+        out = [obs]
+        rewards = []
+        for a in (3, 17, 40, 3):
+            obs, r, term, trunc, _ = env.step(a)
+            out.append(obs)
+            rewards.append(r)
+        assert term and not trunc
+        return info["object"], np.array(out), rewards
+
+    a, b, c = run(7), run(7), run(8)
+    assert a[0] == b[0] and np.array_equal(a[1], b[1]) and a[2] == b[2]
+    assert not np.array_equal(a[1], c[1])
+
+
+def test_random_soak_2000_steps_finite():
+    env = gym.make(ENV_ID, touches=10)
+    env.action_space.seed(0)
+    obs, _ = env.reset(seed=0)
+    returns, ret = [], 0.0
+    for _ in range(2000):
+        obs, r, term, trunc, info = env.step(env.action_space.sample())
+        assert np.isfinite(obs).all() and env.observation_space.contains(obs) and np.isfinite(r)
+        ret += r
+        if term or trunc:
+            returns.append(ret)
+            ret = 0.0
+            obs, _ = env.reset()
+    assert len(returns) == 200
+    # the return is the fraction of the initial proxy error removed: positive on average, below 1
+    assert 0.0 < np.mean(returns) < 1.0
+
+
+def test_variance_reward_and_info():
+    env = HapticExplorationEnv(touches=2, reward="variance", chamfer=True)
+    _, info = env.reset(seed=1)
+    assert {"object", "variance_error", "chamfer_m", "proxy_error_m"} <= set(info)
+    _, r, _, _, info = env.step(0)
+    assert np.isfinite(r) and info["chamfer_m"] > 0
+
+
+def test_bad_input():
+    env = HapticExplorationEnv(touches=2)
+    with pytest.raises(InvalidArgumentError, match="reset"):
+        env.step(0)
+    env.reset(seed=0)
+    for bad in (48, -1, 2.5, np.array([1, 2])):
+        with pytest.raises(InvalidArgumentError, match="action must be"):
+            env.step(bad)
+    env.step(np.int64(1))
+    env.step(2)
+    with pytest.raises(InvalidArgumentError, match="episode is over"):
+        env.step(0)
+    with pytest.raises(InvalidArgumentError, match="touches"):
+        HapticExplorationEnv(touches=0)
+    with pytest.raises(InvalidArgumentError, match="reward"):
+        HapticExplorationEnv(reward="chamfer")
+    from graspmoduli.exploration import ObjectSetError
+
+    with pytest.raises(ObjectSetError):
+        HapticExplorationEnv(object_set="nonexistent_set")
+
+
+def test_tiny_ppo_run_learns_and_the_policy_loads(tmp_path):
+    from stable_baselines3 import PPO
+
+    from graspmoduli.exploration import make_strategy
+    from graspmoduli.exploration.policy import CandidateScorerPolicy
+
+    env = HapticExplorationEnv(touches=4)
+    model = PPO(CandidateScorerPolicy, env, n_steps=64, batch_size=32, n_epochs=2, seed=0, device="cpu")
+    model.learn(total_timesteps=256)
+    path = tmp_path / "tiny.zip"
+    model.save(str(path))
+    strat = make_strategy(path)
+    obs, _ = env.reset(seed=3)
+    a = strat.choose(env, obs)
+    assert 0 <= a < 48
+    # the scorer gives one logit per candidate, from the same network for all
+    import torch
+
+    logits = model.policy.mlp_extractor.forward_actor(torch.as_tensor(obs)[None])
+    assert logits.shape == (1, 48)
