@@ -281,3 +281,14 @@ def test_explore_object_set_naming_a_missing_mesh(tmp_path, capsys):
     empty.write_text('name = "empty"\n')
     code, _, err = _run(["explore", "--objects", str(empty), "--out", str(tmp_path / "o")], capsys)
     assert code == 2 and "lists no" in err
+
+
+def test_reconstruct_with_max_variance_touches(tmp_path, capsys):
+    out = tmp_path / "rec"
+    code, _, _ = _run(["reconstruct", "--object", "box", "--strategy", "max_variance", "--touches", "3",
+                       "--resolution", "33", "--out", str(out)], capsys)
+    assert code == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["strategy"] == "max_variance" and m["n_haptic"] == 3 and 0 < m["chamfer"] < 0.05
+    code, _, err = _run(["reconstruct", "--object", "box", "--strategy", "best", "--out", str(out)], capsys)
+    assert code == 2 and "strategy must be" in err

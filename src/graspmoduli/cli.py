@@ -112,9 +112,18 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
         from graspmoduli.hands.touch import SDHTouch
 
         sensor = SDHTouch(hand=_hand(args.hand))
+    observation = None
+    if args.strategy != "random":  # touches chosen by a strategy on the GP's candidates (graspmoduli.exploration)
+        from graspmoduli.exploration import make_strategy
+        from graspmoduli.exploration.evaluate import explore_object
+
+        explorer = explore_object(obj, make_strategy(args.strategy, seed=args.seed), touches=args.touches,
+                                  seed=args.seed, n_visual=args.n_visual, kernel=args.kernel,
+                                  sensor="sdh" if args.hand != "none" else "probe")
+        observation = explorer.observation_with_touches()
     rec = reconstruct(obj, kernel=args.kernel, touches=args.touches, n_visual=args.n_visual,
                       resolution=args.resolution, seed=args.seed, fit_hyperparameters=args.fit_hyperparameters,
-                      sensor=sensor)
+                      sensor=sensor, observation=observation)
     mesh_path = out / "surface.ply"
     rec.level_set.mesh.export(mesh_path)
     rec.level_set.mesh.export(out / "surface.glb")
@@ -495,7 +504,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scale", type=float, default=1.0, help="scale applied to a mesh file (0.001 for mm)")
     s.add_argument("--kernel", choices=["thin_plate", "matern32"], default="thin_plate")
     s.add_argument("--touches", type=int, default=5, help="number of haptic touches (default 5)")
-    s.add_argument("--strategy", choices=["random"], default="random", help="touch selection (default random)")
+    s.add_argument("--strategy", default="random",
+                   help="touch selection: random (random approach rays), max_variance, oracle or a policy .zip")
     s.add_argument("--hand", default="none", help="touch with a hand ('sdh': close the fingers) or 'none' (probe)")
     s.add_argument("--n-visual", type=int, default=200, help="depth points after subsampling (default 200)")
     s.add_argument("--resolution", type=int, default=64, help="marching-cubes grid per axis (default 64, rounded to 4k+1 = 65 for the narrow band)")

@@ -34,6 +34,7 @@ reports the Chamfer distance, never the proxy.
 
 One depth view, no touch; the object set, the object's sizes, yaw and offset, and the depth noise are
 drawn from the ``seed`` given to ``reset`` (the same seed gives the same episode).
+``reset(options={"object": obj})`` starts on a given :class:`~graspmoduli.objects.ObjectModel` instead.
 
 ## Episode End
 
@@ -100,6 +101,8 @@ class HapticExplorationEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         obj = self.objects.sample(self.np_random)
+        if options and options.get("object") is not None:
+            obj = options["object"]  # a given ObjectModel, as it is (no pose drawn)
         ep_seed = int(self.np_random.integers(2**31 - 1))
         self.explorer = TouchExplorer(obj, n_directions=self.n_directions, sensor=self.sensor, n_visual=self.n_visual,
                                       kernel=self.kernel, seed=ep_seed)

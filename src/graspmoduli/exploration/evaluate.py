@@ -20,7 +20,7 @@ from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.exploration.object_sets import ObjectSet
 from graspmoduli.exploration.strategies import TouchStrategy
 
-__all__ = ["ExplorationResult", "evaluate_strategies", "summarise"]
+__all__ = ["ExplorationResult", "evaluate_strategies", "explore_object", "summarise"]
 
 
 @dataclass
@@ -101,3 +101,18 @@ def evaluate_strategies(strategies: dict[str, TouchStrategy], objects: ObjectSet
                             env_steps_per_s=n_env / max(t_env, 1e-9), wall_s=time.perf_counter() - t0)
     res.summary = summarise(curves)
     return res
+
+
+def explore_object(obj, strategy: TouchStrategy, *, touches: int = 5, seed: int = 0, n_visual: int = 200,
+                   n_directions: int = 48, sensor: str = "probe", kernel: str = "thin_plate"):
+    """One episode on a given object (its pose as it is) with ``strategy``; returns the final
+    :class:`~graspmoduli.exploration.TouchExplorer` (its GP and :meth:`observation_with_touches`)."""
+    from graspmoduli.envs.haptic import HapticExplorationEnv
+
+    env = HapticExplorationEnv(touches=touches, n_directions=n_directions, sensor=sensor, n_visual=n_visual,
+                               kernel=kernel)
+    obs, _ = env.reset(seed=seed, options={"object": obj})
+    strategy.reset(seed)
+    for _ in range(touches):
+        obs, *_ = env.step(strategy.choose(env, obs))
+    return env.explorer

@@ -112,6 +112,7 @@ class TouchExplorer:
         self._vol = rng.uniform(mid - half, mid + half, size=(400, 3))
         self._inside = obj.mesh.contains(self._vol)
         self.haptic: list[np.ndarray] = []
+        self.haptic_normals: list[np.ndarray] = []
         self.touched: list[int] = []
         self.misses = 0
         self._cand: Candidates | None = None
@@ -161,8 +162,9 @@ class TouchExplorer:
             from graspmoduli.hands.touch import SDHTouch
 
             res = SDHTouch().touch(self.obj.mesh, (p + self.standoff * n)[None], -n[None])
-        pts, _ = res.contacts
-        pts = pts[np.isfinite(pts).all(axis=1)] if len(pts) else np.zeros((0, 3))
+        pts, nrm = res.contacts
+        keep = np.isfinite(pts).all(axis=1) if len(pts) else np.zeros(0, dtype=bool)
+        pts, nrm = (pts[keep], nrm[keep]) if len(pts) else (np.zeros((0, 3)), np.zeros((0, 3)))
         added = 0
         if len(pts):
             ok = self._in_cube(pts)
@@ -170,11 +172,18 @@ class TouchExplorer:
                 self.gp.add_observations(torch.from_numpy(pts[ok]))
                 added = int(ok.sum())
                 self.haptic.extend(pts[ok])
+                self.haptic_normals.extend(nrm[ok])
         if not len(pts):
             self.misses += 1
         self.touched.append(int(k))
         self._cand = None
         return {"hit": bool(len(pts)), "contacts": pts, "added": added}
+
+    def observation_with_touches(self):
+        """The depth view plus every contact made so far, as an :class:`~graspmoduli.sensing.Observation`."""
+        if not self.haptic:
+            return self.observation
+        return self.observation.with_touches(np.asarray(self.haptic), np.asarray(self.haptic_normals))
 
     def _in_cube(self, pts: np.ndarray) -> np.ndarray:
         xm = self.gp.frame.to_model(torch.from_numpy(pts)).numpy()

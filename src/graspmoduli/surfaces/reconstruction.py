@@ -42,6 +42,7 @@ def reconstruct(
     seed: int = 0,
     fit_hyperparameters: bool = False,
     sensor=None,
+    observation: Observation | None = None,
     **gp_kwargs,
 ) -> Reconstruction:
     """See an object once, touch it ``touches`` times at random, fit a GPIS and score its zero level set.
@@ -55,10 +56,13 @@ def reconstruct(
         seed: seeds the sensing.
         fit_hyperparameters: fit the Matérn length-scale by marginal likelihood first.
         sensor: the touch sensor (default the point probe; e.g. ``graspmoduli.hands.SDHTouch()``).
+        observation: use these observations instead of sensing (e.g. touches chosen by a strategy of
+            :mod:`graspmoduli.exploration`); ``touches``, ``n_visual`` and ``sensor`` are then unused.
         **gp_kwargs: further :class:`GPImplicitSurface` arguments.
     """
     t0 = time.perf_counter()
-    obs = observe(obj.mesh, n_visual=n_visual, touches=touches, seed=seed, sensor=sensor)
+    obs = observation if observation is not None else observe(obj.mesh, n_visual=n_visual, touches=touches,
+                                                               seed=seed, sensor=sensor)
     t1 = time.perf_counter()
     gp = GPImplicitSurface(obs, kernel=kernel, **gp_kwargs)
     if fit_hyperparameters:
