@@ -112,3 +112,15 @@ def test_lookahead_equals_touching_each_candidate():
     assert make_strategy("oracle").name == "oracle"
     with pytest.raises(InvalidArgumentError, match="probe"):
         TouchExplorer(make_object("sphere"), sensor="sdh").lookahead_errors()
+
+
+def test_the_shipped_policy_loads_by_name_and_acts():
+    from graspmoduli.envs import HapticExplorationEnv
+
+    strat = make_strategy("touch_ppo")
+    env = HapticExplorationEnv(object_set="heldout", touches=2)
+    obs, _ = env.reset(seed=0)
+    a = strat.choose(env, obs)
+    assert 0 <= a < 48
+    with pytest.raises(InvalidArgumentError, match="observations of shape"):
+        strat.choose(HapticExplorationEnv(touches=2, n_directions=24), obs)

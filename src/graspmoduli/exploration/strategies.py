@@ -107,7 +107,8 @@ class PolicyStrategy:
 
 
 def make_strategy(spec: str | Path, seed: int | None = 0) -> TouchStrategy:
-    """``"random"``, ``"max_variance"``, ``"oracle"`` (privileged reference) or a path to an SB3 policy ``.zip``.
+    """``"random"``, ``"max_variance"``, ``"oracle"`` (privileged reference), a path to an SB3 policy
+    ``.zip``, or ``"touch_ppo"`` / ``"touch_ppo.zip"`` for the shipped policy (``models/policies/``).
 
     Raises:
         InvalidArgumentError: anything else, or a policy file that cannot be loaded.
@@ -119,7 +120,16 @@ def make_strategy(spec: str | Path, seed: int | None = 0) -> TouchStrategy:
         return MaxVarianceStrategy()
     if s == "oracle":
         return GreedyOracleStrategy()
-    if s.endswith(".zip") or Path(s).exists():
-        return PolicyStrategy(s)
+    if s == "touch_ppo" or s.endswith(".zip") or Path(s).exists():
+        p = Path(s if s.endswith(".zip") or Path(s).exists() else s + ".zip")
+        if not p.exists():  # the shipped policy, also from an installed wheel: models/policies/<name>
+            from graspmoduli._resources import data_path
+            from graspmoduli.errors import GraspModuliError
+
+            try:
+                p = data_path(f"models/policies/{p.name}")
+            except GraspModuliError:
+                pass  # PolicyStrategy reports the path as given
+        return PolicyStrategy(p if p.exists() else s)
     raise InvalidArgumentError(
         f"strategy must be 'random', 'max_variance', 'oracle' or a policy .zip file; received {s!r}")
