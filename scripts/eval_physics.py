@@ -21,7 +21,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from bench_transfer import PAIRS  # scripts/ is on sys.path when this runs as a script
 
 from graspmoduli.objects import BUILTIN_OBJECTS, make_object

@@ -3,7 +3,13 @@ import pytest
 import torch
 
 from graspmoduli.errors import InvalidArgumentError
-from graspmoduli.exploration import MaxVarianceStrategy, RandomStrategy, TouchExplorer, candidate_directions, make_strategy
+from graspmoduli.exploration import (
+    MaxVarianceStrategy,
+    RandomStrategy,
+    TouchExplorer,
+    candidate_directions,
+    make_strategy,
+)
 from graspmoduli.objects import make_object
 
 

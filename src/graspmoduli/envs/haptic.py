@@ -57,6 +57,7 @@ name (``"train"``, ``"heldout"``), a TOML path, or an :class:`~graspmoduli.explo
 from __future__ import annotations
 
 import math
+from typing import ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -73,7 +74,7 @@ _CLIP = 5.0
 class HapticExplorationEnv(gym.Env):
     """See the module docstring (Gymnasium's sections)."""
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict] = {"render_modes": []}
 
     def __init__(self, object_set: str | ObjectSet = "train", *, touches: int = 10, n_directions: int = 48,
                  sensor: str = "probe", reward: str = "shape", n_visual: int = 200, kernel: str = "thin_plate",

@@ -90,7 +90,7 @@ def evaluate_strategies(strategies: dict[str, TouchStrategy], objects: ObjectSet
             for k in range(touches):
                 a = strat.choose(env, obs)
                 t = time.perf_counter()
-                obs, _, terminated, _, _ = env.step(a)
+                obs, *_ = env.step(a)
                 t_env += time.perf_counter() - t
                 n_env += 1
                 curves[name][e, k + 1] = env.explorer.chamfer() * 1000

@@ -7,12 +7,12 @@ set's name (``"train"``, ``"heldout"``) or a path; :meth:`ObjectSet.sample` draw
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomllib
 import trimesh
 
 from graspmoduli._resources import data_path

@@ -89,7 +89,7 @@ class PolicyStrategy:
 
         try:
             self.model = PPO.load(str(p), device="cpu")
-        except Exception as exc:  # noqa: BLE001 - any load failure: not a usable policy file
+        except Exception as exc:
             raise InvalidArgumentError(f"cannot load policy {str(p)!r}: {type(exc).__name__}: {exc}") from exc
         self.name = p.stem
 
