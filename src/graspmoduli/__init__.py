@@ -5,14 +5,16 @@ Subpackages follow the data flow: ``objects`` → ``sensing`` → ``surfaces`` �
 ``graspmoduli --help``.
 
 MuJoCo chooses its OpenGL backend once, when it is first imported (pytorch-kinematics imports it
-with the hand models). On a headless machine (no ``DISPLAY``) and with ``MUJOCO_GL`` unset, this
-package sets ``MUJOCO_GL=egl`` before that happens, so offscreen rendering works; set ``MUJOCO_GL``
-yourself (``osmesa``, ``glfw``) to override.
+with the hand models). On a headless machine (no ``DISPLAY``) with ``MUJOCO_GL`` unset and an EGL
+library present, this package sets ``MUJOCO_GL=egl`` before that happens, so offscreen rendering
+works; set ``MUJOCO_GL`` yourself (``osmesa``, ``glfw``) to override. Without EGL nothing is set and
+rendering is reported as unavailable (the rest does not need OpenGL).
 """
 
+import ctypes.util as _ctypes_util
 import os as _os
 
-if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
+if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY") and _ctypes_util.find_library("EGL"):
     _os.environ["MUJOCO_GL"] = "egl"
 
 __version__ = "0.1.0"

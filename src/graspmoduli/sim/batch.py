@@ -19,7 +19,7 @@ import numpy as np
 import trimesh
 
 from graspmoduli.errors import InvalidArgumentError
-from graspmoduli.sim.protocol import Protocol, ValidationResult, validate_grasp
+from graspmoduli.sim.protocol import Protocol, ValidationResult, _check_state, validate_grasp
 from graspmoduli.sim.scene import _mesh_key, build_scene, convex_parts
 
 __all__ = ["ValidationJob", "validate_many"]
@@ -64,8 +64,6 @@ def validate_many(jobs: list[ValidationJob], *, protocol: Protocol | None = None
         raise InvalidArgumentError("validate_many needs at least one job; received none")
     if int(processes) < 1:
         raise InvalidArgumentError(f"processes must be >= 1; received {processes!r}")
-    from graspmoduli.sim.protocol import _check_state
-
     checked = [_check_state(j.T_world_palm, j.q) for j in jobs]
     groups: dict[str, list[int]] = {}
     meshes: dict[str, trimesh.Trimesh] = {}
