@@ -580,7 +580,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("explore", help="compare touch strategies: Chamfer after each touch, same objects and seeds")
     s.add_argument("--strategy", nargs="+", default=["random", "max_variance"],
-                   help="random, max_variance and/or policy .zip files (default: random max_variance)")
+                   help="random, max_variance, oracle (privileged reference), touch_ppo (the shipped policy) and/or "
+                   "policy .zip files (default: random max_variance)")
     s.add_argument("--objects", nargs="+", default=["heldout"],
                    help="an object set (train, heldout, or a TOML file) or mesh files (default heldout)")
     s.add_argument("--touches", type=int, default=10)
