@@ -273,7 +273,7 @@ def validate_grasp(mesh: trimesh.Trimesh, T_world_palm: np.ndarray, q: np.ndarra
     n_dist = round(P.disturb_time / P.timestep)
     squeezed = s.object_pose()
 
-    def self_ok(dr: np.ndarray) -> bool:
+    def within_limits(dr: np.ndarray) -> bool:
         return bool(dr[0] < P.max_displacement and dr[1] < P.max_rotation_deg)
 
     ok_all = held_all = True
@@ -287,10 +287,10 @@ def validate_grasp(mesh: trimesh.Trimesh, T_world_palm: np.ndarray, q: np.ndarra
         for _ in range(0, n_dist, chunk):
             run.steps(chunk, trace)
             worst = np.maximum(worst, [*run.deviation(), *run.deviation(squeezed)])
-            passed, held = self_ok(worst[:2]), self_ok(worst[2:])
+            passed, held = within_limits(worst[:2]), within_limits(worst[2:])
             if not passed and not held:
                 break  # early stop: both verdicts are final
-        passed, held = self_ok(worst[:2]), self_ok(worst[2:])
+        passed, held = within_limits(worst[:2]), within_limits(worst[2:])
         ok_all &= passed
         held_all &= held
         res.directions.append({"direction": name, "displacement_m": float(worst[0]), "rotation_deg": float(worst[1]),
