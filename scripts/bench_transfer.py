@@ -8,6 +8,7 @@ true-mesh Q and residual are printed beside. Then the optimiser table: the first
 each optimiser.
 
 Run:  python scripts/bench_transfer.py          (about 10 minutes on a 2-core CPU)
+      python scripts/bench_transfer.py --robustness-seeds 4   (transfer success over 4 sensing seeds per pair)
 """
 
 from __future__ import annotations
@@ -36,11 +37,38 @@ def label(spec) -> str:
     return name if not params else f"{name}({', '.join(f'{k}={v:g}' for k, v in params.items())})"
 
 
+def robustness(seeds: int, pairs: int, steps: int) -> None:
+    """Transfer success per pair over sensing seeds 0..seeds-1 (different depth noise, touches, source plan)."""
+    print("| pair | successes | final Q per seed |")
+    print("|---|---|---|")
+    total = n = 0
+    for src_spec, tgt_spec in PAIRS[:pairs]:
+        src, tgt = make_object(src_spec[0], **src_spec[1]), make_object(tgt_spec[0], **tgt_spec[1])
+        oks, qs = [], []
+        for seed in range(seeds):
+            try:
+                m = transfer_job(src, tgt, steps=steps, seed=seed).metrics
+                oks.append(m["success"])
+                qs.append(f"{m['final_quality']:.3f}")
+            except Exception as exc:  # noqa: BLE001 - a failed source plan counts as a failed transfer
+                oks.append(False)
+                qs.append(f"error ({type(exc).__name__})")
+        total += sum(oks)
+        n += len(oks)
+        print(f"| {label(src_spec)} -> {label(tgt_spec)} | {sum(oks)}/{len(oks)} | {', '.join(qs)} |", flush=True)
+    print(f"\ntransfer success over seeds: {total}/{n} = {total / n:.0%}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--pairs", type=int, default=len(PAIRS))
     ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--robustness-seeds", type=int, default=0,
+                    help="instead of the benchmark: transfer success over this many sensing seeds per pair")
     a = ap.parse_args()
+    if a.robustness_seeds:
+        robustness(a.robustness_seeds, a.pairs, a.steps)
+        return
     rows = []
     print("| pair | transfer: success, Q, true-mesh Q / residual | transfer (s) | plan from scratch: success, Q | "
           "plan (s) | plan / transfer time |")
