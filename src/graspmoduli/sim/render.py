@@ -22,9 +22,13 @@ class RenderUnavailableError(GraspModuliError, RuntimeError):
 
 
 def render_keyframes(scene: SimScene, keyframes: dict[str, np.ndarray], *, width: int = 320, height: int = 240,
-                     distance: float = 0.45, azimuth: float = 135.0, elevation: float = -20.0
+                     distance: float = 0.45, azimuth: float | None = None, elevation: float | None = None
                      ) -> dict[str, np.ndarray]:
     """``{name: (height, width, 3) uint8}`` images of each saved state, camera aimed at the object.
+
+    By default the camera looks along the palm's y axis in the first keyframe — across the approach
+    direction and the thumb–finger opposition, so the fingers closing on the object are in view and the
+    palm does not hide them; ``azimuth``/``elevation`` (degrees, MuJoCo's free camera) override it.
 
     Raises:
         RenderUnavailableError: no OpenGL context could be created.
@@ -37,11 +41,23 @@ def render_keyframes(scene: SimScene, keyframes: dict[str, np.ndarray], *, width
                                      "set MUJOCO_GL=egl or MUJOCO_GL=osmesa") from exc
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    cam.distance, cam.azimuth, cam.elevation = distance, azimuth, elevation
+    cam.distance = distance
+    cam.azimuth = 135.0 if azimuth is None else azimuth
+    cam.elevation = -20.0 if elevation is None else elevation
     saved = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
     mujoco.mj_getState(m, d, saved, mujoco.mjtState.mjSTATE_INTEGRATION)
     images = {}
     try:
+        if (azimuth is None or elevation is None) and keyframes:
+            mujoco.mj_setState(m, d, next(iter(keyframes.values())), mujoco.mjtState.mjSTATE_INTEGRATION)
+            mujoco.mj_forward(m, d)
+            v = scene.palm_pose()[:3, 1]
+            if v[2] > 0:
+                v = -v  # look slightly downwards rather than up from below
+            az = float(np.degrees(np.arctan2(v[1], v[0])))
+            el = float(np.clip(np.degrees(np.arcsin(np.clip(v[2], -1, 1))), -60.0, -10.0))
+            cam.azimuth = az if azimuth is None else azimuth
+            cam.elevation = el if elevation is None else elevation
         for name, st in keyframes.items():
             mujoco.mj_setState(m, d, st, mujoco.mjtState.mjSTATE_INTEGRATION)
             mujoco.mj_forward(m, d)
