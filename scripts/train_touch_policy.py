@@ -52,6 +52,8 @@ def main() -> None:
     ap.add_argument("--resume", help="checkpoint .zip to continue from")
     ap.add_argument("--save", default="models/policies/touch_ppo.zip")
     a = ap.parse_args()
+    if a.resume and not Path(a.resume).exists():
+        raise SystemExit(f"train_touch_policy: checkpoint {a.resume!r} not found")
 
     import torch
     from stable_baselines3 import PPO
