@@ -40,7 +40,7 @@ import trimesh
 from graspmoduli.errors import EmptyLevelSetError, InvalidArgumentError
 from graspmoduli.objects import ObjectModel
 from graspmoduli.sensing import ProbeTouch, observe
-from graspmoduli.surfaces.gp import GPImplicitSurface
+from graspmoduli.surfaces.gp import GPImplicitSurface, fibonacci_sphere
 from graspmoduli.surfaces.level_sets import extract_level_set
 from graspmoduli.surfaces.metrics import shape_metrics
 
@@ -55,12 +55,7 @@ def candidate_directions(n: int, min_elevation_deg: float = -10.0) -> np.ndarray
     """``(n, 3)`` unit vectors, a golden spiral on the sphere cap above ``min_elevation_deg`` (equal area)."""
     if int(n) != n or n < 1:
         raise InvalidArgumentError(f"n_directions must be a positive integer; received {n!r}")
-    zmin = math.sin(math.radians(min_elevation_deg))
-    i = np.arange(n) + 0.5
-    z = 1.0 - (1.0 - zmin) * i / n
-    rho = np.sqrt(np.clip(1 - z * z, 0, None))
-    phi = math.pi * (3 - math.sqrt(5)) * i
-    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
+    return fibonacci_sphere(int(n), z_min=math.sin(math.radians(min_elevation_deg))).numpy()
 
 
 @dataclass(frozen=True)

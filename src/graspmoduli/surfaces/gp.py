@@ -51,10 +51,12 @@ KernelName = Literal["thin_plate", "matern32"]
 _CHUNK_ELEMENTS = 1 << 22
 
 
-def fibonacci_sphere(n: int, radius: float = 1.0, dtype: torch.dtype = torch.float64) -> torch.Tensor:
-    """``(n, 3)`` nearly uniform points on a sphere of ``radius`` centred at the origin (golden spiral)."""
+def fibonacci_sphere(n: int, radius: float = 1.0, dtype: torch.dtype = torch.float64, z_min: float = -1.0
+                     ) -> torch.Tensor:
+    """``(n, 3)`` nearly uniform points on a sphere of ``radius`` centred at the origin (golden spiral),
+    restricted to the cap ``z >= z_min * radius`` (equal area; ``z_min = -1``: the whole sphere)."""
     i = torch.arange(n, dtype=dtype) + 0.5
-    z = 1 - 2 * i / n
+    z = 1 - (1 - z_min) * i / n
     rho = torch.sqrt(torch.clamp(1 - z * z, min=0))
     phi = math.pi * (3 - math.sqrt(5)) * i
     return radius * torch.stack([rho * torch.cos(phi), rho * torch.sin(phi), z], dim=-1)
