@@ -136,7 +136,7 @@ class HapticExplorationEnv(gym.Env):
     def _obs(self) -> np.ndarray:
         ex = self.explorer
         c = ex.candidates()
-        s_max = float(ex._s[0])
+        s_max = ex.ray_length
         if ex.haptic:
             h = np.asarray(ex.haptic)
             d = np.linalg.norm(c.points[:, None, :] - h[None], axis=-1).min(axis=1)

@@ -112,6 +112,11 @@ class TouchExplorer:
         self.misses = 0
         self._cand: Candidates | None = None
 
+    @property
+    def ray_length(self) -> float:
+        """Length s_max of the candidate rays from the centre (metres; inside the model cube)."""
+        return float(self._s[0])
+
     # ------------------------------------------------------------------ candidates
     def candidates(self) -> Candidates:
         """The D candidates for the current GP (cached until the next touch)."""
@@ -126,16 +131,13 @@ class TouchExplorer:
         neg = m < 0
         hit = neg.any(axis=1)
         j = np.argmax(neg, axis=1)  # first sample inside, coming from outside
-        s = np.empty(D)
-        for k in range(D):
-            if not hit[k]:
-                s[k] = self._s[int(np.argmin(np.abs(m[k])))]
-            elif j[k] == 0:
-                s[k] = self._s[0]
-            else:
-                a, b = m[k, j[k] - 1], m[k, j[k]]
-                w = a / (a - b)
-                s[k] = self._s[j[k] - 1] + w * (self._s[j[k]] - self._s[j[k] - 1])
+        rows = np.arange(D)
+        jp = np.maximum(j - 1, 0)
+        a, b = m[rows, jp], m[rows, j]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = a / (a - b)  # linear interpolation between the last outside and the first inside sample
+        s = np.where(j == 0, self._s[0], self._s[jp] + w * (self._s[j] - self._s[jp]))
+        s = np.where(hit, s, self._s[np.argmin(np.abs(m), axis=1)])  # a miss: the sample nearest zero
         p = self.center + s[:, None] * self.directions
         r = self.gp.predict(torch.from_numpy(p), mean=False, variance=True, gradient=True)
         g = r["gradient"].numpy()
