@@ -357,6 +357,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         RenderUnavailableError,
         ValidationJob,
         build_scene,
+        convex_parts,
         render_keyframes,
         validate_grasp,
         validate_many,
@@ -413,14 +414,12 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     for rec in per:
         rec.pop("protocol")
     metrics: dict[str, Any] = {"object": obj.name, "hand": hand.name, "protocol": protocol.describe(),
-                               "decomposition_parts": None, "n_grasps": len(per), "n_success": sum(r.success for r in results),
+                               "decomposition_parts": len(convex_parts(obj.mesh, method=protocol.decomposition)),
+                               "n_grasps": len(per), "n_success": sum(r.success for r in results),
                                "n_hold_success": sum(r.hold_success for r in results),
                                "n_shake_success": sum(r.shake_success for r in results), "wall_s": wall,
                                "grasps_per_s": len(per) / wall, "files": files,
                                "units": {"displacement": "m", "rotation": "deg", "time": "s"}}
-    from graspmoduli.sim import convex_parts
-
-    metrics["decomposition_parts"] = len(convex_parts(obj.mesh, method=protocol.decomposition))
     if len(per) == 1:
         metrics.update(per[0])
     else:

@@ -42,22 +42,20 @@ def render_keyframes(scene: SimScene, keyframes: dict[str, np.ndarray], *, width
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.distance = distance
-    cam.azimuth = 135.0 if azimuth is None else azimuth
-    cam.elevation = -20.0 if elevation is None else elevation
     saved = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
     mujoco.mj_getState(m, d, saved, mujoco.mjtState.mjSTATE_INTEGRATION)
     images = {}
     try:
-        if (azimuth is None or elevation is None) and keyframes:
+        az, el = 135.0, -20.0
+        if keyframes:  # look along the palm's y axis in the first keyframe, slightly downwards
             mujoco.mj_setState(m, d, next(iter(keyframes.values())), mujoco.mjtState.mjSTATE_INTEGRATION)
             mujoco.mj_forward(m, d)
             v = scene.palm_pose()[:3, 1]
-            if v[2] > 0:
-                v = -v  # look slightly downwards rather than up from below
+            v = -v if v[2] > 0 else v
             az = float(np.degrees(np.arctan2(v[1], v[0])))
             el = float(np.clip(np.degrees(np.arcsin(np.clip(v[2], -1, 1))), -60.0, -10.0))
-            cam.azimuth = az if azimuth is None else azimuth
-            cam.elevation = el if elevation is None else elevation
+        cam.azimuth = az if azimuth is None else azimuth
+        cam.elevation = el if elevation is None else elevation
         for name, st in keyframes.items():
             mujoco.mj_setState(m, d, st, mujoco.mjtState.mjSTATE_INTEGRATION)
             mujoco.mj_forward(m, d)
