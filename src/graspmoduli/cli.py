@@ -441,7 +441,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _cmd_explore(args: argparse.Namespace) -> int:
-    from graspmoduli.exploration import ObjectSet, ObjectSpec, load_object_set, make_strategy
+    from graspmoduli.exploration import ObjectSet, load_object_set, make_strategy
     from graspmoduli.exploration.evaluate import evaluate_strategies
     from graspmoduli.figures import save_exploration_figure
     from graspmoduli.objects import MESH_SUFFIXES
@@ -449,11 +449,7 @@ def _cmd_explore(args: argparse.Namespace) -> int:
     if args.episodes < 1 or args.touches < 1:
         raise InvalidArgumentError(f"--episodes and --touches must be >= 1; received {args.episodes} and {args.touches}")
     if all(Path(o).suffix.lower() in MESH_SUFFIXES for o in args.objects):
-        missing = [o for o in args.objects if not Path(o).exists()]
-        if missing:
-            raise InvalidArgumentError(f"mesh file(s) not found: {', '.join(missing)}")
-        objects = ObjectSet(name="meshes", specs=tuple(ObjectSpec(None, {}, Path(o).resolve(), (1.0, 1.0), 1.0)
-                                                       for o in args.objects), source="command line")
+        objects = ObjectSet.from_meshes(args.objects)
     elif len(args.objects) == 1:
         objects = load_object_set(args.objects[0])
     else:

@@ -67,6 +67,19 @@ class ObjectSet:
     source: str = ""
     _meshes: dict = field(default_factory=dict, compare=False, repr=False)
 
+    @classmethod
+    def from_meshes(cls, paths, *, name: str = "meshes") -> "ObjectSet":
+        """A set of mesh files (scale 1, equal weights, the default pose distribution).
+
+        Raises:
+            ObjectSetError: a file does not exist.
+        """
+        missing = [str(p) for p in paths if not Path(p).exists()]
+        if missing:
+            raise ObjectSetError(f"mesh file(s) not found: {', '.join(missing)}")
+        return cls(name=name, specs=tuple(ObjectSpec(None, {}, Path(p).resolve(), (1.0, 1.0), 1.0) for p in paths),
+                   source="mesh files")
+
     def sample(self, rng: np.random.Generator) -> ObjectModel:
         """Draw an object (by weight), its sizes, and a pose; the mesh is in the world frame (metres)."""
         w = np.array([s.weight for s in self.specs])
