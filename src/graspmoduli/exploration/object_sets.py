@@ -68,7 +68,7 @@ class ObjectSet:
     _meshes: dict = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
-    def from_meshes(cls, paths, *, name: str = "meshes") -> "ObjectSet":
+    def from_meshes(cls, paths, *, name: str = "meshes") -> ObjectSet:
         """A set of mesh files (scale 1, equal weights, the default pose distribution).
 
         Raises:
