@@ -1,20 +1,20 @@
 """Benchmark: L1 quality of 1000 random 3- and 4-contact grasps (l = 8, μ = 0.5) in one run.
 
 * **loop**    — a per-grasp ``scipy.spatial.ConvexHull`` loop over wrenches built with numpy (the
-                reference: Q = min facet offset, 0 when not force closed);
-* **project** — ``graspmoduli.grasps.l1_quality`` on the whole batch (torch wrenches, a force-closure
-                prefilter by the min-norm point that skips the hull for grasps clearly not force
-                closed, qhull for the rest).
+                reference: Q = min facet offset, 0 when not force closed; scipy's default qhull options);
+* **project** — ``graspmoduli.grasps.l1_quality`` on the whole batch (torch wrenches, a vectorised
+                force-closure prefilter, the compiled certified Quickhull of ``graspmoduli.grasps._hull``,
+                qhull where its certificate fails), on 1 thread and on every core this process may use.
 
 Contacts are uniform on the unit sphere with outward normals, the centre of mass at the origin.
-Results must agree to 1e-9. Prints medians over --repeats runs and the throughput ratio.
+Results must agree to 1e-9. Prints medians over --repeats runs and the throughput ratios.
 
 Then a 200-step gradient ascent on Q over the contacts of a 4-contact grasp (SGD, lr 0.002), three
-ways, each step computing Q and its gradient: **scipy from scratch** (a per-step scipy ``ConvexHull``
-with its default options, the active facet's gradient in torch), **project from scratch**
-(``l1_quality`` each step) and **incremental** (``IncrementalQuality``, certified cached hull). The
-quality evaluation alone is timed (wrench building and the backward pass are common to all three and
-reported apart), and the three trajectories must agree.
+ways, each step computing Q and its gradient from the step's wrenches: **scipy from scratch** (a per-step
+scipy ``ConvexHull`` with its default options, the active facet's gradient in torch), **project from
+scratch** (``quality_from_wrenches`` each step) and **incremental** (``IncrementalQuality``, certified
+cached hull). The quality evaluation alone is timed; building the wrenches (and the backward pass) is
+common to all three and reported apart. The three trajectories must agree.
 
 Run:  python scripts/bench_quality.py
 """
@@ -30,6 +30,7 @@ import torch
 from scipy.spatial import ConvexHull, QhullError
 
 from graspmoduli.grasps import Grasp, IncrementalQuality, contact_wrenches, default_tangents, l1_quality
+from graspmoduli.grasps import _hull
 from graspmoduli.grasps.quality import _facet_value
 
 
@@ -54,30 +55,38 @@ def loop_reference(contacts: np.ndarray, normals: np.ndarray, mu: float, l: int)
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=1000)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=3, help="runs of the batch timings (median)")
+    ap.add_argument("--ascent-repeats", type=int, default=7, help="runs of the ascent timings (median)")
     a = ap.parse_args()
     rng = np.random.default_rng(0)
     print(f"{a.n} grasps per set, l = 8, mu = 0.5, median of {a.repeats}")
-    print("| contacts | loop (s) | project (s) | throughput ratio | max abs diff | force closed |")
-    print("|---|---|---|---|---|---|")
+    print("| contacts | loop (s) | project, 1 thread (s) | ratio | project, all cores (s) | ratio | max abs diff "
+          "| force closed |")
+    print("|---|---|---|---|---|---|---|---|")
     for m in (3, 4):
         n = rng.normal(size=(a.n, m, 3))
         n /= np.linalg.norm(n, axis=-1, keepdims=True)
         c = n.copy()
         g = Grasp(torch.from_numpy(c), torch.from_numpy(n), torch.zeros(a.n, 3, dtype=torch.float64))
-        tl, tp = [], []
+        _hull.nearest_facets(np.zeros((1, 8, 6)))  # compile, or load numba's cache, outside the timings
+        tl, t1, tp = [], [], []
         for _ in range(a.repeats):
             t = time.perf_counter()
             ref = loop_reference(c, n, 0.5, 8)
             tl.append(time.perf_counter() - t)
             t = time.perf_counter()
+            q1 = l1_quality(g, mu=0.5, n_edges=8, threads=1).numpy()
+            t1.append(time.perf_counter() - t)
+            t = time.perf_counter()
             q = l1_quality(g, mu=0.5, n_edges=8).numpy()
             tp.append(time.perf_counter() - t)
-        L, P = statistics.median(tl), statistics.median(tp)
-        print(f"| {m} | {L:.2f} | {P:.2f} | {L / P:.2f}x | {np.abs(q - ref).max():.1e} | {(ref > 0).mean():.2f} |",
-              flush=True)
-    print("\ntarget: >= 10x the loop's throughput")
-    ascent(a.repeats)
+        L, P1, P = statistics.median(tl), statistics.median(t1), statistics.median(tp)
+        diff = max(np.abs(q - ref).max(), np.abs(q1 - ref).max())
+        print(f"| {m} | {L:.2f} | {P1:.2f} | {L / P1:.1f}x | {P:.2f} | {L / P:.1f}x | {diff:.1e} "
+              f"| {(ref > 0).mean():.2f} |", flush=True)
+    print(f"(all cores = {_hull._threads(a.n, None)} threads here)")
+    print("target: >= 10x the loop's throughput")
+    ascent(a.ascent_repeats)
 
 
 def _scipy_scratch(Wt: torch.Tensor) -> torch.Tensor:
@@ -99,41 +108,53 @@ def ascent(repeats: int, steps: int = 200) -> None:
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     nt, z = torch.from_numpy(n), torch.zeros(3, dtype=torch.float64)
     T = default_tangents(nt)
-    results = {}
-    for name in ("scipy from scratch", "project from scratch", "incremental"):
-        evals, totals = [], []
-        for _ in range(repeats):
+    names = ("scipy from scratch", "project from scratch", "incremental")
+    evals: dict[str, list[float]] = {k: [] for k in names}
+    totals: dict[str, list[float]] = {k: [] for k in names}
+    traces: dict[str, np.ndarray] = {}
+    counts: dict[str, tuple[int, int]] = {}
+    wrench_times: list[float] = []
+    for _ in range(repeats):  # the three paths interleaved, so machine noise hits them alike
+        for name in names:
             inc = IncrementalQuality()
-            fn = {"scipy from scratch": _scipy_scratch,
-                  "project from scratch": lambda W: quality_of(W),
-                  "incremental": None}[name]
+            fn = {"scipy from scratch": _scipy_scratch, "project from scratch": quality_of,
+                  "incremental": inc.quality_of_wrenches}[name]
             c = torch.tensor(n, requires_grad=True)
             opt = torch.optim.SGD([c], lr=0.002)
-            t_eval, qs = 0.0, []
+            t_eval, t_w, qs = 0.0, 0.0, []
             t0 = time.perf_counter()
             for _ in range(steps):
                 opt.zero_grad()
-                g = Grasp(c, nt, z, tangents=T, torque_radius=1.0)
                 t = time.perf_counter()
-                q = inc(g) if name == "incremental" else fn(contact_wrenches(g))
+                W = contact_wrenches(Grasp(c, nt, z, tangents=T, torque_radius=1.0))
+                t_w += time.perf_counter() - t
+                t = time.perf_counter()
+                q = fn(W)
                 t_eval += time.perf_counter() - t
                 (-q).backward()
                 opt.step()
                 qs.append(float(q.detach()))
-            totals.append(time.perf_counter() - t0)
-            evals.append(t_eval)
-        results[name] = (statistics.median(evals), statistics.median(totals), np.array(qs),
-                         (inc.hits, inc.misses) if name == "incremental" else None)
+            totals[name].append(time.perf_counter() - t0)
+            evals[name].append(t_eval)
+            wrench_times.append(t_w)
+            traces[name] = np.array(qs)
+            counts[name] = (inc.hits, inc.misses)
+    results = {k: (statistics.median(evals[k]), statistics.median(totals[k]), traces[k],
+                   counts[k] if k == "incremental" else None) for k in names}
     ref = results["scipy from scratch"][2]
     print(f"\n{steps}-step gradient ascent on Q (4 contacts, l = 8), Q {ref[0]:.4f} -> {ref[-1]:.4f}")
-    print("| path | quality evaluations (s) | whole steps (s) | speed-up of the evaluations vs scipy | max |ΔQ| |")
-    print("|---|---|---|---|---|")
+    print("| path | quality evaluations (s) | per step (ms) | speed-up vs scipy from scratch | whole steps (s) "
+          "| max |ΔQ| |")
+    print("|---|---|---|---|---|---|")
     base = results["scipy from scratch"][0]
     for name, (te, tt, qs, hm) in results.items():
-        extra = f" (certified {hm[0]}, qhull {hm[1]})" if hm else ""
-        print(f"| {name}{extra} | {te:.3f} | {tt:.3f} | {base / te:.1f}x | {np.abs(qs - ref).max():.1e} |")
+        extra = f" ({hm[0]} certified, {hm[1]} full hulls)" if hm else ""
+        print(f"| {name}{extra} | {te:.3f} | {1e3 * te / steps:.2f} | {base / te:.1f}x | {tt:.3f} "
+              f"| {np.abs(qs - ref).max():.1e} |")
+    print(f"building the wrenches (common to all): {1e3 * statistics.median(wrench_times) / steps:.2f} ms per step")
     inc_t, proj_t = results["incremental"][0], results["project from scratch"][0]
-    print(f"\nincremental vs the project's own from-scratch path: {proj_t / inc_t:.1f}x (target >= 10x vs scratch)")
+    print(f"target: incremental >= 10x faster than recomputing from scratch: {base / inc_t:.1f}x vs scipy's hull, "
+          f"{proj_t / inc_t:.1f}x vs the project's own (compiled) hull")
 
 
 def quality_of(W: torch.Tensor) -> torch.Tensor:

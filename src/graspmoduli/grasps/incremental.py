@@ -1,22 +1,29 @@
 """Incremental L1 quality for optimisation loops, where consecutive grasps differ little.
 
-:class:`IncrementalQuality` keeps the boundary triangulation (qhull's simplices) of the last hull and,
-for the next grasp, certifies the new Q from it without a new hull when it can:
+:class:`IncrementalQuality` keeps the boundary triangulation (the hull's simplices) of a reference wrench
+set W₀ and, for the next set W, certifies the new Q from it without a new hull when it can:
 
 1. **Covering.** Every cached simplex whose 6 wrenches are affinely independent must keep the sign of
-   ``det[w_1 … w_6]`` it had when cached (and the flat ones stay flat). Then the radial projection of
-   the cached complex onto the unit sphere is orientation preserving on every simplex, its degree is
-   at least 1, and *every* ray from the origin meets some cached simplex σ ⊂ conv(W') — so the origin
-   is inside and the boundary along that ray is at least the distance d_σ from the origin to σ's
-   hyperplane: Q' >= L = min_σ d_σ.
-2. **Attainment.** If the simplex attaining L is still a supporting hyperplane of the new wrench set
-   (all wrenches on the origin's side), its hyperplane is a facet plane of the new hull, so Q' <= L.
+   ``det[w_1 … w_6]`` it had at W₀ (and the flat ones stay flat). Then the radial projection of the cached
+   complex onto the unit sphere is orientation preserving on every simplex, its degree is at least 1, and
+   *every* ray from the origin meets some cached simplex σ ⊂ conv(W) — so the origin is inside and the
+   boundary along that ray is at least the distance d_σ from the origin to σ's hyperplane:
+   Q >= L = min_σ d_σ.
+2. **Attainment.** If the simplex attaining L is still a supporting hyperplane of W (all wrenches on the
+   origin's side), its hyperplane is a facet plane of the new hull, so Q <= L.
 
-Both together give Q' = L exactly, at the cost of one batched solve and one batched determinant
-(no hull). Otherwise — a facet switch near the minimum, loss of force closure, a changed wrench count
-— it falls back to a full qhull call and caches the new structure. ``hits``/``misses`` count the two.
-Simplices that qhull's triangulation left flat (several edges of one friction cone lie in one 2-flat,
-so this is structural) cover no part of the boundary and are only checked to stay flat.
+Both together give Q = L exactly. Most simplices need not even be looked at: with V the simplex's 6 x 6
+vertex matrix at W₀, E its change and ε = |E|_F / σ_min(V) (σ_min bounded below by 1/|V⁻¹|_F, computed
+when the reference is set), V + tE stays non-singular for ε < 1 — no sign flip — and the plane distance
+moves within ``d (1 - ε) <= d' <= d (1 - ε) / (1 - 2ε)`` for ε < 1/2. So each step computes only the
+vertex displacements, the bounds of every simplex (a gather and a sum), and exact planes (a batched 6 x 6
+solve) for the few simplices that could be the nearest or might flip; the others are certified by the
+bound. When that set grows past a quarter of the complex, the reference moves to W (all planes and bounds
+recomputed, still no hull). A facet switch at the minimum, loss of force closure or a changed wrench count
+fall back to a full hull (the compiled one of :mod:`graspmoduli.grasps._hull`, qhull if it fails), which
+is cached. ``hits``/``misses`` count the two. Flat simplices (qhull's triangulation can leave some, when
+several edges of one friction cone lie in one 2-flat) cover no part of the boundary; those that are flat
+by that structure stay flat by construction, any others are checked every step.
 """
 
 from __future__ import annotations
@@ -27,7 +34,7 @@ import torch
 from graspmoduli.errors import InvalidPointsError
 from graspmoduli.grasps.cones import contact_wrenches
 from graspmoduli.grasps.grasp import Grasp
-from graspmoduli.grasps.quality import _facet_value, _hull, _outside_value, min_norm_point
+from graspmoduli.grasps.quality import _FC_TOL, _facet_value, _hull, _outside_value, min_norm_point
 
 __all__ = ["IncrementalQuality"]
 
@@ -44,7 +51,7 @@ class IncrementalQuality:
     def __init__(self, *, mu: float = 0.5, n_edges: int = 8, torsion: float | None = None, signed: bool = False,
                  tol: float = 1e-9) -> None:
         self.mu, self.n_edges, self.torsion, self.signed, self.tol = mu, n_edges, torsion, signed, tol
-        self._S: torch.Tensor | None = None  # (F, 6) non-flat cached simplices
+        self._S: np.ndarray | None = None  # (F, 6) non-flat cached simplices
         self._K = -1
         self.hits = 0
         self.misses = 0
@@ -53,62 +60,106 @@ class IncrementalQuality:
         """Forget the cached structure."""
         self._S = None
 
-    def _cache(self, W: np.ndarray, simplices: np.ndarray) -> None:
-        V = torch.as_tensor(W[simplices])  # (F, 6, 6)
-        det = torch.linalg.det(V)
-        scale = float(np.abs(W).max()) ** 6
-        flat = det.abs() <= 1e-10 * scale
-        self._S = torch.as_tensor(simplices[~flat.numpy()])
-        self._sign = torch.sign(det[~flat])
-        self._flat = torch.as_tensor(simplices[flat.numpy()])
+    # ---- the cache
+    def _cache(self, W: np.ndarray, simplices: np.ndarray, *, may_be_flat: bool = True) -> None:
+        """Cache a hull's simplices; ``may_be_flat=False`` for the compiled hull's, never degenerate."""
         self._K = W.shape[0]
+        if not may_be_flat:
+            self._S, self._flat = simplices, simplices[:0]
+            self._reference(W)
+            return
+        det = np.linalg.det(W[simplices])  # (F,)
+        scale = float(np.abs(W).max())
+        flat = np.abs(det) <= 1e-10 * scale**6
+        self._S = simplices[~flat]
+        # flat simplices that hold more points of one contact than that contact's wrenches span affinely
+        # stay flat whatever the contacts do; the others are checked every step
+        groups = self._groups(W.shape[0])
+        rank = np.array([np.linalg.matrix_rank(W[groups == c] - W[groups == c].mean(0), tol=1e-9 * scale)
+                         for c in range(groups.max() + 1)])
+        Fl = simplices[flat]
+        counts = np.stack([(groups[Fl] == c).sum(1) for c in range(groups.max() + 1)], 1) if len(Fl) else \
+            np.zeros((0, 1), int)
+        structural = (counts > rank[None, :] + 1).any(1) if len(Fl) else np.zeros(0, bool)
+        self._flat = Fl[~structural]
+        self._reference(W)
 
-    def _certify(self, Wd: torch.Tensor) -> tuple[float, int, torch.Tensor] | None:
-        if self._S is None or Wd.shape[0] != self._K or self._S.shape[0] == 0:
-            return None
-        V = Wd[self._S]  # (F, 6, 6)
-        scale = float(Wd.abs().max()) ** 6
-        LU, piv, info = torch.linalg.lu_factor_ex(V)  # one factorisation gives the signs and the planes
-        if bool((info != 0).any()):
-            return None
-        swaps = (piv != torch.arange(1, 7, dtype=piv.dtype)).sum(-1)
-        sign = torch.sign(LU.diagonal(dim1=-2, dim2=-1).prod(-1)) * (1 - 2 * (swaps % 2))
-        if bool((sign != self._sign).any()):
-            return None  # a simplex flipped: the covering argument fails
-        if self._flat.shape[0] and float(torch.linalg.det(Wd[self._flat]).abs().max()) > 1e-10 * scale:
-            return None
-        a = torch.linalg.lu_solve(LU, piv, torch.ones(V.shape[:2] + (1,), dtype=V.dtype)).squeeze(-1)
-        # a: the plane a·w = 1 through each simplex
-        d = 1.0 / torch.linalg.norm(a, dim=1)
-        k = int(torch.argmin(d))
-        proj = Wd @ a[k]
-        if float(proj.max()) > 1.0 + self.tol * max(1.0, float(proj.abs().max())):
-            return None  # the closest cached plane is no longer supporting
-        return float(d[k]), k, a[k] * d[k]
+    def _groups(self, K: int) -> np.ndarray:
+        """Contact index of each wrench (cone edges contact by contact, then the torsion pairs)."""
+        l = self.n_edges
+        m = K // (l + (2 if self.torsion else 0))
+        g = np.repeat(np.arange(m), l)
+        if self.torsion:
+            g = np.concatenate([g, np.arange(m), np.arange(m)])
+        return g
 
-    def __call__(self, grasp: Grasp) -> torch.Tensor:
-        if grasp.contacts.ndim != 2:
-            raise InvalidPointsError(
-                f"IncrementalQuality takes one grasp (contacts (m, 3)); received {tuple(grasp.contacts.shape)}"
-            )
-        Wt = contact_wrenches(grasp, mu=self.mu, n_edges=self.n_edges, torsion=self.torsion)
-        Wd = Wt.detach()
-        hit = self._certify(Wd)
+    def _reference(self, W: np.ndarray) -> None:
+        """Planes (a·w = 1), distances, σ_min bounds and orientations of every cached simplex at W."""
+        from graspmoduli.grasps import _hull as fast
+
+        F = self._S.shape[0]
+        self._S = np.ascontiguousarray(self._S, dtype=np.int64)
+        self._a, self._d, self._smin = np.empty((F, W.shape[1])), np.empty(F), np.empty(F)
+        sign = np.empty(F)
+        if not fast.simplex_planes(W, self._S, self._a, self._d, self._smin, sign):
+            self._S = None  # a cached simplex is singular at its own reference: do not trust the cache
+            return
+        self._sign = sign
+        self._W0 = W.copy()
+
+    def _certify(self, W: np.ndarray) -> tuple[float, int, np.ndarray] | None:
+        if self._S is None or W.shape[0] != self._K or self._S.shape[0] == 0:
+            return None
+        scale = float(np.abs(W).max())
+        if self._flat.shape[0] and float(np.abs(np.linalg.det(W[self._flat])).max()) > 1e-10 * scale**6:
+            return None
+        from graspmoduli.grasps import _hull as fast
+
+        a = np.empty(W.shape[1])
+        k, d, n_exact = fast.certify(W, self._W0, self._S, self._smin, self._d, self._sign, self.tol, a)
+        if k < 0:
+            return None
+        if n_exact > self._S.shape[0] // 4:
+            self._reference(W)  # every simplex was checked or bounded: W is a valid new reference
+        return float(d), int(k), a * d
+
+    # ---- evaluation
+    def quality_of_wrenches(self, Wt: torch.Tensor) -> torch.Tensor:
+        """Q of one ``(K, 6)`` wrench set (the same value and gradient as
+        :func:`~graspmoduli.grasps.quality_from_wrenches`), certified from the cache when possible."""
+        if Wt.ndim != 2:
+            raise InvalidPointsError(f"IncrementalQuality takes one wrench set (K, 6); received {tuple(Wt.shape)}")
+        W = np.ascontiguousarray(Wt.detach().cpu().numpy(), dtype=np.float64)
+        hit = self._certify(W)
         if hit is not None:
             self.hits += 1
             q, k, normal = hit
-            return _facet_value(Wt, q, self._S[k].numpy(), normal.numpy())
+            return _facet_value(Wt, q, self._S[k], normal, Wn=W)
         self.misses += 1
-        W = Wd.cpu().numpy()
-        hull = _hull(W)
-        if hull is not None and float((-hull.equations[:, -1]).min()) > 1e-12:
-            self._cache(W, hull.simplices)
-            d = -hull.equations[:, -1]
-            k = int(np.argmin(d))
-            return _facet_value(Wt, float(d[k]), hull.simplices[k], hull.equations[k, :-1])
+        from graspmoduli.grasps import _hull as fast
+
+        st, q, simplex, normal, simplices = fast.hull_facets(W, fc_tol=_FC_TOL)
+        if st == fast.OK:
+            self._cache(W, simplices, may_be_flat=False)
+            return _facet_value(Wt, q, simplex, normal, Wn=W)
+        if st == fast.FAILED:  # qhull
+            hull = _hull(W)
+            if hull is not None and float((-hull.equations[:, -1]).min()) > _FC_TOL:
+                d = -hull.equations[:, -1]
+                k = int(np.argmin(d))
+                self._cache(W, hull.simplices)
+                return _facet_value(Wt, float(d[k]), hull.simplices[k], hull.equations[k, :-1], Wn=W)
         self._S = None
         if self.signed:
             dist, lam = min_norm_point(W)
             if dist > 1e-12:
                 return _outside_value(Wt, lam)
         return Wt.sum() * 0.0
+
+    def __call__(self, grasp: Grasp) -> torch.Tensor:
+        if grasp.contacts.ndim != 2:
+            raise InvalidPointsError(
+                f"IncrementalQuality takes one grasp (contacts (m, 3)); received {tuple(grasp.contacts.shape)}"
+            )
+        return self.quality_of_wrenches(contact_wrenches(grasp, mu=self.mu, n_edges=self.n_edges,
+                                                         torsion=self.torsion))

@@ -11,7 +11,12 @@ without an exception. The *signed* variant returns, for a grasp that is not forc
 distance from the origin to W (the min-norm point of W, a small QP solved as an NNLS problem), so an
 optimiser has a slope to climb; for force-closed grasps it equals Q.
 
-Gradients: once qhull has found the minimising facet (vertices V, unit normal â), the gradient of its
+The hull: a compiled Quickhull (:mod:`graspmoduli.grasps._hull`) that certifies its answer — closed,
+locally convex facet complex, nearest plane recomputed from its vertices and checked to support every
+wrench — batched over all cores; qhull (scipy, no merging, checked, else scipy's defaults) wherever the
+certificate fails. Both agree to rounding (tested on random and symmetric grasps).
+
+Gradients: once the hull has found the minimising facet (vertices V, unit normal â), the gradient of its
 distance with respect to vertex j is ``λ_j â`` (λ: barycentric weights of the foot point d·â), which
 flows through the wrenches to contacts, normals and centre of mass (see ``_facet_value``).
 For the outside branch the envelope theorem gives the gradient of ``-|Σ λ_j w_j|`` with the optimal λ
@@ -29,7 +34,7 @@ from scipy.spatial import ConvexHull, QhullError
 from graspmoduli.grasps.cones import contact_wrenches
 from graspmoduli.grasps.grasp import Grasp
 
-__all__ = ["active_facet", "l1_quality", "min_norm_point", "quality_from_wrenches"]
+__all__ = ["active_facet", "active_facets", "l1_quality", "min_norm_point", "quality_from_wrenches"]
 
 _FC_TOL = 1e-12  # facet offsets above -tol count as "origin on or outside"
 
@@ -54,14 +59,8 @@ def _hull(W: np.ndarray) -> ConvexHull | None:
         return None
 
 
-def active_facet(W: np.ndarray) -> tuple[float, np.ndarray | None, np.ndarray | None]:
-    """Exact Q of a ``(K, 6)`` wrench set, the vertex indices of its closest facet and that facet's normal.
-
-    Returns:
-        ``(Q, simplex, normal)``: Q >= 0, the ``(6,)`` vertex indices of a minimising facet and its unit
-        outward normal ``(6,)``; or ``(0.0, None, None)`` for a degenerate hull or a grasp that is not
-        force closed.
-    """
+def _qhull_facet(W: np.ndarray) -> tuple[float, np.ndarray | None, np.ndarray | None]:
+    """:func:`active_facet` by qhull (the fallback of the compiled path, and its reference in the tests)."""
     hull = _hull(W)
     if hull is None:
         return 0.0, None, None
@@ -81,6 +80,34 @@ def active_facet(W: np.ndarray) -> tuple[float, np.ndarray | None, np.ndarray | 
     return dmin, hull.simplices[k], hull.equations[k, :-1]
 
 
+def active_facets(W: np.ndarray, threads: int | None = None) -> list[tuple[float, np.ndarray | None, np.ndarray | None]]:
+    """:func:`active_facet` of each ``(B, K, 6)`` wrench set: the compiled hull of
+    :mod:`graspmoduli.grasps._hull` on all cores, qhull where its certificate fails (rare)."""
+    from graspmoduli.grasps import _hull as fast  # numba: imported on first use
+
+    status, q, simplex, normal = fast.nearest_facets(W, fc_tol=_FC_TOL, threads=threads)
+    out: list[tuple[float, np.ndarray | None, np.ndarray | None]] = []
+    for i, st in enumerate(status):
+        if st == fast.OK:
+            out.append((float(q[i]), simplex[i], normal[i]))
+        elif st == fast.FAILED:
+            out.append(_qhull_facet(W[i]))
+        else:  # origin outside (certified) or a degenerate wrench set
+            out.append((0.0, None, None))
+    return out
+
+
+def active_facet(W: np.ndarray) -> tuple[float, np.ndarray | None, np.ndarray | None]:
+    """Exact Q of a ``(K, 6)`` wrench set, the vertex indices of its closest facet and that facet's normal.
+
+    Returns:
+        ``(Q, simplex, normal)``: Q >= 0, the ``(6,)`` vertex indices of a minimising facet and its unit
+        outward normal ``(6,)``; or ``(0.0, None, None)`` for a degenerate hull or a grasp that is not
+        force closed. Of several facets at the same distance (symmetric grasps), the best-conditioned.
+    """
+    return active_facets(np.asarray(W, dtype=np.float64)[None], threads=1)[0]
+
+
 def min_norm_point(W: np.ndarray) -> tuple[float, np.ndarray]:
     """Distance from the origin to conv(W) and the convex weights λ of the nearest point.
 
@@ -98,23 +125,22 @@ def min_norm_point(W: np.ndarray) -> tuple[float, np.ndarray]:
     return float(np.linalg.norm(W.T @ lam)), lam
 
 
-def _facet_value(flat_i: torch.Tensor, q: float, simplex: np.ndarray, normal: np.ndarray) -> torch.Tensor:
-    """qhull's distance ``q`` carrying the gradient of the facet through ``simplex``'s vertices.
+def _facet_value(flat_i: torch.Tensor, q: float, simplex: np.ndarray, normal: np.ndarray,
+                 Wn: np.ndarray | None = None) -> torch.Tensor:
+    """The hull's distance ``q`` carrying the gradient of the facet through ``simplex``'s vertices.
 
     The facet's distance d moves, when vertex j moves by δ, by ``λ_j â·δ`` (â the unit normal, λ the
-    barycentric weights of the foot point d·â in the facet), so ``d_t = â · Σ λ_j w_j`` with â and λ held
+    barycentric weights of the foot point d·â in the facet), so ``d_t = Σ_j λ_j â·w_j`` with â and λ held
     fixed has the right gradient. λ comes from a least-squares solve, robust to the nearly flat
-    simplices qhull makes when it triangulates a non-simplicial facet.
+    simplices qhull makes when it triangulates a non-simplicial facet. ``Wn``: ``flat_i`` as numpy, if
+    the caller has it.
     """
-    idx = torch.as_tensor(simplex, device=flat_i.device)
-    V = flat_i[idx]  # (6, 6)
-    Vn = V.detach().cpu().numpy()
+    Vn = (flat_i.detach().cpu().numpy() if Wn is None else Wn)[simplex]  # (6, 6)
     A = np.vstack([Vn.T, np.ones((1, Vn.shape[0]))])
     lam, *_ = np.linalg.lstsq(A, np.append(q * normal, 1.0), rcond=None)
-    lam_t = torch.as_tensor(lam, dtype=V.dtype, device=V.device)
-    a_t = torch.as_tensor(normal, dtype=V.dtype, device=V.device)
-    d_t = a_t @ (lam_t @ V)
-    return q + (d_t - d_t.detach())  # qhull's value, the facet's gradient
+    coef = torch.as_tensor(lam[:, None] * normal[None, :], dtype=flat_i.dtype, device=flat_i.device)
+    d_t = (flat_i[torch.as_tensor(simplex, device=flat_i.device)] * coef).sum()
+    return q + (d_t - d_t.detach())  # the hull's value, the facet's gradient
 
 
 def _outside_value(flat_i: torch.Tensor, lam: np.ndarray) -> torch.Tensor:
@@ -123,50 +149,47 @@ def _outside_value(flat_i: torch.Tensor, lam: np.ndarray) -> torch.Tensor:
     return -torch.linalg.norm(lam_t @ flat_i)
 
 
-def quality_from_wrenches(W: torch.Tensor, signed: bool = False, prefilter: bool = True) -> torch.Tensor:
+def quality_from_wrenches(W: torch.Tensor, signed: bool = False, prefilter: bool = True,
+                          threads: int | None = None) -> torch.Tensor:
     """Q (or the signed Q) of ``(*B, K, 6)`` wrench sets, differentiable in W; returns ``(*B,)``.
 
-    With ``prefilter``, grasps that are clearly not force closed skip the hull (the expensive part):
-    first a vectorised test — if every wrench has a positive dot product with the mean wrench, the
-    origin is outside W — then the origin's distance to W (a 7 x K NNLS, ~50 µs), when it is clearly
-    positive (> 1e-7 of the wrench scale). Near-boundary cases go to qhull. Q = 0 there exactly.
+    The hulls run batched in compiled code on ``threads`` threads (default: every core this process may
+    use), each result certified, with qhull as the fallback (:func:`active_facets`). With ``prefilter``,
+    grasps that are clearly not force closed skip the hull: if every wrench has a positive dot product
+    with the mean wrench, the origin is outside W and Q = 0. For ``signed``, grasps that are not force
+    closed get minus the origin's distance to W (a 7 x K NNLS, :func:`min_norm_point`).
     """
     flat = W.reshape(-1, W.shape[-2], W.shape[-1])
-    Wn = flat.detach().cpu().numpy()
+    Wn = np.ascontiguousarray(flat.detach().cpu().numpy(), dtype=np.float64)
     need_graph = flat.requires_grad
     n = Wn.shape[0]
     values = np.zeros(n)
     facets: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
     outside: dict[int, np.ndarray] = {}
     candidates = np.arange(n)
-    if prefilter:
+    separated = np.zeros(n, dtype=bool)
+    if prefilter and n:
         mean = Wn.mean(axis=1, keepdims=True)  # (n, 1, 6)
         separated = (np.einsum("nkd,nod->nk", Wn, mean).min(axis=1) > 1e-12 * (np.abs(Wn).max(axis=(1, 2)) ** 2))
-        if not signed:
-            candidates = candidates[~separated]
-    for i in candidates:
-        if prefilter:
-            dist, lam = min_norm_point(Wn[i])
-            if dist > 1e-7 * max(float(np.abs(Wn[i]).max()), 1e-12):
-                if signed:
+        candidates = candidates[~separated]
+    if candidates.size:
+        for i, (q, simplex, normal) in zip(candidates, active_facets(Wn[candidates], threads=threads)):
+            if simplex is not None:
+                values[i] = q
+                facets[i] = (q, simplex, normal)
+    if signed:
+        for i in range(n):
+            if i not in facets:
+                dist, lam = min_norm_point(Wn[i])
+                if dist > 1e-12:
                     values[i] = -dist
                     outside[i] = lam
-                continue
-        q, simplex, normal = active_facet(Wn[i])
-        if simplex is not None:
-            values[i] = q
-            facets[i] = (q, simplex, normal)
-        elif signed:
-            dist, lam = min_norm_point(Wn[i])
-            if dist > 1e-12:
-                values[i] = -dist
-                outside[i] = lam
     if not need_graph:
         return torch.as_tensor(values, dtype=W.dtype, device=W.device).reshape(W.shape[:-2])
     out = []
     for i in range(n):
         if i in facets:
-            out.append(_facet_value(flat[i], *facets[i]))
+            out.append(_facet_value(flat[i], *facets[i], Wn=Wn[i]))
         elif i in outside:
             out.append(_outside_value(flat[i], outside[i]))
         else:
@@ -175,7 +198,8 @@ def quality_from_wrenches(W: torch.Tensor, signed: bool = False, prefilter: bool
 
 
 def l1_quality(grasp: Grasp, *, mu: float = 0.5, n_edges: int = 8, torsion: float | None = None,
-               signed: bool = False, phase: float = 0.0, prefilter: bool = True) -> torch.Tensor:
+               signed: bool = False, phase: float = 0.0, prefilter: bool = True,
+               threads: int | None = None) -> torch.Tensor:
     """Exact L1 quality Q_l⁻ of a (batched) grasp with l-edge inscribed cones.
 
     Args:
@@ -186,9 +210,10 @@ def l1_quality(grasp: Grasp, *, mu: float = 0.5, n_edges: int = 8, torsion: floa
         signed: return minus the origin's distance to W for grasps that are not force closed.
         phase: rotation of the edge pattern about each normal, radians.
         prefilter: skip the hull for grasps clearly not force closed (see :func:`quality_from_wrenches`).
+        threads: hull worker threads (default: every core this process may use).
 
     Returns:
         ``(*B,)`` qualities (dimensionless: torques are divided by the torque radius ρ).
     """
     W = contact_wrenches(grasp, mu=mu, n_edges=n_edges, torsion=torsion, phase=phase)
-    return quality_from_wrenches(W, signed=signed, prefilter=prefilter)
+    return quality_from_wrenches(W, signed=signed, prefilter=prefilter, threads=threads)
