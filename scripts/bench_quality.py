@@ -29,8 +29,7 @@ import numpy as np
 import torch
 from scipy.spatial import ConvexHull, QhullError
 
-from graspmoduli.grasps import Grasp, IncrementalQuality, contact_wrenches, default_tangents, l1_quality
-from graspmoduli.grasps import _hull
+from graspmoduli.grasps import Grasp, IncrementalQuality, _hull, contact_wrenches, default_tangents, l1_quality
 from graspmoduli.grasps.quality import _facet_value
 
 

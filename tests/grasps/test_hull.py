@@ -22,7 +22,7 @@ def random_wrenches(seed, b, m, torsion=None, n_edges=8, com_spread=0.0):
 
 def _check_against_qhull(W, status, q, simplex, normal):
     for i in range(len(W)):
-        ref_q, ref_s, ref_n = _qhull_facet(W[i])
+        ref_q, ref_s, _ = _qhull_facet(W[i])
         assert status[i] != FAILED
         if status[i] == OK:
             assert q[i] == pytest.approx(ref_q, abs=1e-12)
@@ -55,8 +55,8 @@ def test_symmetric_grasps_tie_and_pick_a_well_conditioned_facet():
         p = torch.tensor(pts, dtype=torch.float64)
         n = p / p.norm(dim=1, keepdim=True)
         W = contact_wrenches(Grasp(n, n, torch.zeros(3, dtype=torch.float64))).numpy()[None]
-        status, q, simplex, normal = nearest_facets(W, threads=1)
-        ref_q, ref_s, _ = _qhull_facet(W[0])
+        status, q, simplex, _ = nearest_facets(W, threads=1)
+        ref_q = _qhull_facet(W[0])[0]
         assert status[0] == OK and q[0] == pytest.approx(ref_q, abs=1e-12)
         V = W[0][simplex[0]]
         aug = np.c_[V - V.mean(0), np.ones(6)]

@@ -14,8 +14,9 @@ the GIL released so a batch runs on every core:
 * **Planes by the pencil.** A new facet's hyperplane contains the horizon ridge, so its normal lies in the
   pencil of the two facets that met there: ``n = -d_u n_f + d_f n_u`` (d: the new point's signed distances
   to the visible facet f and the hidden facet u; both weights >= 0, so n points outwards), O(d) instead
-  of an elimination. The six vertices are checked to lie on the result (|residual| <= 0.01 eps), else the
-  plane is recomputed by elimination with full pivoting from the vertices.
+  of an elimination. Each facet carries a bound on its normal's error, which the combination amplifies
+  by (d_f - d_u) / |n|; past 1e-13 the plane is recomputed by elimination (full pivoting) from its
+  vertices, which resets the bound.
 * **Coplanar points** (several edges of one friction cone span only a 2-flat, so a facet through three of
   them contains all of them) count as not visible (distance <= eps = rtol · max|W|): the hull is then a
   triangulation of the merged facets, qhull's ``Qt``.
@@ -23,9 +24,10 @@ the GIL released so a batch runs on every core:
 The result is **certified**, not trusted: the facet complex is closed by construction (every ridge in
 exactly two live facets), every ridge must be locally convex (the neighbour's opposite vertex at most
 ``cvx_tol`` above the facet), and the nearest facet's plane — recomputed by elimination from its vertices —
-must support all of W. A closed, connected, locally convex polyhedral surface bounds a convex polytope
-P_s = conv(its vertices) ⊂ conv(W); so if every facet has the origin inside at distance >= d_min, the ball
-of radius d_min lies in conv(W) (Q >= d_min), and the supporting nearest plane gives Q <= d_min: Q = d_min.
+must support all of W (both to ``cvx_rtol`` · max|W|). A closed, connected, locally convex polyhedral
+surface bounds a convex polytope P_s = conv(its vertices) ⊂ conv(W); so with d_min > 0 the smallest facet
+offset, the ball of radius d_min lies in P_s ⊂ conv(W) (Q >= d_min), and the nearest plane, supporting
+W, gives Q <= d_min: Q = d_min.
 Anything else — a near-degenerate new facet, a ridge shared by three facets, a reflex ridge, a nearest
 plane that does not support W, more than 63 points — returns FAILED, and the caller uses qhull.
 
@@ -33,8 +35,10 @@ Grasps far from force closure skip the hull: a few Frank–Wolfe (Gilbert) steps
 of conv(W) find a hyperplane through the origin with every wrench strictly on one side (Q = 0, OUTSIDE).
 
 Statuses: OK (force closed, Q > 0), OUTSIDE (a hyperplane through the origin, or a facet with the origin on
-or outside it, supports W: Q = 0),
-DEGENERATE (W spans fewer than d dimensions: Q = 0), FAILED (use qhull).
+or outside it, supports W: Q = 0), DEGENERATE (W spans fewer than d dimensions: Q = 0), FAILED (use qhull).
+
+The module also holds the compiled kernels of :class:`~graspmoduli.grasps.IncrementalQuality`'s certificate
+(:func:`simplex_planes`, :func:`certify`).
 """
 
 from __future__ import annotations
@@ -479,8 +483,8 @@ def _workspace(K, d):
 @njit(cache=True, nogil=True)
 def _nearest_batch(W, rtol, cvx_rtol, fc_tol, tie_rtol, status, q, simplex, normal, ws):
     """:func:`_nearest` over a ``(B, K, d)`` batch, with one workspace ``ws`` (:func:`_workspace`)."""
-    B, K, d = W.shape
     V, N, Nrm, Off, err, alive, vis, stack, visl, newf, keys, fs, ss, hkey, hval, hgen, gen = ws
+    B = W.shape[0]
     for b in range(B):
         alive[:] = False
         vis[:] = False
