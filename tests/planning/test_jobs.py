@@ -1,5 +1,11 @@
+import dataclasses
+
+import numpy as np
 import pytest
+import torch
 import trimesh
+
+from graspmoduli.errors import InvalidArgumentError
 
 from graspmoduli.objects import ObjectModel, make_object
 from graspmoduli.planning.jobs import GraspabilityWarning, check_graspable
@@ -10,3 +16,52 @@ def test_graspability_warning_for_objects_in_wrong_units():
     with pytest.warns(GraspabilityWarning, match="units"):
         check_graspable(ObjectModel("mm_box", big))
     check_graspable(make_object("box"))  # a built-in object is in range: no warning
+
+
+def _far_plan(*args, **kwargs):
+    """A 'plan' with the hand 1 m away (the settle on S_0 pulls it onto the object)."""
+    x = torch.zeros(1, 16, dtype=torch.float64)
+    x[0, :9] = torch.tensor([1.0, 1.0, 1.0, 1, 0, 0, 0, 1, 0])
+    x[0, 9] = 1.0
+    return x, None, {"seed": kwargs.get("seed")}
+
+
+def _settle_fails_for(monkeypatch, bad_seeds):
+    """Make the settle on S_0 of the plans with these seeds report Q = 0 (a planner failure)."""
+    from graspmoduli.planning import jobs
+
+    seeds, real = [], jobs.transfer_hand
+
+    def plan(*args, seed=0, **kw):
+        seeds.append(seed)
+        return _far_plan(seed=seed)
+
+    def transfer_hand(path, x0, ts, **kw):
+        trace = real(path, x0, ts, **kw)
+        if len(ts) == 1 and seeds[-1] in bad_seeds:
+            trace = [dataclasses.replace(s, quality=np.zeros_like(s.quality)) for s in trace]
+        return trace
+
+    monkeypatch.setattr(jobs, "plan_grasp", plan)
+    monkeypatch.setattr(jobs, "transfer_hand", transfer_hand)
+    return seeds
+
+
+def test_a_failed_source_plan_is_planned_again(monkeypatch):
+    from graspmoduli.planning import jobs
+
+    seeds = _settle_fails_for(monkeypatch, {0})
+    r = jobs.transfer_job(make_object("box"), make_object("bottle"), steps=1)
+    assert seeds == [0, 1000]
+    assert r.metrics["failed_source_plans"] == [0] and r.metrics["source_quality"] > 0
+
+
+def test_every_source_plan_failing_is_a_clear_error(monkeypatch):
+    from graspmoduli.planning import jobs
+
+    seeds = _settle_fails_for(monkeypatch, {0, 1000, 2000})
+    with pytest.raises(InvalidArgumentError, match=r"planned \(3 plans, seeds \[0, 1000, 2000\]\).*not force closed"):
+        jobs.transfer_job(make_object("box"), make_object("bottle"), steps=1)
+    assert seeds == [0, 1000, 2000]
+    with pytest.raises(InvalidArgumentError, match="plan_attempts"):
+        jobs.transfer_job(make_object("box"), make_object("bottle"), plan_attempts=0)

@@ -128,15 +128,22 @@ class TransferResult:
 
 
 def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, grasp: torch.Tensor | None = None,
-                 method: str = "lbfgs", iters: int = 20, touches: int = 5, seed: int = 0, progress=None
-                 ) -> TransferResult:
+                 method: str = "lbfgs", iters: int = 20, touches: int = 5, seed: int = 0, plan_attempts: int = 3,
+                 progress=None) -> TransferResult:
     """Observe both objects, fit one shared-frame GP pair, plan (or take) a source grasp, transfer it.
 
+    Without ``grasp``, the source grasp is planned with ``seed``; if the plan, settled on the source
+    surface, is not force closed (the planner's failure, not the transfer's), it is planned again with
+    seeds ``seed + 1000 k``, up to ``plan_attempts`` plans in all (their time counts as planning time).
+
     Raises:
-        InvalidArgumentError: ``steps < 1``, or a source grasp that is not force closed on the source.
+        InvalidArgumentError: ``steps < 1``, ``plan_attempts < 1``, or a source grasp (given, or every
+            planned one) that is not force closed on the source.
     """
     if steps < 1:
         raise InvalidArgumentError(f"steps must be >= 1; received {steps}")
+    if plan_attempts < 1:
+        raise InvalidArgumentError(f"plan_attempts must be >= 1; received {plan_attempts}")
     for o in (source, target):
         check_graspable(o)
     hand = load_sdh()
@@ -145,9 +152,7 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
                           observe(target.mesh, touches=touches, seed=seed + 1))
     bounds = path.frame.bounds_world()
     planned = None
-    if grasp is None:
-        x0, _, planned = plan_grasp(lambda p: path.value_and_gradient(p, 0.0), bounds, seed=seed, progress=progress)
-    else:
+    if grasp is not None:
         x0 = grasp
         vg0 = lambda p: path.value_and_gradient(p, 0.0)  # noqa: E731
         obj0 = _objective(hand, vg0, bounds, nearest_texels(hand, vg0, x0))
@@ -157,13 +162,22 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
             raise InvalidArgumentError(
                 f"the given source grasp is not force closed on the source surface (Q = {q_given:.3g}); "
                 "plan one with `graspmoduli plan` or omit --grasp")
-    t_plan = time.perf_counter() - t0
     ts = np.linspace(0.0, 1.0, steps + 1)
-    trace = transfer_hand(path, x0, ts[:1], method=method, iters=iters)  # settle on S_0 first
-    first = trace[0]
+    t_plan, failed_plans = 0.0, []
+    for attempt in range(1 if grasp is not None else plan_attempts):
+        if grasp is None:
+            x0, _, planned = plan_grasp(lambda p: path.value_and_gradient(p, 0.0), bounds, seed=seed + 1000 * attempt,
+                                        progress=progress)
+        t_plan = time.perf_counter() - t0
+        trace = transfer_hand(path, x0, ts[:1], method=method, iters=iters)  # settle on S_0 first
+        first = trace[0]
+        if first.quality[0] > 0:
+            break
+        failed_plans.append(seed + 1000 * attempt)
     if first.quality[0] <= 0:
+        what = "given" if grasp is not None else f"planned ({len(failed_plans)} plans, seeds {failed_plans})"
         raise InvalidArgumentError(
-            f"the source grasp is not force closed on the source surface (Q = {first.quality[0]:.3g}); "
+            f"the {what} source grasp is not force closed on the source surface (Q = {first.quality[0]:.3g}); "
             "plan one with `graspmoduli plan` or omit --grasp")
     trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, progress=progress)
     last = trace[-1]
@@ -173,7 +187,7 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
         "source": source.name, "target": target.name, "hand": hand.name, "steps": steps, "method": method,
         "final_quality": q, "final_residual_m": res, "final_penetration_m": pen, "success": bool(succeeded(q, res, pen)),
         "true_mesh": true, "source_quality": float(first.quality[0]),
-        "source_planned": planned is not None, "planner": planned,
+        "source_planned": planned is not None, "planner": planned, "failed_source_plans": failed_plans,
         "plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),
         "total_time_s": time.perf_counter() - t0,
         "success_rule": "Q > 0, residual < 2 mm and penetration < 2 mm at t = 1",
