@@ -6,7 +6,6 @@ import torch
 import trimesh
 
 from graspmoduli.errors import InvalidArgumentError
-
 from graspmoduli.objects import ObjectModel, make_object
 from graspmoduli.planning.jobs import GraspabilityWarning, check_graspable
 
