@@ -21,6 +21,7 @@ def random_wrenches(seed, b, m, torsion=None, n_edges=8, com_spread=0.0):
 
 
 def _check_against_qhull(W, status, q, simplex, normal):
+    """Assert the compiled answer equals qhull's for every set; returns how many were force closed."""
     for i in range(len(W)):
         ref_q, ref_s, _ = _qhull_facet(W[i])
         assert status[i] != FAILED
@@ -32,6 +33,7 @@ def _check_against_qhull(W, status, q, simplex, normal):
             assert (W[i] @ normal[i]).max() <= q[i] + 1e-12
         else:
             assert ref_s is None and ref_q == 0.0
+    return int((status == OK).sum())
 
 
 @pytest.mark.parametrize("m,torsion", [(3, None), (4, None), (5, None), (4, 0.2), (6, None)])
@@ -46,7 +48,7 @@ def test_points_in_general_position_equal_qhull():
     rng = np.random.default_rng(0)
     W = rng.normal(size=(100, 40, 6)) + rng.normal(scale=0.5, size=(100, 1, 6))
     status, q, simplex, normal = nearest_facets(W, threads=1)
-    _check_against_qhull(W, status, q, simplex, normal)
+    assert _check_against_qhull(W, status, q, simplex, normal) > 10  # some of them contain the origin
 
 
 def test_symmetric_grasps_tie_and_pick_a_well_conditioned_facet():
@@ -101,4 +103,4 @@ def test_threads_and_batching_equal_one_at_a_time():
 @given(st.integers(0, 10_000), st.integers(2, 5), st.sampled_from([3, 4, 6, 8]))
 def test_property_equals_qhull(seed, m, n_edges):
     W = random_wrenches(seed, 4, m, n_edges=n_edges, com_spread=0.3)
-    _check_against_qhull(W, *nearest_facets(W, threads=1))
+    assert 0 <= _check_against_qhull(W, *nearest_facets(W, threads=1)) <= 4

@@ -203,6 +203,7 @@ def _nearest(W, rtol, cvx_rtol, fc_tol, tie_rtol, out_simplex, out_normal, V, N,
     chosen[0] = bk
     basis = np.zeros((d, d))
     v = np.empty(d)
+    bv = np.empty(d)  # the farthest point's residual
     for r in range(1, d + 1):
         best, bk = -1.0, -1
         for k in range(K):
@@ -219,20 +220,13 @@ def _nearest(W, rtol, cvx_rtol, fc_tol, tie_rtol, out_simplex, out_normal, V, N,
                 s += v[j] * v[j]
             if s > best:
                 best, bk = s, k
+                bv[:] = v
         if np.sqrt(best) <= 1e3 * eps:
             return DEGENERATE, 0.0
         chosen[r] = bk
-        for j in range(d):
-            v[j] = W[bk, j] - W[chosen[0], j]
-        for q in range(r - 1):
-            p = 0.0
-            for j in range(d):
-                p += v[j] * basis[q, j]
-            for j in range(d):
-                v[j] -= p * basis[q, j]
         nv_ = np.sqrt(best)
         for j in range(d):
-            basis[r - 1, j] = v[j] / nv_
+            basis[r - 1, j] = bv[j] / nv_
     c = np.zeros(d)  # interior point: the simplex's centroid stays inside every later hull
     for i in range(d + 1):
         for j in range(d):
