@@ -49,6 +49,10 @@ def test_incremental_reacts_to_big_changes():
     assert float(inc(bad)) < 0
     with pytest.raises(InvalidPointsError):
         inc(Grasp(t.contacts[None], t.normals[None], t.center_of_mass[None]))
+    W = contact_wrenches(t)
+    for bad in (W[:, :5], W[None], torch.full_like(W, float("nan"))):
+        with pytest.raises(InvalidPointsError):
+            inc.quality_of_wrenches(bad)
 
 
 def test_incremental_with_soft_contacts_and_larger_steps():

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from scipy.spatial import ConvexHull
 
 from graspmoduli.errors import InvalidArgumentError, InvalidPointsError
-from graspmoduli.grasps import Grasp, contact_wrenches, default_tangents, l1_quality
+from graspmoduli.grasps import Grasp, contact_wrenches, default_tangents, l1_quality, quality_from_wrenches
 
 EQUATOR = [[math.cos(a), math.sin(a), 0.0] for a in (0.0, 2 * math.pi / 3, 4 * math.pi / 3)]
 TETRA = [[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]
@@ -199,6 +199,11 @@ def test_invalid_grasps_and_arguments():
         l1_quality(sphere_grasp(TETRA), mu=-1)
     with pytest.raises(InvalidArgumentError):
         l1_quality(sphere_grasp(TETRA), n_edges=0)
+    W = contact_wrenches(sphere_grasp(TETRA))
+    for bad, needle in ((W[:, :5], "shape"), (W[:0], "K >= 1"), (W.numpy(), "tensor"),
+                        (torch.where(W > 0.5, float("nan"), W), "finite")):
+        with pytest.raises(InvalidPointsError, match=needle):
+            quality_from_wrenches(bad)
 
 
 def test_prefilter_gives_the_same_answers():

@@ -127,9 +127,13 @@ class IncrementalQuality:
     def quality_of_wrenches(self, Wt: torch.Tensor) -> torch.Tensor:
         """Q of one ``(K, 6)`` wrench set (the same value and gradient as
         :func:`~graspmoduli.grasps.quality_from_wrenches`), certified from the cache when possible."""
-        if Wt.ndim != 2:
-            raise InvalidPointsError(f"IncrementalQuality takes one wrench set (K, 6); received {tuple(Wt.shape)}")
+        if Wt.ndim != 2 or Wt.shape[-1] != 6 or Wt.shape[0] < 1:
+            raise InvalidPointsError(f"IncrementalQuality takes one wrench set (K, 6), K >= 1; received "
+                                     f"{tuple(Wt.shape)}")
         W = np.ascontiguousarray(Wt.detach().cpu().numpy(), dtype=np.float64)
+        if not np.isfinite(W).all():
+            raise InvalidPointsError(f"wrenches must be finite; received {int((~np.isfinite(W)).sum())} non-finite "
+                                     "values")
         hit = self._certify(W)
         if hit is not None:
             self.hits += 1

@@ -31,6 +31,7 @@ import torch
 from scipy.optimize import nnls
 from scipy.spatial import ConvexHull, QhullError
 
+from graspmoduli.errors import InvalidPointsError
 from graspmoduli.grasps.cones import contact_wrenches
 from graspmoduli.grasps.grasp import Grasp
 
@@ -159,8 +160,14 @@ def quality_from_wrenches(W: torch.Tensor, signed: bool = False, prefilter: bool
     with the mean wrench, the origin is outside W and Q = 0. For ``signed``, grasps that are not force
     closed get minus the origin's distance to W (a 7 x K NNLS, :func:`min_norm_point`).
     """
+    if not isinstance(W, torch.Tensor) or W.ndim < 2 or W.shape[-1] != 6 or W.shape[-2] < 1:
+        raise InvalidPointsError(f"wrenches must be a tensor of shape (*B, K, 6) with K >= 1; received "
+                                 f"{tuple(W.shape) if isinstance(W, torch.Tensor) else type(W).__name__}")
     flat = W.reshape(-1, W.shape[-2], W.shape[-1])
     Wn = np.ascontiguousarray(flat.detach().cpu().numpy(), dtype=np.float64)
+    if not np.isfinite(Wn).all():
+        raise InvalidPointsError(f"wrenches must be finite; received {int((~np.isfinite(Wn)).sum())} non-finite "
+                                 "values")
     need_graph = flat.requires_grad
     n = Wn.shape[0]
     values = np.zeros(n)
