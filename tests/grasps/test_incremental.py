@@ -5,7 +5,7 @@ import torch
 from graspmoduli.errors import InvalidPointsError
 from graspmoduli.grasps import Grasp, IncrementalQuality, contact_wrenches, default_tangents, l1_quality
 
-from .test_quality import TETRA, sphere_grasp
+from .test_quality import OCTA, TETRA, sphere_grasp
 
 
 def _ascent(quality_fn, steps=60, lr=0.002, seed=3):
@@ -74,8 +74,6 @@ def test_incremental_on_a_qhull_cache_with_flat_simplices(monkeypatch, pts):
 
     from graspmoduli.grasps import _hull as fast
     from graspmoduli.grasps import incremental
-
-    from .test_quality import OCTA
 
     monkeypatch.setattr(fast, "hull_facets", lambda W, **kw: (fast.FAILED, 0.0, None, None, None))
     monkeypatch.setattr(incremental, "_hull", lambda W: ConvexHull(W))

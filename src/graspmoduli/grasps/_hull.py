@@ -634,21 +634,39 @@ def _lu_solve(M, piv, b):
 
 
 @njit(cache=True, nogil=True)
-def simplex_planes(W, S, a, dist, smin, sign):
-    """For each simplex S[f] (vertex matrix V = W[S[f]]): the plane a·w = 1 through it, the origin's distance
-    1/|a|, a lower bound 1/|V⁻¹|_F of σ_min(V) and sign(det V). Returns False if one is singular."""
+def _simplex_plane(W, vs, M, piv, b):
+    """LU-factor V = W[vs] into ``M``/``piv`` and solve V a = 1 into ``b`` (the plane a·w = 1 through the
+    simplex); returns ``(det V, the origin's distance 1/|a|)``, ``(0, 0)`` when V is singular."""
+    d = M.shape[0]
+    for i in range(d):
+        for j in range(d):
+            M[i, j] = W[vs[i], j]
+    det = _lu(M, piv)
+    if det == 0.0:
+        return 0.0, 0.0
+    for i in range(d):
+        b[i] = 1.0
+    _lu_solve(M, piv, b)
+    n2 = 0.0
+    for i in range(d):
+        n2 += b[i] * b[i]
+    return det, 1.0 / np.sqrt(n2)
+
+
+@njit(cache=True, nogil=True)
+def simplex_planes(W, S, dist, smin, sign):
+    """For each simplex S[f] (vertex matrix V = W[S[f]]): the origin's distance to its plane, a lower bound
+    1/|V⁻¹|_F of σ_min(V) and sign(det V). Returns False if one is singular."""
     F, d = S.shape
     M = np.empty((d, d))
     piv = np.empty(d, np.int64)
     b = np.empty(d)
     for f in range(F):
-        for i in range(d):
-            for j in range(d):
-                M[i, j] = W[S[f, i], j]
-        det = _lu(M, piv)
+        det, df = _simplex_plane(W, S[f], M, piv, b)
         if det == 0.0:
             return False
         sign[f] = 1.0 if det > 0 else -1.0
+        dist[f] = df
         fro = 0.0
         for j in range(d):  # column j of V⁻¹
             for i in range(d):
@@ -656,14 +674,6 @@ def simplex_planes(W, S, a, dist, smin, sign):
             _lu_solve(M, piv, b)
             for i in range(d):
                 fro += b[i] * b[i]
-        for i in range(d):
-            b[i] = 1.0
-        _lu_solve(M, piv, b)
-        n2 = 0.0
-        for i in range(d):
-            a[f, i] = b[i]
-            n2 += b[i] * b[i]
-        dist[f] = 1.0 / np.sqrt(n2)
         smin[f] = 1.0 / np.sqrt(fro)
     return True
 
@@ -700,19 +710,9 @@ def certify(W, W0, S, smin, dist, sign, tol, a_out):
         if e < 0.5 and dist[f] * (1 - e) > ub:
             continue  # provably farther than some simplex, and not flipped
         nex += 1
-        for i in range(d):
-            for j in range(d):
-                M[i, j] = W[S[f, i], j]
-        det = _lu(M, piv)
+        det, df = _simplex_plane(W, S[f], M, piv, b)
         if det == 0.0 or (e >= 1.0 and (det > 0) != (sign[f] > 0)):
             return -1, 0.0, nex  # singular or flipped: the covering argument fails
-        for i in range(d):
-            b[i] = 1.0
-        _lu_solve(M, piv, b)
-        n2 = 0.0
-        for i in range(d):
-            n2 += b[i] * b[i]
-        df = 1.0 / np.sqrt(n2)
         if df < best:
             best, bk = df, f
             for i in range(d):

@@ -94,14 +94,13 @@ class IncrementalQuality:
         return g
 
     def _reference(self, W: np.ndarray) -> None:
-        """Planes (a·w = 1), distances, σ_min bounds and orientations of every cached simplex at W."""
+        """Plane distances, σ_min bounds and orientations of every cached simplex at W."""
         from graspmoduli.grasps import _hull as fast
 
         F = self._S.shape[0]
         self._S = np.ascontiguousarray(self._S, dtype=np.int64)
-        self._a, self._d, self._smin = np.empty((F, W.shape[1])), np.empty(F), np.empty(F)
-        sign = np.empty(F)
-        if not fast.simplex_planes(W, self._S, self._a, self._d, self._smin, sign):
+        self._d, self._smin, sign = np.empty(F), np.empty(F), np.empty(F)
+        if not fast.simplex_planes(W, self._S, self._d, self._smin, sign):
             self._S = None  # a cached simplex is singular at its own reference: do not trust the cache
             return
         self._sign = sign
