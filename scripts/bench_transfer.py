@@ -79,7 +79,7 @@ def main() -> None:
         m = r.metrics
         t0 = time.perf_counter()
         path = r.path
-        x, obj, info = plan_grasp(lambda p: path.value_and_gradient(p, 1.0), path.frame.bounds_world(), seed=1)
+        x, obj, info = plan_grasp(path.at(1.0), path.frame.bounds_world(), seed=1)
         terms = obj.terms(x)
         q_plan = float(obj.quality(terms)[0])
         ok_plan = bool(succeeded(q_plan, float(terms.contact_residual[0]), float(terms.penetration[0])))

@@ -8,7 +8,7 @@ from graspmoduli.objects import ModelFrame
 from graspmoduli.planning import (
     METHODS,
     HandGraspObjective,
-    SurfaceValue,
+    SurfaceDistance,
     grasp_record,
     minimize,
     plan_grasp,
@@ -31,13 +31,48 @@ def planned(sphere):
     return x, obj, info
 
 
-def test_surface_value_gradient(sphere):
-    x = torch.tensor([[0.05, 0.01, 0.06], [0.0, -0.03, 0.02]], dtype=torch.float64, requires_grad=True)
-    v, g = sphere.value_and_gradient(x.detach())
-    out = SurfaceValue.apply(x, v, g)
-    (grad,) = torch.autograd.grad(out.sum(), x)
-    assert torch.allclose(grad, sphere.gradient(x.detach()))
-    assert torch.allclose(out, sphere.value(x.detach()))
+@pytest.mark.parametrize("axes", [(0.04, 0.04, 0.04), (0.03, 0.05, 0.07)])
+def test_surface_distance_gradcheck(axes):
+    # an ellipsoid's f is not a distance: |∇f| varies, so d = f/|∇f| needs the Hessian term
+    s = EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=axes, frame=FRAME)
+    x = torch.tensor([[0.05, 0.01, 0.06], [0.0, -0.03, 0.02], [0.01, 0.02, 0.13]], dtype=torch.float64,
+                     requires_grad=True)
+
+    def dn(x):
+        f, g, H = s.value_gradient_hessian(x.detach())
+        d, n = SurfaceDistance.apply(x, f, g, H)
+        return d, n
+
+    assert torch.autograd.gradcheck(dn, (x,), eps=1e-7, atol=1e-6)
+    d, n = dn(x)
+    f, g = s.value_and_gradient(x.detach())
+    assert torch.allclose(d, f / torch.linalg.norm(g, dim=-1))
+    assert torch.allclose(n, g / torch.linalg.norm(g, dim=-1, keepdim=True))
+
+
+def test_objective_gradient_is_exact_on_a_gp_surface():
+    """∂E/∂x by autograd = central differences of E, on a GP surface far from the optimum (contacts
+    centimetres off, parts of the hand inside): the regime where a first-order gradient misled L-BFGS."""
+    from graspmoduli.objects import make_object
+    from graspmoduli.planning.hand_transfer import _objective
+    from graspmoduli.sensing.observation import observe
+    from graspmoduli.surfaces import GPImplicitSurface
+
+    gp = GPImplicitSurface(observe(make_object("cylinder").mesh, touches=2, seed=1))
+    hand = load_sdh()
+    obj = _objective(hand, gp, gp.frame.bounds_world(), DEFAULT_TEXELS)
+    x = torch.tensor([[0.2015, 0.0091, 0.0614, 0.0653, 0.0690, -0.9955, -0.7304, 0.6830, -0.0009,
+                       1.562, 0.679, 0.533, 0.708, 0.539, 0.681, 0.533]], dtype=torch.float64)
+    xx = x.clone().requires_grad_(True)
+    obj.terms(xx).energy.sum().backward()
+    h, fd = 1e-6, []
+    for i in range(16):
+        e = torch.zeros_like(x)
+        e[0, i] = h
+        with torch.no_grad():
+            fd.append(float(obj.terms(x + e).energy - obj.terms(x - e).energy) / (2 * h))
+    fd = torch.tensor(fd, dtype=torch.float64)
+    assert torch.allclose(xx.grad[0], fd, rtol=1e-4, atol=1e-3 * float(fd.abs().max()))
 
 
 def test_planner_finds_a_force_closed_grasp_on_a_sphere(planned):

@@ -18,7 +18,7 @@ def test_graspability_warning_for_objects_in_wrong_units():
 
 
 def _far_plan(*args, **kwargs):
-    """A 'plan' with the hand 1 m away (the settle on S_0 pulls it onto the object)."""
+    """A 'plan' with the hand 1 m away (the settle's quality is patched: this tests the re-planning logic)."""
     x = torch.zeros(1, 16, dtype=torch.float64)
     x[0, :9] = torch.tensor([1.0, 1.0, 1.0, 1, 0, 0, 0, 1, 0])
     x[0, 9] = 1.0
@@ -26,7 +26,8 @@ def _far_plan(*args, **kwargs):
 
 
 def _settle_fails_for(monkeypatch, bad_seeds):
-    """Make the settle on S_0 of the plans with these seeds report Q = 0 (a planner failure)."""
+    """Make the settle on S_0 of the plans with these seeds report Q = 0 (a planner failure), and of the
+    others Q = 0.05."""
     from graspmoduli.planning import jobs
 
     seeds, real = [], jobs.transfer_hand
@@ -37,8 +38,9 @@ def _settle_fails_for(monkeypatch, bad_seeds):
 
     def transfer_hand(path, x0, ts, **kw):
         trace = real(path, x0, ts, **kw)
-        if len(ts) == 1 and seeds[-1] in bad_seeds:
-            trace = [dataclasses.replace(s, quality=np.zeros_like(s.quality)) for s in trace]
+        if len(ts) == 1 and ts[0] == 0.0:
+            q = 0.0 if seeds[-1] in bad_seeds else 0.05
+            trace = [dataclasses.replace(s, quality=np.full_like(s.quality, q)) for s in trace]
         return trace
 
     monkeypatch.setattr(jobs, "plan_grasp", plan)

@@ -61,6 +61,27 @@ def test_gradient_matches_finite_differences(gp):
     assert torch.allclose(gv, fdv, rtol=1e-4, atol=1e-5 * float(fdv.abs().max()))
 
 
+def test_hessian_fast_path_equals_autograd_and_finite_differences(gp):
+    x = _query_points(gp, 20, 2)
+    f, g, H = gp.value_gradient_hessian(x)
+    assert torch.allclose(f, gp.mean(x), atol=1e-12) and torch.allclose(g, gp.gradient(x), atol=1e-12)
+    ref = gp._mean_hessian_model(gp.frame.to_model(x), gp.train_x) * gp.frame.scale**2  # the any-kernel path
+    assert torch.allclose(H, ref, atol=1e-8 * float(ref.abs().max()))
+    assert torch.allclose(H, H.transpose(1, 2), atol=1e-12 * float(H.abs().max()))
+    fd = _fd_gradient(gp.gradient, x, eps=1e-5)  # (n, 3, 3): column j = ∂g/∂x_j
+    assert torch.allclose(H, fd, atol=1e-6 * float(fd.abs().max()))
+    # finite exactly at training points (where autograd through r = |x - X| is 0/0)
+    Hd = gp.predict(gp.data_points[:5], mean=False, hessian=True)["hessian"]
+    assert bool(torch.isfinite(Hd).all())
+    fd_d = _fd_gradient(gp.gradient, gp.data_points[:5], eps=1e-8)  # ∇²(r³) is only Lipschitz at r = 0
+    assert torch.allclose(Hd, fd_d, atol=1e-5 * float(fd_d.abs().max()))
+    # chunked = whole, batched shapes
+    flat = _query_points(gp, 30, 3)
+    small = gp.predict(flat, hessian=True, chunk_size=7)["hessian"]
+    assert torch.allclose(small, gp.predict(flat, hessian=True)["hessian"], atol=1e-13)
+    assert gp.predict(flat.reshape(5, 6, 3), hessian=True)["hessian"].shape == (5, 6, 3, 3)
+
+
 def test_normals_point_outward_on_a_sphere(gp, sphere_obj):
     c = torch.tensor(sphere_obj.centroid)
     x = gp.data_points

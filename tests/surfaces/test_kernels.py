@@ -6,6 +6,7 @@ from gpytorch.kernels import MaternKernel, RBFKernel, ScaleKernel
 
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.surfaces import ThinPlateKernel, dprofile_over_r, matern32_kernel
+from graspmoduli.surfaces.kernels import d2profile_weight
 
 L = 3.0
 R = math.sqrt(3.0) * L
@@ -94,6 +95,33 @@ def test_radial_derivative_matches_autograd(make):
         D = f(torch.cdist(x, y))
         g = x * (D @ w).unsqueeze(-1) - D @ (w.unsqueeze(-1) * y)
     assert torch.allclose(g, g_auto, atol=1e-10)
+
+
+@pytest.mark.parametrize("make", [lambda: ThinPlateKernel(R=R), lambda: matern32_kernel(0.6), _rbf, _scaled_matern52],
+                         ids=["thin_plate", "matern32", "rbf", "scaled_matern52"])
+def test_radial_hessian_matches_autograd(make):
+    # ∇²(Σ_j w_j k(|x - y_j|)) = Σ_j w_j [(k'/r) I + w(r) δ δᵀ], δ = x - y_j
+    k = make()
+    dk, wk = dprofile_over_r(k), d2profile_weight(k)
+    x, y = _pts(5, 6), _pts(4, 7)
+    w = torch.rand(4, dtype=torch.float64)
+
+    def grad(p):  # autograd gradient (gpytorch's distance has no double backward: differentiate it numerically)
+        p = p.clone().requires_grad_(True)
+        (g,) = torch.autograd.grad((k(p, y).to_dense() @ w).sum(), p)
+        return g
+
+    eps = 1e-5
+    H_auto = torch.stack([(grad(x + eps * e) - grad(x - eps * e)) / (2 * eps) for e in torch.eye(3, dtype=x.dtype)], -1)
+    with torch.no_grad():
+        r = torch.cdist(x, y)
+        delta = x[:, None] - y[None]
+        H = torch.einsum("mn,mni,mnj->mij", wk(r) * w, delta, delta) + (dk(r) @ w)[:, None, None] * torch.eye(3)
+    assert torch.allclose(H, H_auto, atol=1e-7 * float(H_auto.abs().max()))
+    if isinstance(k, ThinPlateKernel):  # closed form: ∇²(2r³ - 3Rr²) = 6(r I + δδᵀ/r) - 6R I
+        Htp = sum(w[j] * (6 * (r[:, j, None, None] * torch.eye(3) + delta[:, j, :, None] * delta[:, j, None, :]
+                                / r[:, j, None, None]) - 6 * R * torch.eye(3)) for j in range(4))
+        assert torch.allclose(H, Htp, atol=1e-12 * float(Htp.abs().max()))
 
 
 def test_batched_equals_looped():

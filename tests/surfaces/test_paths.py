@@ -43,6 +43,31 @@ def test_value_gradient_and_variance_along_the_path(path):
     assert torch.allclose(path.value(x, 0.5), 0.5 * (path.value(x, 0.0) + path.value(x, 1.0)), atol=1e-12)
 
 
+def test_hessian_along_the_path(path):
+    from graspmoduli.surfaces import EllipsoidSurface, value_gradient_hessian
+
+    x = _x(path, 10)
+    t = 0.3
+    f, g, H = path.value_gradient_hessian(x, t)
+    v, gg = path.value_and_gradient(x, t)
+    assert torch.allclose(f, v, atol=1e-12) and torch.allclose(g, gg, atol=1e-12)
+    H1, H2 = path.start.value_gradient_hessian(x)[2], path.end.value_gradient_hessian(x)[2]
+    assert torch.allclose(H, 0.7 * H1 + 0.3 * H2, atol=1e-12)
+    assert torch.equal(path.at(t).value_gradient_hessian(x)[2], H)
+    # the generic helper: a surface's own Hessian, else central differences of its gradient
+    e = EllipsoidSurface(center=(0.0, 0.0, 0.0), axes=(0.03, 0.05, 0.07))
+    pts = 0.05 * torch.randn(8, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+
+    class GradientOnly:
+        frame = e.frame
+        value, gradient = e.value, e.gradient
+
+    He = value_gradient_hessian(e, pts)[2]
+    Hfd = value_gradient_hessian(GradientOnly(), pts)[2]
+    auto = torch.stack([torch.autograd.functional.hessian(lambda p: e.value(p), p) for p in pts])
+    assert torch.allclose(He, auto, atol=1e-10) and torch.allclose(Hfd, auto, atol=1e-5 * float(auto.abs().max()))
+
+
 def test_the_two_objects_keep_their_world_placement(path, sphere_obs, box_obs):
     # each end's data lie on its own zero level: small |m| there
     assert float(path.value(sphere_obs.points, 0.0).abs().mean()) < 0.05

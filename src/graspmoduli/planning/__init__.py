@@ -2,7 +2,7 @@
 
 from graspmoduli.planning.contact_transfer import ContactStep, project_to_surface, transfer_contacts, volume_centroid
 from graspmoduli.planning.hand_transfer import DEFAULT_TEXELS, HandStep, grasp_record, plan_grasp, transfer_hand
-from graspmoduli.planning.objective import GraspTerms, HandGraspObjective, SurfaceValue
+from graspmoduli.planning.objective import GraspTerms, HandGraspObjective, SurfaceDistance, surface_functions
 from graspmoduli.planning.optimizers import METHODS, minimize
 
 __all__ = [
@@ -12,11 +12,12 @@ __all__ = [
     "GraspTerms",
     "HandGraspObjective",
     "HandStep",
-    "SurfaceValue",
+    "SurfaceDistance",
     "grasp_record",
     "minimize",
     "plan_grasp",
     "project_to_surface",
+    "surface_functions",
     "transfer_contacts",
     "transfer_hand",
     "volume_centroid",

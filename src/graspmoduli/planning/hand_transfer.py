@@ -30,7 +30,7 @@ from graspmoduli.hands.hand import matrix_to_palm_pose, palm_pose_to_matrix
 from graspmoduli.hands.sdh import SDH, load_sdh
 from graspmoduli.hands.touch import palm_frame_along
 from graspmoduli.planning.contact_transfer import path_grid_values, volume_centroid
-from graspmoduli.planning.objective import GraspTerms, HandGraspObjective
+from graspmoduli.planning.objective import GraspTerms, HandGraspObjective, surface_functions
 from graspmoduli.planning.optimizers import minimize
 
 __all__ = ["DEFAULT_TEXELS", "HandStep", "SUCCESS_PENETRATION", "SUCCESS_RESIDUAL", "grasp_record", "nearest_texels",
@@ -58,9 +58,9 @@ class HandStep:
     terms: GraspTerms
 
 
-def _objective(hand: SDH, vg, bounds, texels, grid_values=None, **kw) -> HandGraspObjective:
-    z, rho = volume_centroid(vg, bounds, COM_RESOLUTION, grid_values)
-    return HandGraspObjective(hand, vg, z, rho, texels, **kw)
+def _objective(hand: SDH, surface, bounds, texels, grid_values=None, **kw) -> HandGraspObjective:
+    z, rho = volume_centroid(surface_functions(surface)[0], bounds, COM_RESOLUTION, grid_values)
+    return HandGraspObjective(hand, surface, z, rho, texels, **kw)
 
 
 def succeeded(quality, residual, penetration) -> np.ndarray:
@@ -69,11 +69,13 @@ def succeeded(quality, residual, penetration) -> np.ndarray:
             & (np.asarray(penetration) < SUCCESS_PENETRATION))
 
 
-def nearest_texels(hand: SDH, vg, x: torch.Tensor, current: dict[str, tuple[str, int]] | None = None,
+def nearest_texels(hand: SDH, surface, x: torch.Tensor, current: dict[str, tuple[str, int]] | None = None,
                    hysteresis: float = 0.0) -> dict[str, tuple[str, int]]:
     """Per finger, the texel (on either of its pads) closest to the surface with its normal facing it, at
     the hand state ``x (1, 16)``: lets a contact roll along the pad as the shape changes. With
-    ``current`` texels, a finger switches only if the new texel scores ``hysteresis`` (metres) better."""
+    ``current`` texels, a finger switches only if the new texel scores ``hysteresis`` (metres) better.
+    ``surface``: an implicit surface or an ``x -> (f, ∇f)`` callable."""
+    vg = surface_functions(surface)[0]
     tex = hand.texels(x[:1, 9:], palm_pose_to_matrix(x[:1, :9]), limits="ignore")
     out = {}
     for finger in ("F1", "F2", "F3"):
@@ -99,7 +101,7 @@ def nearest_texels(hand: SDH, vg, x: torch.Tensor, current: dict[str, tuple[str,
 
 
 def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = "lbfgs", iters: int = 20,
-                  retries: int = 0, texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
+                  retries: int = 2, texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
                   rolling: bool = True, hysteresis: float = 0.0,
                   progress: Callable[[int, int, str], None] | None = None, **objective_kw) -> list[HandStep]:
     """Carry hand grasps ``x0 (B, 16)`` (or ``(16,)``) along ``path`` over the increasing ``ts``.
@@ -109,8 +111,9 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     benchmark pairs this raised the success rate from 4/6 to 5/6. Without it the texels stay those given.
 
     At a t where a grasp is not yet successful (Q <= 0, residual or penetration >= 2 mm) the optimiser
-    is restarted from where it stopped, at most ``retries`` more times (an L-BFGS restart drops a stale
-    curvature estimate).
+    is restarted from where it stopped, at most ``retries`` more times, each time with the residual
+    scale σ halved (contact and penetration penalties 4× stronger): a penalty method trades a violation
+    ∝ σ² against quality, and the restart also drops L-BFGS's stale curvature estimate.
     """
     hand = hand or load_sdh()
     texels = texels or DEFAULT_TEXELS
@@ -118,16 +121,18 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     if not ts or any(not 0 <= t <= 1 for t in ts) or any(b <= a for a, b in zip(ts, ts[1:])):
         raise InvalidArgumentError(f"ts must increase within [0, 1]; received {ts}")
     x = x0.reshape(-1, 16).detach().clone().to(torch.float64)
+    sigma = objective_kw.pop("sigma", 0.002)
     bounds = path.frame.bounds_world()
     grid_value = path_grid_values(path, bounds, COM_RESOLUTION)
     trace = []
     for k, t in enumerate(ts):
         t0 = time.perf_counter()
-        vg_t = lambda p, t=t: path.value_and_gradient(p, t)  # noqa: E731
+        surface_t = path.at(t)
         if rolling and x.shape[0] == 1:
-            texels = nearest_texels(hand, vg_t, x, texels if k > 0 else None, hysteresis)
-        obj = _objective(hand, vg_t, bounds, texels, grid_value(t), **objective_kw)
-        for _ in range(1 + max(0, retries)):
+            texels = nearest_texels(hand, surface_t, x, texels if k > 0 else None, hysteresis)
+        obj = _objective(hand, surface_t, bounds, texels, grid_value(t), **objective_kw)
+        for attempt in range(1 + max(0, retries)):
+            obj.sigma = sigma * 0.5**attempt  # a retry tightens the contact and penetration penalties 4x
             obj.restrict_to_near(x)
             x, _ = minimize(obj, x, method=method, iters=iters)
             obj.active = None  # report against every sample
@@ -160,14 +165,14 @@ def _state_to_x(hand: SDH, center: np.ndarray, params: torch.Tensor) -> torch.Te
     return x
 
 
-def plan_grasp(value_and_gradient, bounds: np.ndarray, *, chains: int = 16, iters: int = 100, refine: int = 150,
+def plan_grasp(surface, bounds: np.ndarray, *, chains: int = 16, iters: int = 100, refine: int = 150,
                seed: int = 0, texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
                method: str = "lbfgs", progress: Callable[[int, int, str], None] | None = None,
                **objective_kw) -> tuple[torch.Tensor, HandGraspObjective, dict]:
     """Simulated annealing over approach, roll, distance and eigengrasps, then local refinement.
 
     Args:
-        value_and_gradient: the surface ``x -> (f, ∇f)``.
+        surface: the implicit surface (or an ``x -> (f, ∇f)`` callable; its Hessian then by differences).
         bounds: ``(2, 3)`` world box for the centre of mass grid (the model cube).
         chains: parallel annealing chains; iters: annealing steps; refine: optimiser iterations after.
         seed: seeds the proposals.
@@ -178,7 +183,7 @@ def plan_grasp(value_and_gradient, bounds: np.ndarray, *, chains: int = 16, iter
     hand = hand or load_sdh()
     texels = texels or DEFAULT_TEXELS
     t0 = time.perf_counter()
-    obj = _objective(hand, value_and_gradient, bounds, texels, **objective_kw)
+    obj = _objective(hand, surface, bounds, texels, **objective_kw)
     g = torch.Generator().manual_seed(seed)
     center = obj.z.numpy()
     lo = torch.tensor([-math.pi, -0.3, -math.pi, 0.10, -0.8, -0.3, -0.3], dtype=torch.float64)

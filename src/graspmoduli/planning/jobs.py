@@ -105,7 +105,7 @@ def plan_job(obj: ObjectModel, *, touches: int = 5, seed: int = 0, chains: int =
     hand = load_sdh()
     t0 = time.perf_counter()
     gp = GPImplicitSurface(observe(obj.mesh, touches=touches, seed=seed))
-    x, o, info = plan_grasp(gp.value_and_gradient, gp.frame.bounds_world(), chains=chains, iters=iters, seed=seed,
+    x, o, info = plan_grasp(gp, gp.frame.bounds_world(), chains=chains, iters=iters, seed=seed,
                             progress=progress)
     terms = o.terms(x)
     q = float(o.quality(terms)[0])
@@ -154,8 +154,8 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
     planned = None
     if grasp is not None:
         x0 = grasp
-        vg0 = lambda p: path.value_and_gradient(p, 0.0)  # noqa: E731
-        obj0 = _objective(hand, vg0, bounds, nearest_texels(hand, vg0, x0))
+        s0 = path.at(0.0)
+        obj0 = _objective(hand, s0, bounds, nearest_texels(hand, s0, x0))
         with torch.no_grad():
             q_given = float(obj0.quality(obj0.terms(x0))[0])
         if q_given <= 0:
@@ -166,7 +166,7 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
     t_plan, failed_plans = 0.0, []
     for attempt in range(1 if grasp is not None else plan_attempts):
         if grasp is None:
-            x0, _, planned = plan_grasp(lambda p: path.value_and_gradient(p, 0.0), bounds, seed=seed + 1000 * attempt,
+            x0, _, planned = plan_grasp(path.at(0.0), bounds, seed=seed + 1000 * attempt,
                                         progress=progress)
         t_plan = time.perf_counter() - t0
         trace = transfer_hand(path, x0, ts[:1], method=method, iters=iters)  # settle on S_0 first

@@ -16,45 +16,92 @@ S = {f = 0} (f < 0 inside) and the first-order distance ``d(p) = f(p) / |∇f(p)
 
 (the last term keeps the grasp away from losing force closure while the shape deforms)
 
-with σ = 2 mm by default. :class:`SurfaceValue` makes f differentiable in the points through the surface's
-own analytic gradient (first order: the normals n_S are held fixed within a step).
+with σ = 2 mm by default. :class:`SurfaceDistance` makes d and n_S differentiable in the points through the
+surface's own gradient and Hessian, so ∂E/∂x is exact: the quality and the opposition terms see how the
+surface normals turn as the contacts move, and d's gradient includes the change of |∇f|.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
+from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.grasps import Grasp, l1_quality
 from graspmoduli.hands.hand import palm_pose_to_matrix
 from graspmoduli.hands.sdh import SDH
+from graspmoduli.surfaces.base import value_and_gradient, value_gradient_hessian
 
-__all__ = ["GraspTerms", "HandGraspObjective", "SurfaceValue"]
+__all__ = ["GraspTerms", "HandGraspObjective", "SurfaceDistance", "surface_functions"]
 
 
-class SurfaceValue(torch.autograd.Function):
-    """f(x) with ``∂f/∂x = ∇f(x)``, from values and gradients the surface computed (``forward(x, f, ∇f)``)."""
+class SurfaceDistance(torch.autograd.Function):
+    """``d = f / |∇f|`` and ``n = ∇f / |∇f|`` at points x, with exact derivatives from the surface's Hessian H.
+
+    ``forward(x (M, 3), f (M,), g (M, 3), H (M, 3, 3))`` → ``(d (M,), n (M, 3))``; the backward uses
+
+        ∂d/∂x = n − f H n / |g|²,        ∂n/∂x = (I − n nᵀ) H / |g|,
+
+    so the objective's gradient is that of the energy it evaluates (the line search relies on it).
+    """
 
     @staticmethod
-    def forward(ctx, x: torch.Tensor, value: torch.Tensor, gradient: torch.Tensor) -> torch.Tensor:  # noqa: D102
-        ctx.save_for_backward(gradient)
-        return value.clone()
+    def forward(ctx, x: torch.Tensor, f: torch.Tensor, g: torch.Tensor, H: torch.Tensor):
+        gn = torch.linalg.norm(g, dim=-1).clamp_min(1e-12)
+        n = g / gn.unsqueeze(-1)
+        ctx.save_for_backward(f, gn, n, H)
+        return f / gn, n
 
     @staticmethod
-    def backward(ctx, grad_out: torch.Tensor):  # noqa: D102
-        (g,) = ctx.saved_tensors
-        return grad_out.unsqueeze(-1) * g, None, None
+    def backward(ctx, grad_d: torch.Tensor, grad_n: torch.Tensor):
+        f, gn, n, H = ctx.saved_tensors
+        Hn = (H @ n.unsqueeze(-1)).squeeze(-1)
+        gx = grad_d.unsqueeze(-1) * (n - (f / gn**2).unsqueeze(-1) * Hn)
+        if grad_n is not None:
+            v = grad_n - (grad_n * n).sum(-1, keepdim=True) * n  # (I − n nᵀ) grad_n
+            gx = gx + (H @ v.unsqueeze(-1)).squeeze(-1) / gn.unsqueeze(-1)
+        return gx, None, None, None
 
 
-def _distance(value_and_gradient, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """First-order signed distance (metres) at points x, differentiable, and the unit normals (detached)."""
+def surface_functions(surface) -> tuple[Callable, Callable]:
+    """``(vg, fgh)`` of an implicit surface, or of a bare ``x -> (f, ∇f)`` callable: ``vg(x) -> (f, ∇f)`` and
+    ``fgh(x, hessian=True) -> (f, ∇f, ∇²f)`` (``(f, ∇f)`` with ``hessian=False``). A callable's Hessian
+    comes from central differences of ∇f (step 10 µm)."""
+    if hasattr(surface, "gradient") or hasattr(surface, "value_gradient_hessian"):
+        def vg(x: torch.Tensor):
+            return value_and_gradient(surface, x)
+
+        def fgh(x: torch.Tensor, hessian: bool = True):
+            return value_gradient_hessian(surface, x) if hessian else value_and_gradient(surface, x)
+
+        return vg, fgh
+    if not callable(surface):
+        raise InvalidArgumentError(f"expected an implicit surface or an x -> (f, grad f) callable; received {surface!r}")
+
+    def fgh_fd(x: torch.Tensor, hessian: bool = True, h: float = 1e-5):
+        f, g = surface(x)
+        if not hessian:
+            return f, g
+        eye = torch.eye(3, dtype=x.dtype, device=x.device)
+        H = torch.stack([(surface(x + h * eye[i])[1] - surface(x - h * eye[i])[1]) / (2 * h) for i in range(3)], -1)
+        return f, g, 0.5 * (H + H.transpose(-1, -2))
+
+    return surface, fgh_fd
+
+
+def _distance(fgh, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """First-order signed distance ``f/|∇f|`` (metres) at points x and the unit normals, both differentiable
+    in x (exactly, through the surface's Hessian)."""
+    if not (torch.is_grad_enabled() and x.requires_grad):  # values only: no Hessian needed
+        f, g = fgh(x, hessian=False)
+        gn = torch.linalg.norm(g, dim=-1).clamp_min(1e-12)
+        return f / gn, g / gn.unsqueeze(-1)
     with torch.no_grad():
-        v, g = value_and_gradient(x.detach())
-    gn = torch.linalg.norm(g, dim=-1).clamp_min(1e-12)
-    f = SurfaceValue.apply(x, v, g)
-    return f / gn, g / gn.unsqueeze(-1)
+        f, g, H = fgh(x.detach())
+    return SurfaceDistance.apply(x, f, g, H)
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,7 +122,8 @@ class HandGraspObjective:
 
     Args:
         hand: the SDH.
-        value_and_gradient: the surface's ``x -> (f, ∇f)`` on ``(..., 3)`` world points.
+        surface: the implicit surface (anything with ``value``/``gradient``, ideally
+            ``value_gradient_hessian``), or a bare ``x -> (f, ∇f)`` callable on ``(..., 3)`` world points.
         center_of_mass: ``(3,)`` z of the shape; ``torque_radius``: its ρ.
         contact_texels: ``{finger: (pad name, texel index)}`` — the pad point that makes each contact.
         mu, n_edges: the quality's friction model.
@@ -87,12 +135,13 @@ class HandGraspObjective:
         q_margin, w_margin: the quality margin and the weight of falling below it.
     """
 
-    def __init__(self, hand: SDH, value_and_gradient, center_of_mass: torch.Tensor, torque_radius: float,
+    def __init__(self, hand: SDH, surface, center_of_mass: torch.Tensor, torque_radius: float,
                  contact_texels: dict[str, tuple[str, int]], *, mu: float = 0.5, n_edges: int = 8,
                  torsion: float | None = 0.005, table_height: float | None = 0.0, sigma: float = 0.002,
                  w_normal: float = 1.0, w_limits: float = 100.0, w_quality: float = 10.0,
                  q_margin: float = 0.02, w_margin: float = 0.0) -> None:
-        self.hand, self.vg = hand, value_and_gradient
+        self.hand = hand
+        self.vg, self.fgh = surface_functions(surface)
         self.z, self.rho = center_of_mass.detach(), float(torque_radius)
         self.contact_texels = dict(contact_texels)
         self.mu, self.n_edges, self.torsion, self.sigma = mu, n_edges, torsion, sigma
@@ -105,13 +154,16 @@ class HandGraspObjective:
                      for name, i in self.contact_texels.values()]
 
     def restrict_to_near(self, x: torch.Tensor, margin: float = 0.01) -> int:
-        """Check penetration only on collision samples within ``margin`` (metres) of the surface at ``x``
-        (any batch element) from now on — a local optimisation moves the hand far less than that.
+        """Check penetration only on collision samples within ``margin`` (metres) of the surface or the
+        table at ``x`` (any batch element) from now on — a local optimisation moves the hand far less.
         Returns the number of samples kept."""
         T_palm, q = self.split(x)
         with torch.no_grad():
             samples = self.hand.collision_samples(q, T_palm, limits="ignore")
-            d, _ = _distance(self.vg, samples)
+            f, g = self.vg(samples)
+            d = f / torch.linalg.norm(g, dim=-1).clamp_min(1e-12)
+            if self.table_height is not None:  # the table is an obstacle too
+                d = torch.minimum(d, samples[..., 2] - self.table_height)
         self.active = (d < margin).any(0)
         return int(self.active.sum())
 
@@ -134,11 +186,11 @@ class HandGraspObjective:
             cs.append(Tl[:, :3, :3] @ p.to(Tl) + Tl[:, :3, 3])
             nps.append(Tl[:, :3, :3] @ n.to(Tl))
         c = torch.stack(cs, dim=1)  # (B, K, 3)
-        d_c, n_s = _distance(self.vg, c)
+        d_c, n_s = _distance(self.fgh, c)
         opp = 1.0 + (torch.stack(nps, dim=1) * n_s).sum(-1)  # (B, K)
         samples = self._samples(frames)
         if samples.shape[1]:
-            d_p, _ = _distance(self.vg, samples)
+            d_p, _ = _distance(self.fgh, samples)
             pen = torch.relu(-d_p)
             if self.table_height is not None:
                 pen = torch.maximum(pen, torch.relu(self.table_height - samples[..., 2]))
@@ -153,7 +205,7 @@ class HandGraspObjective:
         energy = (d_c**2).sum(-1) / s2 + self.w_normal * (opp**2).sum(-1) + (pen**2).sum(-1) / s2
         energy = energy + self.w_limits * self.hand.limit_penalty(q)
         if with_quality:
-            g = Grasp(c, n_s.detach(), self.z.expand(c.shape[0], 3), torque_radius=self.rho)
+            g = Grasp(c, n_s, self.z.expand(c.shape[0], 3), torque_radius=self.rho)
             qs = l1_quality(g, mu=self.mu, n_edges=self.n_edges, torsion=self.torsion, signed=True)
             energy = energy - self.w_quality * qs + self.w_margin * torch.relu(self.q_margin - qs) ** 2
         else:

@@ -1,7 +1,7 @@
 """Implicit surfaces: GP implicit surfaces and kernels, shape paths, level sets and shape metrics."""
 
 from graspmoduli.surfaces.analytic import EllipsoidSurface, SphereSurface
-from graspmoduli.surfaces.base import ImplicitSurface
+from graspmoduli.surfaces.base import ImplicitSurface, value_and_gradient, value_gradient_hessian
 from graspmoduli.surfaces.gp import GPImplicitSurface, fibonacci_sphere, make_kernel
 from graspmoduli.surfaces.kernels import ThinPlateKernel, dprofile_over_r, matern32_kernel
 from graspmoduli.surfaces.level_sets import LevelSet, extract_level_set, grid_points
@@ -28,4 +28,6 @@ __all__ = [
     "make_kernel",
     "matern32_kernel",
     "shape_metrics",
+    "value_and_gradient",
+    "value_gradient_hessian",
 ]

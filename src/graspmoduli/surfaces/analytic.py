@@ -49,6 +49,16 @@ class EllipsoidSurface:
     def value_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.value(x), self.gradient(x)
 
+    def value_gradient_hessian(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Value, gradient and ``(*B, 3, 3)`` Hessian ``r_min / |u| · A⁻¹ (I − û ûᵀ) A⁻¹`` (û = u / |u|)."""
+        u = (x - self.c) / self.a
+        n = torch.linalg.norm(u, dim=-1, keepdim=True).clamp_min(1e-300)
+        uh = u / n
+        P = torch.eye(3, dtype=x.dtype, device=x.device) - uh.unsqueeze(-1) * uh.unsqueeze(-2)
+        inv_a = 1.0 / self.a
+        H = (self.r_min / n).unsqueeze(-1) * inv_a.unsqueeze(-1) * P * inv_a
+        return self.r_min * (n.squeeze(-1) - 1.0), self.r_min * uh / self.a, H
+
 
 class SphereSurface(EllipsoidSurface):
     """Sphere of ``radius`` (metres) at ``center``; its value is the signed distance."""

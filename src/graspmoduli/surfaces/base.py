@@ -14,7 +14,7 @@ import torch
 
 from graspmoduli.objects.frame import ModelFrame
 
-__all__ = ["ImplicitSurface"]
+__all__ = ["ImplicitSurface", "value_and_gradient", "value_gradient_hessian"]
 
 
 @runtime_checkable
@@ -28,3 +28,25 @@ class ImplicitSurface(Protocol):
 
     def gradient(self, x: torch.Tensor) -> torch.Tensor:
         """``(*B, 3)`` world-frame gradient of :meth:`value`."""
+
+
+def value_and_gradient(surface, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``((*B,), (*B, 3))`` value and gradient of any implicit surface (its fused method when it has one)."""
+    if hasattr(surface, "value_and_gradient"):
+        return surface.value_and_gradient(x)
+    return surface.value(x), surface.gradient(x)
+
+
+def value_gradient_hessian(surface, x: torch.Tensor, h: float = 1e-5) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``((*B,), (*B, 3), (*B, 3, 3))`` value, gradient and Hessian of any implicit surface at world points.
+
+    Uses the surface's own ``value_gradient_hessian`` when it has one (GP surfaces: closed form; paths;
+    analytic shapes), else central differences of its gradient with step ``h`` metres (symmetrised).
+    """
+    if hasattr(surface, "value_gradient_hessian"):
+        return surface.value_gradient_hessian(x)
+    f, g = value_and_gradient(surface, x)
+    eye = torch.eye(3, dtype=x.dtype, device=x.device)
+    cols = [(surface.gradient(x + h * eye[i]) - surface.gradient(x - h * eye[i])) / (2 * h) for i in range(3)]
+    H = torch.stack(cols, dim=-1)
+    return f, g, 0.5 * (H + H.transpose(-1, -2))

@@ -41,7 +41,13 @@ from graspmoduli.errors import (
 )
 from graspmoduli.objects.frame import ModelFrame
 from graspmoduli.sensing.observation import Observation
-from graspmoduli.surfaces.kernels import ThinPlateKernel, dprofile_over_r, matern32_kernel, radial_profile
+from graspmoduli.surfaces.kernels import (
+    ThinPlateKernel,
+    d2profile_weight,
+    dprofile_over_r,
+    matern32_kernel,
+    radial_profile,
+)
 
 __all__ = ["GPImplicitSurface", "fibonacci_sphere", "make_kernel"]
 
@@ -193,6 +199,7 @@ class GPImplicitSurface(torch.nn.Module):
         self.model.eval()
         self._dk = dprofile_over_r(self.kernel)
         self._k = radial_profile(self.kernel)
+        self._w = d2profile_weight(self.kernel)
         self.register_buffer("L", torch.empty(0, 0, dtype=dtype))
         self.register_buffer("alpha", torch.empty(0, dtype=dtype))
         self.register_buffer("z", torch.empty(0, dtype=dtype))
@@ -367,31 +374,42 @@ class GPImplicitSurface(torch.nn.Module):
     @torch.no_grad()
     def predict(
         self, x: torch.Tensor, *, mean: bool = True, variance: bool = False, gradient: bool = False,
-        chunk_size: int | None = None,
+        hessian: bool = False, chunk_size: int | None = None,
     ) -> dict[str, torch.Tensor]:
         """Posterior quantities at world points, chunked over the points.
 
         Args:
             x: ``(*B, 3)`` world points (or one ``(3,)`` point, giving scalars).
-            mean, variance, gradient: which quantities to return.
+            mean, variance, gradient, hessian: which quantities to return.
             chunk_size: test points per chunk (default: ~32 MiB of kernel matrix per chunk).
 
         Returns:
-            A dict with ``"mean"`` ``(*B,)``, ``"variance"`` ``(*B,)`` (of the latent f, noise excluded) and
-            ``"gradient"`` ``(*B, 3)`` (∇_world of the mean), as requested.
+            A dict with ``"mean"`` ``(*B,)``, ``"variance"`` ``(*B,)`` (of the latent f, noise excluded),
+            ``"gradient"`` ``(*B, 3)`` (∇_world of the mean) and ``"hessian"`` ``(*B, 3, 3)`` (∇²_world of
+            the mean), as requested.
         """
         xm, batch = self._prep(x)
         X = self.train_x
-        out: dict[str, list[torch.Tensor]] = {k: [] for k, w in
-                                              (("mean", mean), ("variance", variance), ("gradient", gradient)) if w}
-        fused = gradient and self._dk is not None and self._k is not None
+        out: dict[str, list[torch.Tensor]] = {k: [] for k, w in (("mean", mean), ("variance", variance),
+                                                                  ("gradient", gradient), ("hessian", hessian)) if w}
+        fused = (gradient or hessian) and self._dk is not None and self._k is not None
+        s = self.frame.scale
+        if hessian and chunk_size is None:  # the (m, N, 3) differences: a quarter of the usual chunk
+            chunk_size = max(64, _CHUNK_ELEMENTS // (4 * max(self.L.shape[0], 1)))
         for c in self._chunks(xm, chunk_size):
-            if fused:  # one distance matrix for k and ∇k (|a|²+|b|²-2ab: faster than cdist here)
+            if fused:  # one distance matrix for k, ∇k and ∇²k (|a|²+|b|²-2ab: faster than cdist here)
                 r = ((c * c).sum(-1, keepdim=True) + (X * X).sum(-1) - 2.0 * c @ X.T).clamp_min_(0.0).sqrt_()
                 Ks = self._k(r)
                 D = self._dk(r)
-                out["gradient"].append((c * (D @ self.alpha).unsqueeze(-1) - D @ (self.alpha.unsqueeze(-1) * X))
-                                       * self.frame.scale)
+                Da = D @ self.alpha
+                if gradient:
+                    out["gradient"].append((c * Da.unsqueeze(-1) - D @ (self.alpha.unsqueeze(-1) * X)) * s)
+                if hessian:  # Σ_i α_i [(k'/r)_i I + w_i δ_i δ_iᵀ], δ_i = c - X_i (see kernels.radial)
+                    Bw = self._w(r.clamp_min(1e-150)) * self.alpha
+                    delta = c.unsqueeze(1) - X.unsqueeze(0)  # (m, N, 3)
+                    H = torch.einsum("mn,mni,mnj->mij", Bw, delta, delta)
+                    H.diagonal(dim1=-2, dim2=-1).add_(Da.unsqueeze(-1))
+                    out["hessian"].append(H * (s * s))
             elif mean or variance:
                 Ks = self._kernel_matrix(c, X)  # (m, N)
             if mean:
@@ -400,11 +418,13 @@ class GPImplicitSurface(torch.nn.Module):
                 V = torch.linalg.solve_triangular(self.L, Ks.T, upper=False)  # (N, m)
                 out["variance"].append(torch.clamp(self._kernel_diag(c) - (V * V).sum(0), min=0.0))
             if gradient and not fused:
-                out["gradient"].append(self._mean_gradient_model(c, X) * self.frame.scale)
+                out["gradient"].append(self._mean_gradient_model(c, X) * s)
+            if hessian and not fused:
+                out["hessian"].append(self._mean_hessian_model(c, X) * (s * s))
         res = {}
         for k, parts in out.items():
             t = torch.cat(parts) if parts else torch.empty(0, dtype=X.dtype)
-            shape = batch + ((3,) if k == "gradient" else ())
+            shape = batch + {"gradient": (3,), "hessian": (3, 3)}.get(k, ())
             res[k] = t.reshape(shape)
         return res
 
@@ -419,6 +439,15 @@ class GPImplicitSurface(torch.nn.Module):
             m = self.kernel(c, X).to_dense() @ self.alpha
             (g,) = torch.autograd.grad(m.sum(), c)
         return g
+
+    def _mean_hessian_model(self, c: torch.Tensor, X: torch.Tensor, h: float = 1e-5) -> torch.Tensor:
+        """``(m, 3, 3)`` ∇²_model m at model points ``c`` by central differences (step ``h`` model units) of
+        :meth:`_mean_gradient_model`: any kernel (gpytorch's distance has no double backward), and the
+        reference the radial closed form is tested against."""
+        eye = torch.eye(3, dtype=c.dtype, device=c.device)
+        H = torch.stack([(self._mean_gradient_model(c + h * eye[i], X) - self._mean_gradient_model(c - h * eye[i], X))
+                         / (2 * h) for i in range(3)], dim=-1)
+        return (0.5 * (H + H.transpose(-1, -2))).detach()
 
     def mean(self, x: torch.Tensor) -> torch.Tensor:
         """``(*B,)`` posterior mean m(x) of f at ``(*B, 3)`` world points (negative inside)."""
@@ -443,6 +472,11 @@ class GPImplicitSurface(torch.nn.Module):
         """``((*B,), (*B, 3))`` mean and its world gradient."""
         r = self.predict(x, gradient=True)
         return r["mean"], r["gradient"]
+
+    def value_gradient_hessian(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``((*B,), (*B, 3), (*B, 3, 3))`` mean, world gradient and world Hessian, from one distance matrix."""
+        r = self.predict(x, gradient=True, hessian=True)
+        return r["mean"], r["gradient"], r["hessian"]
 
     def normals(self, x: torch.Tensor) -> torch.Tensor:
         """``(*B, 3)`` outward unit normals ∇m/|∇m| (zero where the gradient vanishes)."""

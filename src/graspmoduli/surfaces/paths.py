@@ -21,6 +21,8 @@ import torch
 from graspmoduli.errors import FrameMismatchError, InvalidArgumentError
 from graspmoduli.objects.frame import ModelFrame
 from graspmoduli.sensing.observation import Observation
+from graspmoduli.surfaces.base import value_and_gradient as _value_and_gradient
+from graspmoduli.surfaces.base import value_gradient_hessian
 from graspmoduli.surfaces.gp import GPImplicitSurface, KernelName
 
 __all__ = ["PathSurface", "ShapePath", "fit_shape_pair"]
@@ -77,6 +79,14 @@ class ShapePath:
         m2, g2 = _value_and_gradient(self.end, x)
         return (1 - t) * m1 + t * m2, (1 - t) * g1 + t * g2
 
+    def value_gradient_hessian(self, x: torch.Tensor, t: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """γ(t), ∇γ(t) and ∇²γ(t) at ``(*B, 3)`` world points (see :func:`value_gradient_hessian`)."""
+        t = _check_t(t)
+        if t in (0.0, 1.0):
+            return value_gradient_hessian(self.start if t == 0.0 else self.end, x)
+        a, b = value_gradient_hessian(self.start, x), value_gradient_hessian(self.end, x)
+        return tuple((1 - t) * u + t * v for u, v in zip(a, b))
+
     def variance(self, x: torch.Tensor, t: float) -> torch.Tensor:
         """``(*B,)`` ``(1 - t)² v₁ + t² v₂`` (see the module docstring for its meaning)."""
         t = _check_t(t)
@@ -89,12 +99,6 @@ class ShapePath:
     def at(self, t: float) -> "PathSurface":
         """The surface S_t = {γ(t) = 0} as an :class:`~graspmoduli.surfaces.ImplicitSurface`."""
         return PathSurface(self, _check_t(t))
-
-
-def _value_and_gradient(surface, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    if hasattr(surface, "value_and_gradient"):
-        return surface.value_and_gradient(x)
-    return surface.value(x), surface.gradient(x)
 
 
 class PathSurface:
@@ -111,6 +115,9 @@ class PathSurface:
 
     def value_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.path.value_and_gradient(x, self.t)
+
+    def value_gradient_hessian(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        return self.path.value_gradient_hessian(x, self.t)
 
     def variance(self, x: torch.Tensor) -> torch.Tensor:
         return self.path.variance(x, self.t)

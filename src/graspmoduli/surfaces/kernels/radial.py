@@ -4,9 +4,16 @@ For a kernel k(x, x') = k(r), r = |x - x'|, the gradient in the first argument i
 
     ∇_x k = (k'(r) / r) (x - x')
 
-and ``k'(r)/r`` is finite at r = 0 for the kernels here (unlike autograd through ``sqrt``). This
-module returns that function for the supported gpytorch kernels (ThinPlate, Matérn ν = 3/2 and 5/2,
-RBF, each optionally inside a ``ScaleKernel``), or None, in which case callers fall back to autograd.
+and ``k'(r)/r`` is finite at r = 0 for the kernels here (unlike autograd through ``sqrt``). The
+Hessian in the first argument is
+
+    ∇²_x k = (k'(r) / r) I + w(r) (x - x')(x - x')ᵀ,      w(r) = (k''(r) - k'(r)/r) / r²
+
+where w is finite at r = 0 for Matérn 5/2 and RBF and grows like 1/r for the thin plate (w = 6/r) and
+Matérn 3/2 (w = a³ e^{-a r} / r), so ``w (x - x')(x - x')ᵀ`` still vanishes like r there; callers evaluate
+w at ``max(r, tiny)``. This module returns these functions for the supported gpytorch kernels (ThinPlate,
+Matérn ν = 3/2 and 5/2, RBF, each optionally inside a ``ScaleKernel``), or None, in which case callers
+fall back to autograd.
 """
 
 from __future__ import annotations
@@ -19,7 +26,7 @@ from gpytorch.kernels import Kernel, MaternKernel, RBFKernel, ScaleKernel
 
 from graspmoduli.surfaces.kernels.thin_plate import ThinPlateKernel
 
-__all__ = ["dprofile_over_r", "matern32_kernel", "radial_profile"]
+__all__ = ["d2profile_weight", "dprofile_over_r", "matern32_kernel", "radial_profile"]
 
 
 def matern32_kernel(lengthscale: float = 1.0) -> MaternKernel:
@@ -32,10 +39,10 @@ def matern32_kernel(lengthscale: float = 1.0) -> MaternKernel:
 Radial = Callable[[torch.Tensor], torch.Tensor]
 
 
-def _base_profiles(kernel: Kernel) -> tuple[Radial, Radial] | None:
-    """``(r -> k(r), r -> k'(r)/r)`` of a supported base kernel (no ScaleKernel), else None."""
+def _base_profiles(kernel: Kernel) -> tuple[Radial, Radial, Radial] | None:
+    """``(r -> k(r), r -> k'(r)/r, r -> w(r))`` of a supported base kernel (no ScaleKernel), else None."""
     if isinstance(kernel, ThinPlateKernel):
-        return kernel.profile, kernel.dprofile_over_r
+        return kernel.profile, kernel.dprofile_over_r, kernel.d2profile_weight
     if getattr(kernel, "lengthscale", None) is None or kernel.lengthscale.numel() != 1:
         return None
     k = kernel
@@ -53,7 +60,14 @@ def _base_profiles(kernel: Kernel) -> tuple[Radial, Radial] | None:
             # k = (1 + a r + a^2 r^2 / 3) e^{-a r}  ->  k'/r = -(a^2/3)(1 + a r) e^{-a r}
             return -(a * a / 3.0) * (1 + a * r) * torch.exp(-a * r)
 
-        return value, dover_r
+        def weight(r: torch.Tensor) -> torch.Tensor:
+            a = math.sqrt(2 * k.nu) / k.lengthscale.reshape(()).to(r)
+            if k.nu == 1.5:  # k'' - k'/r = a³ r e^{-a r}
+                return a**3 * torch.exp(-a * r) / r
+            # k'' - k'/r = (a⁴ r² / 3) e^{-a r}
+            return (a**4 / 3.0) * torch.exp(-a * r)
+
+        return value, dover_r, weight
     if isinstance(k, RBFKernel):
         def rbf(r: torch.Tensor) -> torch.Tensor:
             return torch.exp(-0.5 * r * r / k.lengthscale.reshape(()).to(r) ** 2)
@@ -62,11 +76,15 @@ def _base_profiles(kernel: Kernel) -> tuple[Radial, Radial] | None:
             l2 = k.lengthscale.reshape(()).to(r) ** 2
             return -torch.exp(-0.5 * r * r / l2) / l2
 
-        return rbf, rbf_d
+        def rbf_w(r: torch.Tensor) -> torch.Tensor:  # k'' - k'/r = r² k / l⁴
+            l2 = k.lengthscale.reshape(()).to(r) ** 2
+            return torch.exp(-0.5 * r * r / l2) / (l2 * l2)
+
+        return rbf, rbf_d, rbf_w
     return None
 
 
-def _profiles(kernel: Kernel) -> tuple[Radial, Radial] | None:
+def _profiles(kernel: Kernel) -> tuple[Radial, Radial, Radial] | None:
     """The base kernel's profiles, multiplied by a ``ScaleKernel``'s output scale (read at call time, so
     a fitted scale is honoured) when there is one."""
     if not isinstance(kernel, ScaleKernel):
@@ -75,7 +93,7 @@ def _profiles(kernel: Kernel) -> tuple[Radial, Radial] | None:
     if base is None:
         return None
     outer = kernel
-    return (lambda r: outer.outputscale * base[0](r)), (lambda r: outer.outputscale * base[1](r))
+    return tuple((lambda r, f=f: outer.outputscale * f(r)) for f in base)
 
 
 def dprofile_over_r(kernel: Kernel) -> Radial | None:
@@ -89,3 +107,10 @@ def radial_profile(kernel: Kernel) -> Radial | None:
     computation), else None."""
     p = _profiles(kernel)
     return None if p is None else p[0]
+
+
+def d2profile_weight(kernel: Kernel) -> Radial | None:
+    """``r -> w(r) = (k''(r) - k'(r)/r) / r²`` (see the module docstring) for the kernels
+    :func:`dprofile_over_r` supports, else None. Evaluate it at ``r.clamp_min(tiny)``."""
+    p = _profiles(kernel)
+    return None if p is None else p[2]

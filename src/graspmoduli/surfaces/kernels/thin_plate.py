@@ -65,3 +65,7 @@ class ThinPlateKernel(Kernel):
     def dprofile_over_r(self, r: torch.Tensor) -> torch.Tensor:
         """k'(r) / r = 6 r - 6 R (finite at r = 0)."""
         return r.sub(float(self.R)).mul_(6.0)
+
+    def d2profile_weight(self, r: torch.Tensor) -> torch.Tensor:
+        """(k''(r) - k'(r)/r) / r² = 6 / r (k'' = 12 r - 6 R); times (x - x')(x - x')ᵀ it vanishes like r."""
+        return 6.0 / r
