@@ -68,6 +68,23 @@ def test_hessian_along_the_path(path):
     assert torch.allclose(He, auto, atol=1e-10) and torch.allclose(Hfd, auto, atol=1e-5 * float(auto.abs().max()))
 
 
+def test_one_expansion_blend_equals_the_two_surfaces(path, sphere_obs, box_obs):
+    from graspmoduli.surfaces.gp import blend_value_gradient_hessian, can_blend
+
+    assert can_blend([path.start, path.end])
+    x = _x(path, 12).reshape(3, 4, 3)
+    f, g, H = blend_value_gradient_hessian([path.start, path.end], [0.7, 0.3], x)
+    a, b = path.start.value_gradient_hessian(x), path.end.value_gradient_hessian(x)
+    for blended, u, v in zip((f, g, H), a, b):
+        ref = 0.7 * u + 0.3 * v
+        assert blended.shape == ref.shape and torch.allclose(blended, ref, atol=1e-11 * float(ref.abs().max()))
+    # different kernels (or frames) cannot share one expansion: the path falls back to one per end
+    mixed = ShapePath(path.start, GPImplicitSurface(box_obs, kernel="matern32", frame=path.frame))
+    assert not can_blend([mixed.start, mixed.end])
+    v, gg = mixed.value_and_gradient(x, 0.4)
+    assert torch.allclose(v, 0.6 * mixed.start.value(x) + 0.4 * mixed.end.value(x), atol=1e-12)
+
+
 def test_the_two_objects_keep_their_world_placement(path, sphere_obs, box_obs):
     # each end's data lie on its own zero level: small |m| there
     assert float(path.value(sphere_obs.points, 0.0).abs().mean()) < 0.05

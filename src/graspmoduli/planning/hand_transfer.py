@@ -102,13 +102,17 @@ def nearest_texels(hand: SDH, surface, x: torch.Tensor, current: dict[str, tuple
 
 def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = "lbfgs", iters: int = 20,
                   retries: int = 2, texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
-                  rolling: bool = True, hysteresis: float = 0.0,
+                  rolling: bool = True, hysteresis: float = 0.0, predictor: bool = True,
                   progress: Callable[[int, int, str], None] | None = None, **objective_kw) -> list[HandStep]:
     """Carry hand grasps ``x0 (B, 16)`` (or ``(16,)``) along ``path`` over the increasing ``ts``.
 
     With ``rolling`` (default) each finger's contact texel is re-chosen at every t as the one nearest the
     surface and facing it (:func:`nearest_texels`), so contacts roll along the pads; measured on the six
     benchmark pairs this raised the success rate from 4/6 to 5/6. Without it the texels stay those given.
+
+    With ``predictor`` (default) each t after the second starts from the secant extrapolation
+    ``x_k + (t − t_k)/(t_k − t_{k−1}) (x_k − x_{k−1})`` where its energy on S_t is lower than that of x_k
+    (a continuation method's predictor; the optimiser is the corrector).
 
     At a t where a grasp is not yet successful (Q <= 0, residual or penetration >= 2 mm) the optimiser
     is restarted from where it stopped, at most ``retries`` more times, each time with the residual
@@ -131,6 +135,13 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         if rolling and x.shape[0] == 1:
             texels = nearest_texels(hand, surface_t, x, texels if k > 0 else None, hysteresis)
         obj = _objective(hand, surface_t, bounds, texels, grid_value(t), **objective_kw)
+        obj.sigma = sigma
+        if predictor and len(trace) >= 2:  # secant predictor, kept where it starts lower
+            (t1, x1), (t2, x2) = ((s.t, s.x) for s in trace[-2:])
+            x_pred = x2 + (t - t2) / (t2 - t1) * (x2 - x1)
+            with torch.no_grad():
+                better = obj.terms(x_pred).energy < obj.terms(x).energy
+            x = torch.where(better[:, None], x_pred, x)
         for attempt in range(1 + max(0, retries)):
             obj.sigma = sigma * 0.5**attempt  # a retry tightens the contact and penetration penalties 4x
             obj.restrict_to_near(x)

@@ -49,12 +49,14 @@ from graspmoduli.surfaces.kernels import (
     radial_profile,
 )
 
-__all__ = ["GPImplicitSurface", "fibonacci_sphere", "make_kernel"]
+__all__ = ["GPImplicitSurface", "blend_value_gradient_hessian", "can_blend", "fibonacci_sphere", "make_kernel",
+           "radial_expansion"]
 
 KernelName = Literal["thin_plate", "matern32"]
 
 #: kernel-matrix elements per prediction chunk (m test points x N training points): 2**22 doubles = 32 MiB
 _CHUNK_ELEMENTS = 1 << 22
+_R_FLOOR = 1e-6  # model units: where radial_expansion stops evaluating the Hessian weight w(r)
 
 
 def fibonacci_sphere(n: int, radius: float = 1.0, dtype: torch.dtype = torch.float64, z_min: float = -1.0
@@ -80,6 +82,33 @@ def make_kernel(kernel: KernelName | Kernel, side: float = 3.0) -> Kernel:
     if kernel == "matern32":
         return matern32_kernel(lengthscale=1.0)
     raise InvalidArgumentError(f"kernel must be 'thin_plate', 'matern32' or a gpytorch Kernel; received {kernel!r}")
+
+
+def radial_expansion(c: torch.Tensor, X: torch.Tensor, alpha: torch.Tensor, profiles, gradient: bool = True,
+                     hessian: bool = False) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+    """``K(c, X)``, ``∇ Σ_i α_i k(|c − X_i|)`` and its Hessian at model points ``c (m, 3)``, from one distance
+    matrix (|a|² + |b|² − 2ab: faster than cdist here). ``profiles``: ``(k, k'/r, w)`` of
+    :mod:`graspmoduli.surfaces.kernels.radial`; the Hessian is Σ_i α_i [(k'/r)_i I + w_i δ_i δ_iᵀ],
+    δ_i = c − X_i, with w evaluated at max(r, 1e-6) (model units; below that w δδᵀ is at most ~6e-6 |α_i|,
+    and the floor keeps the moment form free of inf − inf). Returns ``(K (m, N), G (m, 3) or None,
+    H (m, 3, 3) or None)``, model units."""
+    k, dk, w = profiles
+    r = ((c * c).sum(-1, keepdim=True) + (X * X).sum(-1) - 2.0 * c @ X.T).clamp_min_(0.0).sqrt_()
+    Ks = k(r)
+    G = H = None
+    if gradient or hessian:
+        D = dk(r)
+        Da = D @ alpha
+        if gradient:
+            G = c * Da.unsqueeze(-1) - D @ (alpha.unsqueeze(-1) * X)
+        if hessian:  # Σ_i b_i δ_i δ_iᵀ by moments: s0 c cᵀ − c s1ᵀ − s1 cᵀ + S2 (68x faster than forming δ)
+            Bw = w(r.clamp_min(_R_FLOOR)) * alpha
+            s1 = Bw @ X
+            cs1 = c.unsqueeze(-1) * s1.unsqueeze(-2)
+            H = (Bw @ (X.unsqueeze(-1) * X.unsqueeze(-2)).reshape(-1, 9)).reshape(-1, 3, 3) - cs1 - cs1.transpose(1, 2)
+            H += Bw.sum(-1)[:, None, None] * (c.unsqueeze(-1) * c.unsqueeze(-2))
+            H.diagonal(dim1=-2, dim2=-1).add_(Da.unsqueeze(-1))
+    return Ks, G, H
 
 
 class _ImplicitGP(gpytorch.models.ExactGP):
@@ -200,6 +229,8 @@ class GPImplicitSurface(torch.nn.Module):
         self._dk = dprofile_over_r(self.kernel)
         self._k = radial_profile(self.kernel)
         self._w = d2profile_weight(self.kernel)
+        #: ``(k, k'/r, w)`` of the kernel when it is radial with closed-form derivatives (else None)
+        self.radial_profiles = None if self._dk is None or self._k is None else (self._k, self._dk, self._w)
         self.register_buffer("L", torch.empty(0, 0, dtype=dtype))
         self.register_buffer("alpha", torch.empty(0, dtype=dtype))
         self.register_buffer("z", torch.empty(0, dtype=dtype))
@@ -392,23 +423,14 @@ class GPImplicitSurface(torch.nn.Module):
         X = self.train_x
         out: dict[str, list[torch.Tensor]] = {k: [] for k, w in (("mean", mean), ("variance", variance),
                                                                   ("gradient", gradient), ("hessian", hessian)) if w}
-        fused = (gradient or hessian) and self._dk is not None and self._k is not None
+        fused = (gradient or hessian) and self.radial_profiles is not None
         s = self.frame.scale
-        if hessian and chunk_size is None:  # the (m, N, 3) differences: a quarter of the usual chunk
-            chunk_size = max(64, _CHUNK_ELEMENTS // (4 * max(self.L.shape[0], 1)))
         for c in self._chunks(xm, chunk_size):
-            if fused:  # one distance matrix for k, ∇k and ∇²k (|a|²+|b|²-2ab: faster than cdist here)
-                r = ((c * c).sum(-1, keepdim=True) + (X * X).sum(-1) - 2.0 * c @ X.T).clamp_min_(0.0).sqrt_()
-                Ks = self._k(r)
-                D = self._dk(r)
-                Da = D @ self.alpha
+            if fused:
+                Ks, G, H = radial_expansion(c, X, self.alpha, (self._k, self._dk, self._w), gradient, hessian)
                 if gradient:
-                    out["gradient"].append((c * Da.unsqueeze(-1) - D @ (self.alpha.unsqueeze(-1) * X)) * s)
-                if hessian:  # Σ_i α_i [(k'/r)_i I + w_i δ_i δ_iᵀ], δ_i = c - X_i (see kernels.radial)
-                    Bw = self._w(r.clamp_min(1e-150)) * self.alpha
-                    delta = c.unsqueeze(1) - X.unsqueeze(0)  # (m, N, 3)
-                    H = torch.einsum("mn,mni,mnj->mij", Bw, delta, delta)
-                    H.diagonal(dim1=-2, dim2=-1).add_(Da.unsqueeze(-1))
+                    out["gradient"].append(G * s)
+                if hessian:
                     out["hessian"].append(H * (s * s))
             elif mean or variance:
                 Ks = self._kernel_matrix(c, X)  # (m, N)
@@ -529,3 +551,47 @@ class GPImplicitSurface(torch.nn.Module):
     def extra_repr(self) -> str:
         return (f"kernel={type(self.kernel).__name__}, n_data={self.n_data}, n_anchor={self.n_anchor}, "
                 f"noise={self.noise}, side={self.frame.side}, scale={self.frame.scale:.4g}")
+
+
+def can_blend(surfaces) -> bool:
+    """Whether :func:`blend_value_gradient_hessian` can evaluate these GP surfaces in one expansion: all
+    :class:`GPImplicitSurface` in one frame, with the same radial kernel (same class, and equal profiles
+    k, k'/r and w at a few distances — so fitted hyperparameters are compared as they are now)."""
+    if not surfaces or not all(isinstance(s, GPImplicitSurface) and s.radial_profiles is not None for s in surfaces):
+        return False
+    first = surfaces[0]
+    r = torch.tensor([0.1, 0.5, 1.0, 2.0, 4.0], dtype=torch.float64)
+    with torch.no_grad():
+        ref = [f(r.clone()) for f in first.radial_profiles]
+        for s in surfaces[1:]:
+            if type(s.kernel) is not type(first.kernel) or not s.frame.same_as(first.frame):
+                return False
+            if not all(torch.equal(f(r.clone()), v) for f, v in zip(s.radial_profiles, ref)):
+                return False
+    return True
+
+
+@torch.no_grad()
+def blend_value_gradient_hessian(surfaces, weights, x: torch.Tensor, hessian: bool = True):
+    """``Σ_j w_j m_j`` of GP surfaces (see :func:`can_blend`), its world gradient and (``hessian``) Hessian
+    at ``(*B, 3)`` world points, from one kernel expansion over all their training points: the path
+    γ(t) = (1 − t) m₁ + t m₂ in one pass instead of two. Returns ``(f, g, H or None)``."""
+    first = surfaces[0]
+    xm, batch = first._prep(x)
+    X = torch.cat([s.train_x for s in surfaces])
+    alpha = torch.cat([float(w) * s.alpha for s, w in zip(surfaces, weights)])
+    prior = sum(float(w) * s.prior_mean for s, w in zip(surfaces, weights))
+    sc = first.frame.scale
+    m = max(256, _CHUNK_ELEMENTS // X.shape[0])
+    fs, gs, hs = [], [], []
+    for i in range(0, xm.shape[0], m):
+        Ks, G, H = radial_expansion(xm[i : i + m], X, alpha, first.radial_profiles, True, hessian)
+        fs.append(Ks @ alpha + prior)
+        gs.append(G * sc)
+        if hessian:
+            hs.append(H * (sc * sc))
+    f = torch.cat(fs) if fs else torch.empty(0, dtype=X.dtype)
+    g = torch.cat(gs) if gs else torch.empty(0, 3, dtype=X.dtype)
+    H = (torch.cat(hs) if hs else torch.empty(0, 3, 3, dtype=X.dtype)).reshape(batch + (3, 3)) if hessian else None
+    return f.reshape(batch), g.reshape(batch + (3,)), H
+

@@ -23,7 +23,7 @@ from graspmoduli.objects.frame import ModelFrame
 from graspmoduli.sensing.observation import Observation
 from graspmoduli.surfaces.base import value_and_gradient as _value_and_gradient
 from graspmoduli.surfaces.base import value_gradient_hessian
-from graspmoduli.surfaces.gp import GPImplicitSurface, KernelName
+from graspmoduli.surfaces.gp import GPImplicitSurface, KernelName, blend_value_gradient_hessian, can_blend
 
 __all__ = ["PathSurface", "ShapePath", "fit_shape_pair"]
 
@@ -69,12 +69,15 @@ class ShapePath:
         return (1 - t) * self.start.gradient(x) + t * self.end.gradient(x)
 
     def value_and_gradient(self, x: torch.Tensor, t: float) -> tuple[torch.Tensor, torch.Tensor]:
-        """Both at once (one kernel evaluation per end)."""
+        """Both at once: one kernel expansion over both ends' training points when they are GP surfaces
+        with the same radial kernel (:func:`~graspmoduli.surfaces.gp.can_blend`), else one per end."""
         t = _check_t(t)
         if t == 0.0:
             return _value_and_gradient(self.start, x)
         if t == 1.0:
             return _value_and_gradient(self.end, x)
+        if can_blend([self.start, self.end]):
+            return blend_value_gradient_hessian([self.start, self.end], [1 - t, t], x, hessian=False)[:2]
         m1, g1 = _value_and_gradient(self.start, x)
         m2, g2 = _value_and_gradient(self.end, x)
         return (1 - t) * m1 + t * m2, (1 - t) * g1 + t * g2
@@ -84,6 +87,8 @@ class ShapePath:
         t = _check_t(t)
         if t in (0.0, 1.0):
             return value_gradient_hessian(self.start if t == 0.0 else self.end, x)
+        if can_blend([self.start, self.end]):
+            return blend_value_gradient_hessian([self.start, self.end], [1 - t, t], x)
         a, b = value_gradient_hessian(self.start, x), value_gradient_hessian(self.end, x)
         return tuple((1 - t) * u + t * v for u, v in zip(a, b))
 
