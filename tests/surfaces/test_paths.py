@@ -83,6 +83,10 @@ def test_one_expansion_blend_equals_the_two_surfaces(path, sphere_obs, box_obs):
     assert not can_blend([mixed.start, mixed.end])
     v, gg = mixed.value_and_gradient(x, 0.4)
     assert torch.allclose(v, 0.6 * mixed.start.value(x) + 0.4 * mixed.end.value(x), atol=1e-12)
+    a = GPImplicitSurface(sphere_obs, kernel="matern32", frame=path.frame)
+    assert can_blend([a, mixed.end])
+    a.kernel.lengthscale = 0.5  # a refitted hyperparameter: the profiles differ now
+    assert not can_blend([a, mixed.end])
 
 
 def test_the_two_objects_keep_their_world_placement(path, sphere_obs, box_obs):

@@ -139,6 +139,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         if predictor and len(trace) >= 2:  # secant predictor, kept where it starts lower
             (t1, x1), (t2, x2) = ((s.t, s.x) for s in trace[-2:])
             x_pred = x2 + (t - t2) / (t2 - t1) * (x2 - x1)
+            obj.restrict_to_near(x)  # compare the two starts on the samples near the hand
             with torch.no_grad():
                 better = obj.terms(x_pred).energy < obj.terms(x).energy
             x = torch.where(better[:, None], x_pred, x)
@@ -221,7 +222,9 @@ def plan_grasp(surface, bounds: np.ndarray, *, chains: int = 16, iters: int = 10
     t_anneal = time.perf_counter() - t0
     top = torch.argsort(best_e)[: max(1, min(4, chains))]  # refine the best few chains only
     x = _state_to_x(hand, center, best_state[top])
-    x, _ = minimize(obj, x, method=method, iters=refine)
+    # one optimiser run per chain: L-BFGS on the sum of independent problems shares one line search and
+    # mixes their curvature pairs (measured: 1 of 4 GP objects planned successfully that way, 3 of 4 so)
+    x = torch.cat([minimize(obj, x[i : i + 1], method=method, iters=refine)[0] for i in range(x.shape[0])])
     with torch.no_grad():
         terms = obj.terms(x)
     q = obj.quality(terms)

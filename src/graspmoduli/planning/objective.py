@@ -186,11 +186,13 @@ class HandGraspObjective:
             cs.append(Tl[:, :3, :3] @ p.to(Tl) + Tl[:, :3, 3])
             nps.append(Tl[:, :3, :3] @ n.to(Tl))
         c = torch.stack(cs, dim=1)  # (B, K, 3)
-        d_c, n_s = _distance(self.fgh, c)
-        opp = 1.0 + (torch.stack(nps, dim=1) * n_s).sum(-1)  # (B, K)
         samples = self._samples(frames)
+        K = c.shape[1]
+        d, n = _distance(self.fgh, torch.cat([c, samples], dim=1))  # one surface evaluation for both
+        d_c, n_s = d[:, :K], n[:, :K]
+        opp = 1.0 + (torch.stack(nps, dim=1) * n_s).sum(-1)  # (B, K)
         if samples.shape[1]:
-            d_p, _ = _distance(self.fgh, samples)
+            d_p = d[:, K:]
             pen = torch.relu(-d_p)
             if self.table_height is not None:
                 pen = torch.maximum(pen, torch.relu(self.table_height - samples[..., 2]))

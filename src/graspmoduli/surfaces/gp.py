@@ -555,19 +555,18 @@ class GPImplicitSurface(torch.nn.Module):
 
 def can_blend(surfaces) -> bool:
     """Whether :func:`blend_value_gradient_hessian` can evaluate these GP surfaces in one expansion: all
-    :class:`GPImplicitSurface` in one frame, with the same radial kernel (same class, and equal profiles
-    k, k'/r and w at a few distances — so fitted hyperparameters are compared as they are now)."""
+    :class:`GPImplicitSurface` in one frame, with the same radial kernel (same class and equal parameters
+    and buffers — compared as they are now, so a refitted hyperparameter is seen)."""
     if not surfaces or not all(isinstance(s, GPImplicitSurface) and s.radial_profiles is not None for s in surfaces):
         return False
     first = surfaces[0]
-    r = torch.tensor([0.1, 0.5, 1.0, 2.0, 4.0], dtype=torch.float64)
-    with torch.no_grad():
-        ref = [f(r.clone()) for f in first.radial_profiles]
-        for s in surfaces[1:]:
-            if type(s.kernel) is not type(first.kernel) or not s.frame.same_as(first.frame):
-                return False
-            if not all(torch.equal(f(r.clone()), v) for f, v in zip(s.radial_profiles, ref)):
-                return False
+    ref = list(first.kernel.state_dict().values())
+    for s in surfaces[1:]:
+        if type(s.kernel) is not type(first.kernel) or not s.frame.same_as(first.frame):
+            return False
+        state = list(s.kernel.state_dict().values())
+        if len(state) != len(ref) or not all(torch.equal(a, b) for a, b in zip(state, ref)):
+            return False
     return True
 
 
