@@ -40,6 +40,10 @@ from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 __all__ = ["GraspabilityWarning", "TransferResult", "check_graspable", "load_grasp", "mesh_metrics",
            "plan_job", "trace_records", "transfer_job"]
 
+#: how far (metres) a given grasp's contacts may be from the estimated source surface before the settle on
+#: it: a grasp planned on another estimate of the same object is millimetres off, not centimetres
+GIVEN_GRASP_TOLERANCE = 0.01
+
 #: object sizes (largest extent, metres) the SDH can reasonably grasp: its fingertips span ~0.25 m
 GRASPABLE_RANGE = (0.02, 0.25)
 
@@ -132,9 +136,12 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
                  progress=None) -> TransferResult:
     """Observe both objects, fit one shared-frame GP pair, plan (or take) a source grasp, transfer it.
 
-    Without ``grasp``, the source grasp is planned with ``seed``; if the plan, settled on the source
-    surface, is not force closed (the planner's failure, not the transfer's), it is planned again with
-    seeds ``seed + 1000 k``, up to ``plan_attempts`` plans in all (their time counts as planning time).
+    A given ``grasp`` must have its contacts within 1 cm of the estimated source surface (it may have
+    been planned on another estimate of the object) and be force closed once settled on it (one step
+    of the optimiser at t = 0). Without ``grasp``, the source grasp is planned with ``seed``; if the
+    plan, settled on the source surface, is not force closed (the planner's failure, not the
+    transfer's), it is planned again with seeds ``seed + 1000 k``, up to ``plan_attempts`` plans in all
+    (their time counts as planning time).
 
     Raises:
         InvalidArgumentError: ``steps < 1``, ``plan_attempts < 1``, or a source grasp (given, or every
@@ -157,11 +164,12 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
         s0 = path.at(0.0)
         obj0 = _objective(hand, s0, bounds, nearest_texels(hand, s0, x0))
         with torch.no_grad():
-            q_given = float(obj0.quality(obj0.terms(x0))[0])
-        if q_given <= 0:
+            res_given = float(obj0.terms(x0, with_quality=False).contact_residual[0])
+        if res_given > GIVEN_GRASP_TOLERANCE:
             raise InvalidArgumentError(
-                f"the given source grasp is not force closed on the source surface (Q = {q_given:.3g}); "
-                "plan one with `graspmoduli plan` or omit --grasp")
+                f"the given source grasp is not force closed on the source surface: its contacts are up to "
+                f"{res_given * 1000:.0f} mm from it (at most {GIVEN_GRASP_TOLERANCE * 1000:.0f} mm); plan one with "
+                "`graspmoduli plan` or omit --grasp")
     ts = np.linspace(0.0, 1.0, steps + 1)
     t_plan, failed_plans = 0.0, []
     for attempt in range(1 if grasp is not None else plan_attempts):
