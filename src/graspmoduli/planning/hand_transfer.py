@@ -8,8 +8,9 @@ several transfers at once.
 
 **Planner** (:func:`plan_grasp`, the seed's contrast: GraspIt!-style sampling re-run for every object).
 Simulated annealing over the approach direction (2 angles), the palm's roll and distance, and the three
-SDH eigengrasp amplitudes, on the same energy, with parallel chains; the best state is refined by the
-local optimiser. It supplies source grasps and is the baseline the transfer must beat.
+SDH eigengrasp amplitudes, on the same energy, with parallel chains; the best 4 chains are each refined by
+the local optimiser and the best successful one is returned. It supplies source grasps and is the
+baseline the transfer must beat.
 
 A grasp state is ``x = [palm pose (9), q (7)]``; :func:`grasp_record` turns it into the JSON-ready
 record of ``grasp.json``.
@@ -186,7 +187,8 @@ def plan_grasp(surface, bounds: np.ndarray, *, chains: int = 16, iters: int = 10
     Args:
         surface: the implicit surface (or an ``x -> (f, ∇f)`` callable; its Hessian then by differences).
         bounds: ``(2, 3)`` world box for the centre of mass grid (the model cube).
-        chains: parallel annealing chains; iters: annealing steps; refine: optimiser iterations after.
+        chains: parallel annealing chains; iters: annealing steps; refine: optimiser iterations for each of
+            the best 4 chains after.
         seed: seeds the proposals.
 
     Returns:
