@@ -226,7 +226,12 @@ def plan_grasp(surface, bounds: np.ndarray, *, chains: int = 16, iters: int = 10
     x = _state_to_x(hand, center, best_state[top])
     # one optimiser run per chain: L-BFGS on the sum of independent problems shares one line search and
     # mixes their curvature pairs (measured: 1 of 4 GP objects planned successfully that way, 3 of 4 so)
-    x = torch.cat([minimize(obj, x[i : i + 1], method=method, iters=refine)[0] for i in range(x.shape[0])])
+    refined = []
+    for i in range(x.shape[0]):
+        refined.append(minimize(obj, x[i : i + 1], method=method, iters=refine)[0])
+        if progress is not None:
+            progress(iters + (i + 1) * refine // x.shape[0], iters + refine, f"refine chain {i + 1}/{x.shape[0]}")
+    x = torch.cat(refined)
     with torch.no_grad():
         terms = obj.terms(x)
     q = obj.quality(terms)
