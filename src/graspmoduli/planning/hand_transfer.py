@@ -34,8 +34,17 @@ from graspmoduli.planning.contact_transfer import path_grid_values, volume_centr
 from graspmoduli.planning.objective import GraspTerms, HandGraspObjective, surface_functions
 from graspmoduli.planning.optimizers import minimize
 
-__all__ = ["DEFAULT_TEXELS", "HandStep", "SUCCESS_PENETRATION", "SUCCESS_RESIDUAL", "grasp_record", "nearest_texels",
-           "plan_grasp", "succeeded", "transfer_hand"]
+__all__ = [
+    "DEFAULT_TEXELS",
+    "SUCCESS_PENETRATION",
+    "SUCCESS_RESIDUAL",
+    "HandStep",
+    "grasp_record",
+    "nearest_texels",
+    "plan_grasp",
+    "succeeded",
+    "transfer_hand",
+]
 
 SUCCESS_RESIDUAL = 0.002  # metres
 SUCCESS_PENETRATION = 0.002  # metres

@@ -21,9 +21,9 @@ import trimesh
 
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.grasps import Grasp, l1_quality
+from graspmoduli.hands.hand import palm_pose_to_matrix
 from graspmoduli.hands.sdh import SDH, load_sdh
 from graspmoduli.objects.model import ObjectModel
-from graspmoduli.hands.hand import palm_pose_to_matrix
 from graspmoduli.planning.hand_transfer import (
     HandStep,
     _objective,

@@ -101,7 +101,7 @@ class ShapePath:
         """``(*B,)`` ∂γ/∂t = m₂ - m₁ (constant in t), for predictor steps along the path."""
         return self.end.value(x) - self.start.value(x)
 
-    def at(self, t: float) -> "PathSurface":
+    def at(self, t: float) -> PathSurface:
         """The surface S_t = {γ(t) = 0} as an :class:`~graspmoduli.surfaces.ImplicitSurface`."""
         return PathSurface(self, _check_t(t))
 
