@@ -8,8 +8,8 @@ Success: Q > 0, contact residual < 2 mm and penetration < 2 mm at t = 1 on the e
 true-mesh Q and residual are printed beside. Then the optimiser table: the first pair transferred with
 each optimiser.
 
-Run:  python scripts/bench_transfer.py          (about 15 minutes on a 2-core CPU)
-      python scripts/bench_transfer.py --robustness-seeds 4   (transfer success over 4 sensing seeds per pair)
+Run:  python scripts/bench_transfer.py          (about 8 minutes on a 2-core CPU)
+      python scripts/bench_transfer.py --robustness-seeds 3   (transfer success over 3 sensing seeds per pair, ~13 min)
 """
 
 from __future__ import annotations
