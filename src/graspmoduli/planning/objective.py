@@ -33,7 +33,7 @@ from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.grasps import Grasp, l1_quality
 from graspmoduli.hands.hand import palm_pose_to_matrix
 from graspmoduli.hands.sdh import SDH
-from graspmoduli.surfaces.base import value_and_gradient, value_gradient_hessian
+from graspmoduli.surfaces.base import hessian_by_differences, value_and_gradient, value_gradient_hessian
 
 __all__ = ["GraspTerms", "HandGraspObjective", "SurfaceDistance", "surface_functions"]
 
@@ -79,15 +79,12 @@ def surface_functions(surface) -> tuple[Callable, Callable]:
 
         return vg, fgh
     if not callable(surface):
-        raise InvalidArgumentError(f"expected an implicit surface or an x -> (f, grad f) callable; received {surface!r}")
+        raise InvalidArgumentError(
+            f"expected an implicit surface or an x -> (f, grad f) callable; received {surface!r}")
 
-    def fgh_fd(x: torch.Tensor, hessian: bool = True, h: float = 1e-5):
+    def fgh_fd(x: torch.Tensor, hessian: bool = True):
         f, g = surface(x)
-        if not hessian:
-            return f, g
-        eye = torch.eye(3, dtype=x.dtype, device=x.device)
-        H = torch.stack([(surface(x + h * eye[i])[1] - surface(x - h * eye[i])[1]) / (2 * h) for i in range(3)], -1)
-        return f, g, 0.5 * (H + H.transpose(-1, -2))
+        return (f, g, hessian_by_differences(lambda p: surface(p)[1], x)) if hessian else (f, g)
 
     return surface, fgh_fd
 
@@ -160,8 +157,7 @@ class HandGraspObjective:
         T_palm, q = self.split(x)
         with torch.no_grad():
             samples = self.hand.collision_samples(q, T_palm, limits="ignore")
-            f, g = self.vg(samples)
-            d = f / torch.linalg.norm(g, dim=-1).clamp_min(1e-12)
+            d, _ = _distance(self.fgh, samples)
             if self.table_height is not None:  # the table is an obstacle too
                 d = torch.minimum(d, samples[..., 2] - self.table_height)
         self.active = (d < margin).any(0)

@@ -1,7 +1,12 @@
 """Implicit surfaces: GP implicit surfaces and kernels, shape paths, level sets and shape metrics."""
 
 from graspmoduli.surfaces.analytic import EllipsoidSurface, SphereSurface
-from graspmoduli.surfaces.base import ImplicitSurface, value_and_gradient, value_gradient_hessian
+from graspmoduli.surfaces.base import (
+    ImplicitSurface,
+    hessian_by_differences,
+    value_and_gradient,
+    value_gradient_hessian,
+)
 from graspmoduli.surfaces.gp import GPImplicitSurface, fibonacci_sphere, make_kernel
 from graspmoduli.surfaces.kernels import ThinPlateKernel, dprofile_over_r, matern32_kernel
 from graspmoduli.surfaces.level_sets import LevelSet, extract_level_set, grid_points
@@ -25,6 +30,7 @@ __all__ = [
     "fit_shape_pair",
     "fscore",
     "grid_points",
+    "hessian_by_differences",
     "make_kernel",
     "matern32_kernel",
     "shape_metrics",

@@ -14,7 +14,7 @@ import torch
 
 from graspmoduli.objects.frame import ModelFrame
 
-__all__ = ["ImplicitSurface", "value_and_gradient", "value_gradient_hessian"]
+__all__ = ["ImplicitSurface", "hessian_by_differences", "value_and_gradient", "value_gradient_hessian"]
 
 
 @runtime_checkable
@@ -37,7 +37,8 @@ def value_and_gradient(surface, x: torch.Tensor) -> tuple[torch.Tensor, torch.Te
     return surface.value(x), surface.gradient(x)
 
 
-def value_gradient_hessian(surface, x: torch.Tensor, h: float = 1e-5) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def value_gradient_hessian(surface, x: torch.Tensor,
+                           h: float = 1e-5) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``((*B,), (*B, 3), (*B, 3, 3))`` value, gradient and Hessian of any implicit surface at world points.
 
     Uses the surface's own ``value_gradient_hessian`` when it has one (GP surfaces: closed form; paths;
@@ -46,7 +47,11 @@ def value_gradient_hessian(surface, x: torch.Tensor, h: float = 1e-5) -> tuple[t
     if hasattr(surface, "value_gradient_hessian"):
         return surface.value_gradient_hessian(x)
     f, g = value_and_gradient(surface, x)
+    return f, g, hessian_by_differences(surface.gradient, x, h)
+
+
+def hessian_by_differences(gradient, x: torch.Tensor, h: float = 1e-5) -> torch.Tensor:
+    """``(*B, 3, 3)`` symmetrised central differences (step ``h``) of a gradient function ``(*B, 3) -> (*B, 3)``."""
     eye = torch.eye(3, dtype=x.dtype, device=x.device)
-    cols = [(surface.gradient(x + h * eye[i]) - surface.gradient(x - h * eye[i])) / (2 * h) for i in range(3)]
-    H = torch.stack(cols, dim=-1)
-    return f, g, 0.5 * (H + H.transpose(-1, -2))
+    H = torch.stack([(gradient(x + h * eye[i]) - gradient(x - h * eye[i])) / (2 * h) for i in range(3)], dim=-1)
+    return 0.5 * (H + H.transpose(-1, -2))

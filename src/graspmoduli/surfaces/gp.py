@@ -41,6 +41,7 @@ from graspmoduli.errors import (
 )
 from graspmoduli.objects.frame import ModelFrame
 from graspmoduli.sensing.observation import Observation
+from graspmoduli.surfaces.base import hessian_by_differences
 from graspmoduli.surfaces.kernels import (
     ThinPlateKernel,
     d2profile_weight,
@@ -466,10 +467,7 @@ class GPImplicitSurface(torch.nn.Module):
         """``(m, 3, 3)`` ∇²_model m at model points ``c`` by central differences (step ``h`` model units) of
         :meth:`_mean_gradient_model`: any kernel (gpytorch's distance has no double backward), and the
         reference the radial closed form is tested against."""
-        eye = torch.eye(3, dtype=c.dtype, device=c.device)
-        H = torch.stack([(self._mean_gradient_model(c + h * eye[i], X) - self._mean_gradient_model(c - h * eye[i], X))
-                         / (2 * h) for i in range(3)], dim=-1)
-        return (0.5 * (H + H.transpose(-1, -2))).detach()
+        return hessian_by_differences(lambda p: self._mean_gradient_model(p, X), c, h).detach()
 
     def mean(self, x: torch.Tensor) -> torch.Tensor:
         """``(*B,)`` posterior mean m(x) of f at ``(*B, 3)`` world points (negative inside)."""
