@@ -146,16 +146,19 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
             texels = nearest_texels(hand, surface_t, x, texels if k > 0 else None, hysteresis)
         obj = _objective(hand, surface_t, bounds, texels, grid_value(t), **objective_kw)
         obj.sigma = sigma
+        obj.restrict_to_near(x)  # penetration is checked on the samples near the start of each minimisation
         if predictor and len(trace) >= 2:  # secant predictor, kept where it starts lower
             (t1, x1), (t2, x2) = ((s.t, s.x) for s in trace[-2:])
             x_pred = x2 + (t - t2) / (t2 - t1) * (x2 - x1)
-            obj.restrict_to_near(x)  # compare the two starts on the samples near the hand
             with torch.no_grad():
                 better = obj.terms(x_pred).energy < obj.terms(x).energy
-            x = torch.where(better[:, None], x_pred, x)
+            if bool(better.any()):
+                x = torch.where(better[:, None], x_pred, x)
+                obj.restrict_to_near(x)
         for attempt in range(1 + max(0, retries)):
-            obj.sigma = sigma * 0.5**attempt  # a retry tightens the contact and penetration penalties 4x
-            obj.restrict_to_near(x)
+            if attempt:
+                obj.sigma = sigma * 0.5**attempt  # a retry tightens the contact and penetration penalties 4x
+                obj.restrict_to_near(x)
             x, _ = minimize(obj, x, method=method, iters=iters)
             obj.active = None  # report against every sample
             with torch.no_grad():

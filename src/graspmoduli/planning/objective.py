@@ -38,6 +38,12 @@ from graspmoduli.surfaces.base import hessian_by_differences, value_and_gradient
 __all__ = ["GraspTerms", "HandGraspObjective", "SurfaceDistance", "surface_functions"]
 
 
+def _normalised(f: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(f/|g|, g/|g|, |g|)`` with |g| clamped at 1e-12."""
+    gn = torch.linalg.norm(g, dim=-1).clamp_min(1e-12)
+    return f / gn, g / gn.unsqueeze(-1), gn
+
+
 class SurfaceDistance(torch.autograd.Function):
     """``d = f / |∇f|`` and ``n = ∇f / |∇f|`` at points x, with exact derivatives from the surface's Hessian H.
 
@@ -50,10 +56,9 @@ class SurfaceDistance(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x: torch.Tensor, f: torch.Tensor, g: torch.Tensor, H: torch.Tensor):
-        gn = torch.linalg.norm(g, dim=-1).clamp_min(1e-12)
-        n = g / gn.unsqueeze(-1)
+        d, n, gn = _normalised(f, g)
         ctx.save_for_backward(f, gn, n, H)
-        return f / gn, n
+        return d, n
 
     @staticmethod
     def backward(ctx, grad_d: torch.Tensor, grad_n: torch.Tensor):
@@ -93,9 +98,7 @@ def _distance(fgh, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """First-order signed distance ``f/|∇f|`` (metres) at points x and the unit normals, both differentiable
     in x (exactly, through the surface's Hessian)."""
     if not (torch.is_grad_enabled() and x.requires_grad):  # values only: no Hessian needed
-        f, g = fgh(x, hessian=False)
-        gn = torch.linalg.norm(g, dim=-1).clamp_min(1e-12)
-        return f / gn, g / gn.unsqueeze(-1)
+        return _normalised(*fgh(x, hessian=False))[:2]
     with torch.no_grad():
         f, g, H = fgh(x.detach())
     return SurfaceDistance.apply(x, f, g, H)

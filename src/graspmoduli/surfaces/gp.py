@@ -85,6 +85,13 @@ def make_kernel(kernel: KernelName | Kernel, side: float = 3.0) -> Kernel:
     raise InvalidArgumentError(f"kernel must be 'thin_plate', 'matern32' or a gpytorch Kernel; received {kernel!r}")
 
 
+def _chunked(xm: torch.Tensor, n_train: int, chunk_size: int | None = None) -> Iterator[torch.Tensor]:
+    """Rows of ``xm`` in chunks of ``chunk_size`` (default: ~32 MiB of an (m, n_train) kernel matrix)."""
+    m = chunk_size or max(256, _CHUNK_ELEMENTS // max(n_train, 1))
+    for i in range(0, xm.shape[0], m):
+        yield xm[i : i + m]
+
+
 def radial_expansion(c: torch.Tensor, X: torch.Tensor, alpha: torch.Tensor, profiles, gradient: bool = True,
                      hessian: bool = False) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
     """``K(c, X)``, ``∇ Σ_i α_i k(|c − X_i|)`` and its Hessian at model points ``c (m, 3)``, from one distance
@@ -389,10 +396,7 @@ class GPImplicitSurface(torch.nn.Module):
 
     # ------------------------------------------------------------------ prediction (fast path)
     def _chunks(self, xm: torch.Tensor, chunk_size: int | None) -> Iterator[torch.Tensor]:
-        n = self.L.shape[0]
-        m = chunk_size or max(256, _CHUNK_ELEMENTS // max(n, 1))
-        for i in range(0, xm.shape[0], m):
-            yield xm[i : i + m]
+        return _chunked(xm, self.L.shape[0], chunk_size)
 
     def _prep(self, x: torch.Tensor) -> tuple[torch.Tensor, tuple[int, ...]]:
         """Validate ``(*B, 3)`` (or ``(3,)``) world points; return ``(M, 3)`` model points and ``B``."""
@@ -428,7 +432,7 @@ class GPImplicitSurface(torch.nn.Module):
         s = self.frame.scale
         for c in self._chunks(xm, chunk_size):
             if fused:
-                Ks, G, H = radial_expansion(c, X, self.alpha, (self._k, self._dk, self._w), gradient, hessian)
+                Ks, G, H = radial_expansion(c, X, self.alpha, self.radial_profiles, gradient, hessian)
                 if gradient:
                     out["gradient"].append(G * s)
                 if hessian:
@@ -579,10 +583,9 @@ def blend_value_gradient_hessian(surfaces, weights, x: torch.Tensor, hessian: bo
     alpha = torch.cat([float(w) * s.alpha for s, w in zip(surfaces, weights)])
     prior = sum(float(w) * s.prior_mean for s, w in zip(surfaces, weights))
     sc = first.frame.scale
-    m = max(256, _CHUNK_ELEMENTS // X.shape[0])
     fs, gs, hs = [], [], []
-    for i in range(0, xm.shape[0], m):
-        Ks, G, H = radial_expansion(xm[i : i + m], X, alpha, first.radial_profiles, True, hessian)
+    for c in _chunked(xm, X.shape[0]):
+        Ks, G, H = radial_expansion(c, X, alpha, first.radial_profiles, True, hessian)
         fs.append(Ks @ alpha + prior)
         gs.append(G * sc)
         if hessian:
