@@ -277,7 +277,8 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
     x0 = load_grasp(args.grasp, hand) if args.grasp else None
     out = _out_dir(args.out)
     r = _run_job("transfer", transfer_job, source=src, target=tgt, steps=args.steps, grasp=x0,
-                 method=args.method, seed=args.seed, touches=args.touches)
+                 method=args.method, iters=args.iters, final_iters=args.final_iters,
+                 track=False if args.no_track else None, seed=args.seed, touches=args.touches)
     recs = trace_records(r.trace)
     _write_json(out / "trace.json", {"steps": recs, "units": {"residual": "m", "penetration": "m", "q": "rad"}})
     _write_json(out / "grasp.json", r.grasp)
@@ -529,6 +530,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--steps", type=int, default=20, help="steps in t (default 20)")
     s.add_argument("--grasp", help="source grasp.json (default: plan one on the source)")
     s.add_argument("--method", choices=["lbfgs", "adam", "gd", "lm"], default="lbfgs", help="optimiser per step")
+    s.add_argument("--iters", type=int, default=20, help="optimiser iterations per step (default 20)")
+    s.add_argument("--final-iters", type=int, default=None, help="iterations at t = 1 (default 3 x --iters)")
+    s.add_argument("--no-track", action="store_true",
+                   help="run every step's iterations in full (default with lbfgs: stop a step once the grasp is "
+                        "back within half the success tolerances)")
     s.add_argument("--touches", type=int, default=5)
     s.add_argument("--scale", type=float, default=1.0, help="scale applied to mesh files")
     s.add_argument("--seed", type=int, default=0)

@@ -74,3 +74,20 @@ def test_bad_input(path):
     torn = ShapePath(SphereSurface(radius=0.05, frame=FRAME), tiny)
     with pytest.raises(EmptyLevelSetError, match="tears"):
         transfer_contacts(torn, g, ts=(0.0, 1.0))
+
+
+def test_path_grid_values_are_mixed_from_cached_end_grids(monkeypatch):
+    from graspmoduli.planning.contact_transfer import grid_points, path_grid_values
+
+    a, b = SphereSurface(radius=0.05, frame=FRAME), EllipsoidSurface(axes=(0.05, 0.05, 0.08), frame=FRAME)
+    p = ShapePath(a, b)
+    bounds = FRAME.bounds_world()
+    gv = path_grid_values(p, bounds, 12)
+    pts = grid_points(bounds, 12).reshape(-1, 3)
+    assert torch.allclose(gv(0.3), p.value(pts, 0.3), atol=1e-12)  # linear path: the mix is γ(t) itself
+    calls = []
+    monkeypatch.setattr(type(a), "value", lambda self, x: calls.append(1) or torch.zeros(x.shape[:-1]))
+    again = path_grid_values(p, bounds, 12)  # the transfer after the settle: nothing evaluated again
+    assert not calls and torch.equal(again(0.6), gv(0.6))
+    path_grid_values(p, bounds, 10)  # another resolution is evaluated
+    assert calls

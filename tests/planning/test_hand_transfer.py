@@ -118,3 +118,93 @@ def test_objective_terms_are_batched(sphere, planned):
     assert t.energy.shape == (3,) and t.contacts.shape == (3, 3, 3)
     assert torch.allclose(t.energy[0], obj.terms(x).energy[0])
     assert isinstance(obj, HandGraspObjective) and set(DEFAULT_TEXELS) == {"F1", "F2", "F3"}
+
+
+def _knocked(planned):
+    x, obj, _ = planned
+    start = x.clone()
+    start[:, :3] += torch.tensor([0.004, -0.003, 0.002], dtype=torch.float64)
+    return obj, start
+
+
+def test_lbfgs_until_stops_early_and_never_firing_changes_nothing(planned):
+    obj, start = _knocked(planned)
+    calls = []
+
+    def until(terms):
+        calls.append(float(terms.energy.detach().sum()))
+        return bool(terms.contact_residual.max() < 0.002)
+
+    x_early, h_early = minimize(obj, start, method="lbfgs", iters=40, until=until)
+    terms = obj.terms(x_early)
+    assert float(terms.contact_residual) < 0.002  # stopped inside the region it was asked for
+    x_full, h_full = minimize(obj, start, method="lbfgs", iters=40)
+    assert len(h_early) < len(h_full)
+    assert calls[-1] == pytest.approx(float(terms.energy))  # until saw the terms of the x returned
+    assert calls[-1] == pytest.approx(h_early[-1])
+    # an until that never holds changes nothing
+    x_never, h_never = minimize(obj, start, method="lbfgs", iters=40, until=lambda t: False)
+    assert torch.equal(x_never, x_full) and h_never == h_full
+    with pytest.raises(InvalidArgumentError, match="lbfgs"):
+        minimize(obj, start, method="adam", until=until)
+
+
+def test_tracking_transfer_needs_fewer_evaluations(sphere, planned, monkeypatch):
+    x, _, _ = planned
+    ell = EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=(0.04, 0.035, 0.05), frame=FRAME)
+    path = ShapePath(sphere, ell)
+    import graspmoduli.planning.hand_transfer as ht
+
+    counts = []
+    real = ht.minimize
+
+    def counting(*a, **k):
+        out = real(*a, **k)
+        counts.append(len(out[1]))
+        return out
+
+    monkeypatch.setattr(ht, "minimize", counting)
+    full = transfer_hand(path, x, np.linspace(0, 1, 6))
+    n_full, counts[:] = sum(counts), []
+    tracked = transfer_hand(path, x, np.linspace(0, 1, 6), track=True, final_iters=40)
+    assert sum(counts) < n_full
+    for st in tracked:
+        assert st.residual[0] < 0.002 and st.penetration[0] < 0.002 and st.quality[0] > 0
+    with pytest.raises(InvalidArgumentError, match="lbfgs"):
+        transfer_hand(path, x, [0.0, 1.0], track=True, method="adam")
+
+
+def test_restrict_by_clearance_equals_restrict_to_near(planned):
+    x, obj, _ = planned
+    obj.active = None
+    with torch.no_grad():
+        clearance = obj.terms(x).clearance
+    n = obj.restrict_to_near(x, 0.01)
+    direct = obj.active.clone()
+    assert obj.restrict_by_clearance(clearance, 0.01) == n
+    assert torch.equal(obj.active, direct)
+    with pytest.raises(InvalidArgumentError, match="one value per collision sample"):
+        obj.restrict_by_clearance(clearance[:, :10], 0.01)
+    obj.active = None
+
+
+def test_nearest_texels_batched_equals_per_pad(sphere, planned):
+    from graspmoduli.hands.hand import palm_pose_to_matrix
+    from graspmoduli.planning.hand_transfer import nearest_texels
+
+    x, _, _ = planned
+    hand = load_sdh()
+    tex = hand.texels(x[:1, 9:], palm_pose_to_matrix(x[:1, :9]), limits="ignore")
+    expect = {}
+    for finger in ("F1", "F2", "F3"):  # the naive rule, one pad at a time
+        best = None
+        for pad in (f"{finger}_proximal", f"{finger}_distal"):
+            p, n = tex[pad][0][0], tex[pad][1][0]
+            f, g = sphere.value_and_gradient(p)
+            gn = torch.linalg.norm(g, dim=-1)
+            score = (f / gn).abs() + 0.01 * (1 + (n * g / gn[:, None]).sum(-1))
+            i = int(torch.argmin(score))
+            if best is None or float(score[i]) < best[0]:
+                best = (float(score[i]), pad, i)
+        expect[finger] = best[1:]
+    assert nearest_texels(hand, sphere, x) == expect

@@ -79,11 +79,19 @@ def volume_centroid(value_and_gradient: ValueGrad, bounds: np.ndarray, resolutio
 
 def path_grid_values(path, bounds: np.ndarray, resolution: int) -> Callable[[float], torch.Tensor | None]:
     """``t -> values of γ(t) on the grid``: for a linear :class:`~graspmoduli.surfaces.ShapePath` both ends
-    are evaluated once and mixed per t; for any other path it returns None (evaluate per t)."""
+    are evaluated once and mixed per t; for any other path it returns None (evaluate per t).
+
+    The two end grids are kept on the path (keyed by its ends, the bounds and the resolution), so a
+    second call on the same path — the transfer after the source grasp's settle — evaluates nothing."""
     if not (hasattr(path, "start") and hasattr(path, "end")):
         return lambda t: None
-    pts = grid_points(bounds, resolution).reshape(-1, 3)
-    v1, v2 = path.start.value(pts), path.end.value(pts)
+    key = (id(path.start), id(path.end), np.asarray(bounds, dtype=float).tobytes(), int(resolution))
+    cache = path.__dict__.setdefault("_grid_values_cache", {})
+    if key not in cache:
+        pts = grid_points(bounds, resolution).reshape(-1, 3)
+        cache.clear()
+        cache[key] = (path.start.value(pts), path.end.value(pts))
+    v1, v2 = cache[key]
     return lambda t: (1 - t) * v1 + t * v2
 
 

@@ -49,6 +49,11 @@ __all__ = [
 SUCCESS_RESIDUAL = 0.002  # metres
 SUCCESS_PENETRATION = 0.002  # metres
 COM_RESOLUTION = 40  # grid points per axis for the centre of mass of {γ_t < 0}
+RESTRICT_MARGIN = 0.01  # metres: collision samples this near the surface or table are checked while minimising
+CLEARANCE_SLACK = 0.005  # metres: added to the margin when the samples come from the previous t's clearances
+#: the tracking region of ``transfer_hand(track=True)``: residual and penetration below half the success
+#: tolerances, Q above TRACK_QUALITY and above TRACK_KEEP x the Q at the previous t
+TRACK_QUALITY, TRACK_KEEP, TRACK_RESIDUAL, TRACK_PENETRATION = 0.01, 0.75, 0.001, 0.001
 
 #: the contact point of each finger: the middle of the distal pad's planar part (row 10, column 2)
 DEFAULT_TEXELS: dict[str, tuple[str, int]] = {f: (f"{f}_distal", 10 * 6 + 2) for f in ("F1", "F2", "F3")}
@@ -64,7 +69,7 @@ class HandStep:
     signed_quality: np.ndarray
     residual: np.ndarray  # (B,) max contact distance to S_t, metres
     penetration: np.ndarray  # (B,) max penetration of the hand into S_t, metres
-    seconds: float
+    seconds: float  # wall time of this t (the first t's includes the set-up: centre-of-mass grids)
     terms: GraspTerms
 
 
@@ -87,17 +92,19 @@ def nearest_texels(hand: SDH, surface, x: torch.Tensor, current: dict[str, tuple
     ``surface``: an implicit surface or an ``x -> (f, ∇f)`` callable."""
     vg = surface_functions(surface)[0]
     tex = hand.texels(x[:1, 9:], palm_pose_to_matrix(x[:1, :9]), limits="ignore")
+    pads = [f"{finger}_{part}" for finger in ("F1", "F2", "F3") for part in ("proximal", "distal")]
+    p = torch.cat([tex[pad][0][0] for pad in pads])
+    n = torch.cat([tex[pad][1][0] for pad in pads])
+    with torch.no_grad():  # every pad's texels in one surface evaluation
+        f, g = vg(p)
+    gn = torch.linalg.norm(g, dim=-1).clamp_min(1e-12)
+    facing = (n * g / gn.unsqueeze(-1)).sum(-1)  # -1 when the pad faces the surface
+    scores = dict(zip(pads, torch.split((f / gn).abs() + 0.01 * (1 + facing), [tex[pad][0].shape[1] for pad in pads])))
     out = {}
     for finger in ("F1", "F2", "F3"):
         best = None
         for pad in (f"{finger}_proximal", f"{finger}_distal"):
-            p, n = tex[pad][0][0], tex[pad][1][0]
-            with torch.no_grad():
-                f, g = vg(p)
-            gn = torch.linalg.norm(g, dim=-1).clamp_min(1e-12)
-            d = (f / gn).abs()
-            facing = (n * g / gn.unsqueeze(-1)).sum(-1)  # -1 when the pad faces the surface
-            score = d + 0.01 * (1 + facing)
+            score = scores[pad]
             i = int(torch.argmin(score))
             if best is None or float(score[i]) < best[0]:
                 best = (float(score[i]), pad, i)
@@ -111,10 +118,23 @@ def nearest_texels(hand: SDH, surface, x: torch.Tensor, current: dict[str, tuple
 
 
 def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = "lbfgs", iters: int = 20,
-                  retries: int = 2, texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
+                  final_iters: int | None = None, track: bool = False, retries: int = 2,
+                  texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
                   rolling: bool = True, hysteresis: float = 0.0, predictor: bool = True,
                   progress: Callable[[int, int, str], None] | None = None, **objective_kw) -> list[HandStep]:
     """Carry hand grasps ``x0 (B, 16)`` (or ``(16,)``) along ``path`` over the increasing ``ts``.
+
+    Each t is one predictor-corrector step of a continuation: the objective is built on S_t and
+    minimised (the corrector, ``method`` with ``iters`` iterations; ``final_iters`` at the last t, default
+    ``iters``) from the previous t's solution or its extrapolation.
+
+    With ``track`` (L-BFGS only) the corrector stops, at every t but the last, as soon as the grasp is back
+    inside the tracking region — contact residual and penetration below ``TRACK_RESIDUAL`` /
+    ``TRACK_PENETRATION`` (half the success tolerances), Q above ``TRACK_QUALITY`` and above
+    ``TRACK_KEEP`` (3/4) of the previous t's Q, tested at every point the optimiser evaluates — rather
+    than spending all ``iters`` on raising Q; the last t (the grasp that is returned) gets the full
+    ``final_iters``. Measured on the six benchmark pairs: the same successes and final Q in about half
+    the time (README, transfer benchmark).
 
     With ``rolling`` (default) each finger's contact texel is re-chosen at every t as the one nearest the
     surface and facing it (:func:`nearest_texels`), so contacts roll along the pads; measured on the six
@@ -124,48 +144,72 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     ``x_k + (t − t_k)/(t_k − t_{k−1}) (x_k − x_{k−1})`` where its energy on S_t is lower than that of x_k
     (a continuation method's predictor; the optimiser is the corrector).
 
+    Penetration is minimised on the collision samples near the start (within 1 cm, plus
+    ``CLEARANCE_SLACK`` for the shape's change over one step, of the previous t's clearances, which the
+    report computes anyway) and reported, at every t, against every sample.
+
     At a t where a grasp is not yet successful (Q <= 0, residual or penetration >= 2 mm) the optimiser
     is restarted from where it stopped, at most ``retries`` more times, each time with the residual
-    scale σ halved (contact and penetration penalties 4× stronger): a penalty method trades a violation
-    ∝ σ² against quality, and the restart also drops L-BFGS's stale curvature estimate.
+    scale σ halved (contact and penetration penalties 4× stronger) and the samples re-selected: a penalty
+    method trades a violation ∝ σ² against quality, and the restart also drops L-BFGS's stale curvature.
     """
     hand = hand or load_sdh()
     texels = texels or DEFAULT_TEXELS
     ts = [float(t) for t in ts]
     if not ts or any(not 0 <= t <= 1 for t in ts) or any(b <= a for a, b in zip(ts, ts[1:])):
         raise InvalidArgumentError(f"ts must increase within [0, 1]; received {ts}")
+    if track and method != "lbfgs":
+        raise InvalidArgumentError(f"track needs method='lbfgs'; received method={method!r}")
+    t_setup = time.perf_counter()  # the set-up counts in the first step's time
     x = x0.reshape(-1, 16).detach().clone().to(torch.float64)
     sigma = objective_kw.pop("sigma", 0.002)
     bounds = path.frame.bounds_world()
     grid_value = path_grid_values(path, bounds, COM_RESOLUTION)
-    trace = []
+
+    q_floor = [torch.full((x.shape[0],), TRACK_QUALITY, dtype=x.dtype)]
+
+    def tracked(terms: GraspTerms) -> bool:
+        return bool((terms.signed_quality > q_floor[0]).all() and (terms.contact_residual < TRACK_RESIDUAL).all()
+                    and (terms.penetration < TRACK_PENETRATION).all())
+
+    trace: list[HandStep] = []
+    clearance = None  # of every collision sample at the previous t's solution
     for k, t in enumerate(ts):
-        t0 = time.perf_counter()
+        t0 = time.perf_counter() if k else t_setup
+        last = k == len(ts) - 1
         surface_t = path.at(t)
         if rolling and x.shape[0] == 1:
             texels = nearest_texels(hand, surface_t, x, texels if k > 0 else None, hysteresis)
         obj = _objective(hand, surface_t, bounds, texels, grid_value(t), **objective_kw)
         obj.sigma = sigma
-        obj.restrict_to_near(x)  # penetration is checked on the samples near the start of each minimisation
+        if clearance is None:
+            obj.restrict_to_near(x, RESTRICT_MARGIN)
+        else:
+            obj.restrict_by_clearance(clearance, RESTRICT_MARGIN + CLEARANCE_SLACK)
         if predictor and len(trace) >= 2:  # secant predictor, kept where it starts lower
             (t1, x1), (t2, x2) = ((s.t, s.x) for s in trace[-2:])
             x_pred = x2 + (t - t2) / (t2 - t1) * (x2 - x1)
-            with torch.no_grad():
-                better = obj.terms(x_pred).energy < obj.terms(x).energy
+            with torch.no_grad():  # both starts in one evaluation
+                e_pred, e_x = obj.terms(torch.cat([x_pred, x])).energy.split(x.shape[0])
+                better = e_pred < e_x
             if bool(better.any()):
                 x = torch.where(better[:, None], x_pred, x)
-                obj.restrict_to_near(x)
+                if clearance is None:
+                    obj.restrict_to_near(x, RESTRICT_MARGIN)
         for attempt in range(1 + max(0, retries)):
             if attempt:
                 obj.sigma = sigma * 0.5**attempt  # a retry tightens the contact and penetration penalties 4x
-                obj.restrict_to_near(x)
-            x, _ = minimize(obj, x, method=method, iters=iters)
+                obj.restrict_to_near(x, RESTRICT_MARGIN)
+            x, _ = minimize(obj, x, method=method, iters=final_iters if (last and final_iters) else iters,
+                            until=tracked if (track and not last) else None)
             obj.active = None  # report against every sample
             with torch.no_grad():
                 terms = obj.terms(x)
             q = obj.quality(terms)
             if bool(succeeded(q, terms.contact_residual.numpy(), terms.penetration.numpy()).all()):
                 break
+        clearance = terms.clearance
+        q_floor[0] = torch.clamp(TRACK_KEEP * terms.signed_quality.detach(), min=TRACK_QUALITY)
         trace.append(HandStep(t, x.clone(), q, terms.signed_quality.detach().numpy(), terms.contact_residual.numpy(),
                               terms.penetration.numpy(), time.perf_counter() - t0, terms))
         if progress is not None:

@@ -132,9 +132,13 @@ class TransferResult:
 
 
 def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, grasp: torch.Tensor | None = None,
-                 method: str = "lbfgs", iters: int = 20, touches: int = 5, seed: int = 0, plan_attempts: int = 3,
-                 progress=None) -> TransferResult:
+                 method: str = "lbfgs", iters: int = 20, final_iters: int | None = None, track: bool | None = None,
+                 touches: int = 5, seed: int = 0, plan_attempts: int = 3, progress=None) -> TransferResult:
     """Observe both objects, fit one shared-frame GP pair, plan (or take) a source grasp, transfer it.
+
+    The transfer is :func:`transfer_hand` over ``steps`` equal steps in t with ``iters`` optimiser
+    iterations per step and ``final_iters`` (default ``3 * iters``) at t = 1; ``track`` (default: on for
+    L-BFGS) stops each intermediate step's corrector once the grasp is back in the tracking region.
 
     A given ``grasp`` must have its contacts within 1 cm of the estimated source surface (it may have
     been planned on another estimate of the object) and be force closed once settled on it (one step
@@ -144,11 +148,18 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
     (their time counts as planning time).
 
     Raises:
-        InvalidArgumentError: ``steps < 1``, ``plan_attempts < 1``, or a source grasp (given, or every
+        InvalidArgumentError: ``steps < 1``, ``iters`` or ``final_iters < 1``, ``track`` with another
+            method than L-BFGS, ``plan_attempts < 1``, or a source grasp (given, or every
             planned one) that is not force closed on the source.
     """
     if steps < 1:
         raise InvalidArgumentError(f"steps must be >= 1; received {steps}")
+    track = method == "lbfgs" if track is None else track
+    final_iters = 3 * iters if final_iters is None else final_iters
+    if iters < 1 or final_iters < 1:
+        raise InvalidArgumentError(f"iters and final_iters must be >= 1; received {iters} and {final_iters}")
+    if track and method != "lbfgs":
+        raise InvalidArgumentError(f"track needs method='lbfgs'; received method={method!r}")
     if plan_attempts < 1:
         raise InvalidArgumentError(f"plan_attempts must be >= 1; received {plan_attempts}")
     for o in (source, target):
@@ -187,7 +198,8 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
         raise InvalidArgumentError(
             f"the {what} source grasp is not force closed on the source surface (Q = {first.quality[0]:.3g}); "
             "plan one with `graspmoduli plan` or omit --grasp")
-    trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, progress=progress)
+    trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, final_iters=final_iters, track=track,
+                           progress=progress)
     last = trace[-1]
     q, res, pen = float(last.quality[0]), float(last.residual[0]), float(last.penetration[0])
     true = mesh_metrics(hand, target.mesh, last.x, last.terms.contacts[0].detach().numpy())
@@ -197,6 +209,7 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
         "true_mesh": true, "source_quality": float(first.quality[0]),
         "source_planned": planned is not None, "planner": planned, "failed_source_plans": failed_plans,
         "plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),
+        "iters": iters, "final_iters": final_iters, "track": track,
         "total_time_s": time.perf_counter() - t0,
         "success_rule": "Q > 0, residual < 2 mm and penetration < 2 mm at t = 1",
     }

@@ -94,13 +94,27 @@ def surface_functions(surface) -> tuple[Callable, Callable]:
     return surface, fgh_fd
 
 
-def _distance(fgh, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """First-order signed distance ``f/|∇f|`` (metres) at points x and the unit normals, both differentiable
-    in x (exactly, through the surface's Hessian)."""
+def _distance(fgh, x: torch.Tensor, hessian_where: Callable[[torch.Tensor], torch.Tensor] | None = None
+              ) -> tuple[torch.Tensor, torch.Tensor]:
+    """First-order signed distance ``f/|∇f|`` (metres) at points ``x (..., 3)`` and the unit normals, both
+    differentiable in x (exactly, through the surface's Hessian).
+
+    ``hessian_where(d) -> bool mask`` (of d's shape) limits the Hessian to the points whose derivatives
+    the caller uses: elsewhere the backward sees H = 0, so pass it only where the gradient reaching d and
+    n is zero off the mask (e.g. the relu of a penetration, inactive at d >= 0). The surface is then
+    evaluated twice: values and gradients everywhere, Hessians on the mask."""
     if not (torch.is_grad_enabled() and x.requires_grad):  # values only: no Hessian needed
         return _normalised(*fgh(x, hessian=False))[:2]
+    xd = x.detach()
     with torch.no_grad():
-        f, g, H = fgh(x.detach())
+        if hessian_where is None:
+            f, g, H = fgh(xd)
+        else:
+            f, g = fgh(xd, hessian=False)
+            need = hessian_where(_normalised(f, g)[0])
+            H = torch.zeros(*f.shape, 3, 3, dtype=g.dtype, device=g.device)
+            if bool(need.any()):
+                H[need] = fgh(xd[need])[2]
     return SurfaceDistance.apply(x, f, g, H)
 
 
@@ -115,6 +129,7 @@ class GraspTerms:
     signed_quality: torch.Tensor
     contacts: torch.Tensor  # (B, K, 3)
     normals: torch.Tensor  # (B, K, 3) surface normals at the contacts
+    clearance: torch.Tensor | None = None  # (B, P) signed clearance d of each checked collision sample, metres
 
 
 class HandGraspObjective:
@@ -163,7 +178,16 @@ class HandGraspObjective:
             d, _ = _distance(self.fgh, samples)
             if self.table_height is not None:  # the table is an obstacle too
                 d = torch.minimum(d, samples[..., 2] - self.table_height)
-        self.active = (d < margin).any(0)
+        return self.restrict_by_clearance(d, margin)
+
+    def restrict_by_clearance(self, clearance: torch.Tensor, margin: float) -> int:
+        """As :meth:`restrict_to_near`, from known clearances ``(B, P)`` of every collision sample (e.g. the
+        ``clearance`` of :meth:`terms` evaluated with no restriction). Returns the number of samples kept."""
+        n = sum(p.shape[0] for p in self.hand.collision_points.values())
+        if clearance.shape[-1] != n:
+            raise InvalidArgumentError(f"clearance must have one value per collision sample ({n}); "
+                                       f"received shape {tuple(clearance.shape)}")
+        self.active = (clearance.reshape(-1, n) < margin).any(0)
         return int(self.active.sum())
 
     def _samples(self, frames: torch.Tensor) -> torch.Tensor:
@@ -187,21 +211,24 @@ class HandGraspObjective:
         c = torch.stack(cs, dim=1)  # (B, K, 3)
         samples = self._samples(frames)
         K = c.shape[1]
-        d, n = _distance(self.fgh, torch.cat([c, samples], dim=1))  # one surface evaluation for both
+        # one surface evaluation for contacts and samples; Hessians only at the contacts and at the samples
+        # inside (the penetration relu(-d) has zero gradient elsewhere, and the samples' normals are unused)
+        d, n = _distance(self.fgh, torch.cat([c, samples], dim=1),
+                         lambda d: torch.cat([torch.ones_like(d[..., :K], dtype=torch.bool), d[..., K:] < 0], -1))
         d_c, n_s = d[:, :K], n[:, :K]
         opp = 1.0 + (torch.stack(nps, dim=1) * n_s).sum(-1)  # (B, K)
         if samples.shape[1]:
-            d_p = d[:, K:]
-            pen = torch.relu(-d_p)
+            clear = d[:, K:]
             if self.table_height is not None:
-                pen = torch.maximum(pen, torch.relu(self.table_height - samples[..., 2]))
+                clear = torch.minimum(clear, samples[..., 2] - self.table_height)
+            pen = torch.relu(-clear)
         else:
-            pen = torch.zeros(c.shape[0], 1, dtype=c.dtype)
-        return q, c, d_c, n_s, opp, pen
+            clear = pen = torch.zeros(c.shape[0], 1, dtype=c.dtype)
+        return q, c, d_c, n_s, opp, pen, clear
 
     def terms(self, x: torch.Tensor, *, with_quality: bool = True) -> GraspTerms:
         """Every term of the objective for ``x (B, 16)``."""
-        q, c, d_c, n_s, opp, pen = self._geometry(x)
+        q, c, d_c, n_s, opp, pen, clear = self._geometry(x)
         s2 = self.sigma**2
         energy = (d_c**2).sum(-1) / s2 + self.w_normal * (opp**2).sum(-1) + (pen**2).sum(-1) / s2
         energy = energy + self.w_limits * self.hand.limit_penalty(q)
@@ -211,7 +238,7 @@ class HandGraspObjective:
             energy = energy - self.w_quality * qs + self.w_margin * torch.relu(self.q_margin - qs) ** 2
         else:
             qs = torch.zeros(c.shape[0], dtype=c.dtype)
-        return GraspTerms(energy, d_c.abs().amax(-1), pen.amax(-1), opp.amax(-1), qs, c, n_s)
+        return GraspTerms(energy, d_c.abs().amax(-1), pen.amax(-1), opp.amax(-1), qs, c, n_s, clear)
 
     def quality(self, terms: GraspTerms) -> np.ndarray:
         """``(B,)`` the (unsigned) L1 quality of the terms' contacts under this objective's friction model."""
@@ -221,7 +248,7 @@ class HandGraspObjective:
 
     def residuals(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, R)`` the least-squares part as a residual vector (Gauss–Newton / Levenberg–Marquardt)."""
-        q, _, d_c, _, opp, pen = self._geometry(x)
+        q, _, d_c, _, opp, pen, _ = self._geometry(x)
         lim = torch.relu(self.hand.lower - q) + torch.relu(q - self.hand.upper)
         return torch.cat([d_c / self.sigma, self.w_normal**0.5 * opp, pen / self.sigma,
                           self.w_limits**0.5 * lim], dim=-1)

@@ -13,14 +13,20 @@ batch ``x (B, 16)`` (independent problems, summed) and returns the final x and t
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
 from graspmoduli.errors import InvalidArgumentError
-from graspmoduli.planning.objective import HandGraspObjective
+from graspmoduli.planning.objective import GraspTerms, HandGraspObjective
 
 __all__ = ["METHODS", "minimize"]
 
 METHODS = ("gd", "adam", "lbfgs", "lm")
+
+
+class _Reached(Exception):
+    """Raised from the L-BFGS closure to stop at the first point where ``until`` holds."""
 
 
 def _energy(obj: HandGraspObjective, x: torch.Tensor) -> torch.Tensor:
@@ -28,10 +34,20 @@ def _energy(obj: HandGraspObjective, x: torch.Tensor) -> torch.Tensor:
 
 
 def minimize(obj: HandGraspObjective, x0: torch.Tensor, *, method: str = "adam", iters: int = 30,
-             lr: float | None = None) -> tuple[torch.Tensor, list[float]]:
-    """Minimise the objective from ``x0 (B, 16)``; returns ``(x, [mean energy per iteration])``."""
+             lr: float | None = None, until: Callable[[GraspTerms], bool] | None = None
+             ) -> tuple[torch.Tensor, list[float]]:
+    """Minimise the objective from ``x0 (B, 16)``; returns ``(x, [mean energy per evaluation])`` (one
+    evaluation per iteration except for L-BFGS, whose line search may take several).
+
+    ``until(terms) -> bool`` (L-BFGS only) is tested on the terms of every point the optimiser evaluates
+    after the start (line-search trial points included; no extra evaluations), and the first point where
+    it holds is returned: a continuation's corrector needs only to bring the grasp back into a region,
+    not to converge. When it never holds the run is exactly the plain one.
+    """
     if method not in METHODS:
         raise InvalidArgumentError(f"method must be one of {METHODS}; received {method!r}")
+    if until is not None and method != "lbfgs":
+        raise InvalidArgumentError(f"until needs method='lbfgs'; received method={method!r}")
     x = x0.detach().clone()
     hist: list[float] = []
     if method in ("gd", "adam"):
@@ -47,15 +63,23 @@ def minimize(obj: HandGraspObjective, x0: torch.Tensor, *, method: str = "adam",
     if method == "lbfgs":
         x.requires_grad_(True)
         opt = torch.optim.LBFGS([x], lr=lr or 1.0, max_iter=iters, line_search_fn="strong_wolfe")
+        reached: list[torch.Tensor] = []
 
         def closure():
             opt.zero_grad()
-            e = _energy(obj, x).sum()
+            terms = obj.terms(x)
+            e = terms.energy.sum()
             e.backward()
             hist.append(float(e.detach()) / x.shape[0])
+            if until is not None and len(hist) > 1 and until(terms):
+                reached.append(x.detach().clone())
+                raise _Reached
             return e
 
-        opt.step(closure)
+        try:
+            opt.step(closure)
+        except _Reached:
+            return reached[0], hist
         return x.detach(), hist
     return _levenberg_marquardt(obj, x, iters, hist)
 
