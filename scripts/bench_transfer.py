@@ -2,8 +2,10 @@
 
 For each pair (source -> target): observe both (one depth view + 5 probe touches), fit the GP pair in
 one frame, plan a source grasp (simulated annealing + L-BFGS), transfer it along γ(t) in 20 steps
-(L-BFGS, 20 iterations per step), and — the seed's contrast — plan from scratch on the target surface;
-beside it the same source grasp transferred in 10 steps.
+(the default: L-BFGS, at most 20 iterations per step with the tracking stop, 60 at t = 1), and — the
+seed's contrast — plan from scratch on the target surface; beside it the same source grasp transferred
+in 10 steps. Transfer times are wall times of the whole transfer: the settle at t = 0 and its set-up
+(centre-of-mass grids) included.
 Success: Q > 0, contact residual < 2 mm and penetration < 2 mm at t = 1 on the estimated surface; the
 true-mesh Q and residual are printed beside. Then the optimiser table: the first pair transferred with
 each optimiser.
@@ -108,11 +110,12 @@ def main() -> None:
     print(f"\noptimisers on {label(src_spec)} -> {label(tgt_spec)} ({a.steps} steps, same source grasp)")
     print("| optimiser | success | final Q | max residual (mm) | max penetration (mm) | transfer time (s) |")
     print("|---|---|---|---|---|---|")
-    for method in ("gd", "adam", "lbfgs", "lm"):
+    for method, track in (("gd", False), ("adam", False), ("lbfgs", False), ("lbfgs", True), ("lm", False)):
         iters = 8 if method == "lm" else 20
-        r = transfer_job(src, tgt, steps=a.steps, grasp=x0, method=method, iters=iters)
+        r = transfer_job(src, tgt, steps=a.steps, grasp=x0, method=method, iters=iters, track=track)
         m = r.metrics
-        print(f"| {method} ({iters} it/step) | {'yes' if m['success'] else 'no'} | {m['final_quality']:.3f} | "
+        how = f"at most {iters} it/step, tracking" if track else f"{iters} it/step"
+        print(f"| {method} ({how}, {3 * iters} at t = 1) | {'yes' if m['success'] else 'no'} | {m['final_quality']:.3f} | "
               f"{m['final_residual_m'] * 1000:.2f} | {m['final_penetration_m'] * 1000:.2f} | {m['transfer_time_s']:.1f} |",
               flush=True)
 

@@ -156,6 +156,7 @@ def test_transfer_from_a_grasp_file(planned_sphere, tmp_path, capsys):
             assert key in s
     m = json.loads((out / "metrics.json").read_text())
     assert set(m) >= {"final_quality", "success", "total_time_s", "true_mesh"}
+    assert m["track"] is True and m["iters"] == 20 and m["final_iters"] == 60  # the defaults, recorded
     assert m["success"] == (m["final_quality"] > 0 and m["final_residual_m"] < 0.002 and m["final_penetration_m"] < 0.002)
     assert (out / "transfer.png").stat().st_size > 10_000 and (out / "final.glb").exists()
 
@@ -169,6 +170,14 @@ def test_transfer_bad_grasp_files(tmp_path, capsys):
         code = main(["transfer", "--source", "box", "--target", "bottle", "--grasp", str(path), "--out", str(tmp_path)])
         err = capsys.readouterr().err.strip().splitlines()
         assert code == 2 and needle in err[-1] and err[-1].startswith("graspmoduli: error:")
+
+
+def test_transfer_rejects_bad_iteration_settings(tmp_path, capsys):
+    for extra, needle in ((["--iters", "0"], "iters"), (["--final-iters", "-1"], "final_iters")):
+        code = main(["transfer", "--source", "box", "--target", "bottle", *extra, "--out", str(tmp_path / "o")])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and needle in err[-1] and err[-1].startswith("graspmoduli: error:")
+    assert not (tmp_path / "o" / "metrics.json").exists()
 
 
 def test_transfer_rejects_a_source_grasp_without_force_closure(tmp_path, capsys):
