@@ -3,8 +3,9 @@
 **Transfer** (:func:`transfer_hand`). The unknowns are the palm pose and the 7 joint angles; the contacts
 are texels on the pads (one per finger, re-chosen at each t so they can roll along the pad). For each t of the schedule the objective of
 :class:`~graspmoduli.planning.objective.HandGraspObjective` is built on S_t (centre of mass and torque
-radius of {γ_t < 0}) and minimised from the previous t's solution by the chosen optimiser. Batches run
-several transfers at once.
+radius of {γ_t < 0}) and minimised from the previous t's solution (or its secant extrapolation) by the
+chosen optimiser — with ``track``, only until the grasp is back inside a tracking region, the full
+iterations being kept for t = 1. Batches run several transfers at once.
 
 **Planner** (:func:`plan_grasp`, the seed's contrast: GraspIt!-style sampling re-run for every object).
 Simulated annealing over the approach direction (2 angles), the palm's roll and distance, and the three
