@@ -91,8 +91,10 @@ def test_bad_input():
         HapticExplorationEnv(object_set="nonexistent_set")
 
 
-def test_tiny_ppo_run_learns_and_the_policy_loads(tmp_path):
+def test_tiny_ppo_run_learns_and_the_policy_loads(tmp_path, monkeypatch):
     from stable_baselines3 import PPO
+
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path / "sb3"))  # SB3's default logger folder, not /tmp/SB3-<date>
 
     from graspmoduli.exploration import make_strategy
     from graspmoduli.exploration.policy import CandidateScorerPolicy
