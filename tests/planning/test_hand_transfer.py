@@ -164,7 +164,7 @@ def test_tracking_transfer_needs_fewer_evaluations(sphere, planned, monkeypatch)
         return out
 
     monkeypatch.setattr(ht, "minimize", counting)
-    full = transfer_hand(path, x, np.linspace(0, 1, 6))
+    transfer_hand(path, x, np.linspace(0, 1, 6))
     n_full, counts[:] = sum(counts), []
     tracked = transfer_hand(path, x, np.linspace(0, 1, 6), track=True, final_iters=40)
     assert sum(counts) < n_full

@@ -118,6 +118,13 @@ def nearest_texels(hand: SDH, surface, x: torch.Tensor, current: dict[str, tuple
     return out
 
 
+def check_tracking(track: bool, method: str) -> None:
+    """Raise :class:`InvalidArgumentError` unless ``track`` is off or the method is L-BFGS (the tracking
+    stop is tested inside L-BFGS's evaluations)."""
+    if track and method != "lbfgs":
+        raise InvalidArgumentError(f"track needs method='lbfgs'; received method={method!r}")
+
+
 def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = "lbfgs", iters: int = 20,
                   final_iters: int | None = None, track: bool = False, retries: int = 2,
                   texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
@@ -159,18 +166,17 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     ts = [float(t) for t in ts]
     if not ts or any(not 0 <= t <= 1 for t in ts) or any(b <= a for a, b in zip(ts, ts[1:])):
         raise InvalidArgumentError(f"ts must increase within [0, 1]; received {ts}")
-    if track and method != "lbfgs":
-        raise InvalidArgumentError(f"track needs method='lbfgs'; received method={method!r}")
+    check_tracking(track, method)
     t_setup = time.perf_counter()  # the set-up counts in the first step's time
     x = x0.reshape(-1, 16).detach().clone().to(torch.float64)
     sigma = objective_kw.pop("sigma", 0.002)
     bounds = path.frame.bounds_world()
     grid_value = path_grid_values(path, bounds, COM_RESOLUTION)
 
-    q_floor = [torch.full((x.shape[0],), TRACK_QUALITY, dtype=x.dtype)]
+    q_floor = torch.full((x.shape[0],), TRACK_QUALITY, dtype=x.dtype)  # re-bound after every t
 
     def tracked(terms: GraspTerms) -> bool:
-        return bool((terms.signed_quality > q_floor[0]).all() and (terms.contact_residual < TRACK_RESIDUAL).all()
+        return bool((terms.signed_quality > q_floor).all() and (terms.contact_residual < TRACK_RESIDUAL).all()
                     and (terms.penetration < TRACK_PENETRATION).all())
 
     trace: list[HandStep] = []
@@ -210,7 +216,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
             if bool(succeeded(q, terms.contact_residual.numpy(), terms.penetration.numpy()).all()):
                 break
         clearance = terms.clearance
-        q_floor[0] = torch.clamp(TRACK_KEEP * terms.signed_quality.detach(), min=TRACK_QUALITY)
+        q_floor = torch.clamp(TRACK_KEEP * terms.signed_quality.detach(), min=TRACK_QUALITY)
         trace.append(HandStep(t, x.clone(), q, terms.signed_quality.detach().numpy(), terms.contact_residual.numpy(),
                               terms.penetration.numpy(), time.perf_counter() - t0, terms))
         if progress is not None:

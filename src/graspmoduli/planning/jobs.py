@@ -27,6 +27,7 @@ from graspmoduli.objects.model import ObjectModel
 from graspmoduli.planning.hand_transfer import (
     HandStep,
     _objective,
+    check_tracking,
     grasp_record,
     nearest_texels,
     plan_grasp,
@@ -158,8 +159,7 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
     final_iters = 3 * iters if final_iters is None else final_iters
     if iters < 1 or final_iters < 1:
         raise InvalidArgumentError(f"iters and final_iters must be >= 1; received {iters} and {final_iters}")
-    if track and method != "lbfgs":
-        raise InvalidArgumentError(f"track needs method='lbfgs'; received method={method!r}")
+    check_tracking(track, method)  # before any work
     if plan_attempts < 1:
         raise InvalidArgumentError(f"plan_attempts must be >= 1; received {plan_attempts}")
     for o in (source, target):
