@@ -131,9 +131,9 @@ def test_lbfgs_until_stops_early_and_never_firing_changes_nothing(planned):
     obj, start = _knocked(planned)
     calls = []
 
-    def until(terms):
+    def until(terms, rows):
         calls.append(float(terms.energy.detach().sum()))
-        return bool(terms.contact_residual.max() < 0.002)
+        return terms.contact_residual < 0.002
 
     x_early, h_early = minimize(obj, start, method="lbfgs", iters=40, until=until)
     terms = obj.terms(x_early)
@@ -143,7 +143,7 @@ def test_lbfgs_until_stops_early_and_never_firing_changes_nothing(planned):
     assert calls[-1] == pytest.approx(float(terms.energy))  # until saw the terms of the x returned
     assert calls[-1] == pytest.approx(h_early[-1])
     # an until that never holds changes nothing
-    x_never, h_never = minimize(obj, start, method="lbfgs", iters=40, until=lambda t: False)
+    x_never, h_never = minimize(obj, start, method="lbfgs", iters=40, until=lambda t, rows: torch.zeros(len(rows), dtype=torch.bool))
     assert torch.equal(x_never, x_full) and h_never == h_full
     with pytest.raises(InvalidArgumentError, match="lbfgs"):
         minimize(obj, start, method="adam", until=until)
@@ -208,3 +208,84 @@ def test_nearest_texels_batched_equals_per_pad(sphere, planned):
                 best = (float(score[i]), pad, i)
         expect[finger] = best[1:]
     assert nearest_texels(hand, sphere, x) == expect
+
+
+def _knocked_batch(planned):
+    """Three different starts around the planned grasp, each with its own contact texels."""
+    x, _, _ = planned
+    hand = load_sdh()
+    xb = x.repeat(3, 1)
+    xb[0, :3] += torch.tensor([0.004, -0.003, 0.002], dtype=torch.float64)
+    xb[1, :3] += torch.tensor([-0.003, 0.002, 0.003], dtype=torch.float64)
+    xb[2, 9:] += 0.05
+    return hand, xb
+
+
+def test_per_element_texels_equal_one_objective_per_element(sphere, planned):
+    from graspmoduli.planning.hand_transfer import nearest_texels
+
+    hand, xb = _knocked_batch(planned)
+    _, obj, _ = planned
+    texels = [nearest_texels(hand, sphere, xb[i : i + 1]) for i in range(3)]
+    assert len({tuple(sorted(t.values())) for t in texels}) > 1  # the test needs different texel sets
+    batched = HandGraspObjective(hand, sphere, obj.z, obj.rho, texels).terms(xb)
+    for i in range(3):
+        alone = HandGraspObjective(hand, sphere, obj.z, obj.rho, texels[i]).terms(xb[i : i + 1])
+        assert torch.allclose(batched.energy[i], alone.energy[0], rtol=1e-12, atol=1e-12)
+        assert torch.allclose(batched.contacts[i], alone.contacts[0], rtol=0, atol=1e-14)
+        sub = HandGraspObjective(hand, sphere, obj.z, obj.rho, texels).subset(torch.tensor([i]))
+        assert torch.allclose(sub.terms(xb[i : i + 1]).energy, alone.energy, rtol=1e-12, atol=1e-12)
+    with pytest.raises(InvalidArgumentError, match="3 batch elements"):
+        HandGraspObjective(hand, sphere, obj.z, obj.rho, texels).terms(xb[:2])
+    with pytest.raises(InvalidArgumentError, match="same fingers"):
+        HandGraspObjective(hand, sphere, obj.z, obj.rho, [texels[0], {"F1": texels[1]["F1"]}])
+
+
+def test_batched_lbfgs_equals_one_run_per_element(sphere, planned):
+    """A batch runs one L-BFGS per element in lockstep: each element's result is that of its own run
+    (not of one L-BFGS on the summed energies, which shares the line search), with until per element."""
+    from graspmoduli.planning.hand_transfer import nearest_texels
+
+    hand, xb = _knocked_batch(planned)
+    _, obj, _ = planned
+    texels = [nearest_texels(hand, sphere, xb[i : i + 1]) for i in range(3)]
+    ob = HandGraspObjective(hand, sphere, obj.z, obj.rho, texels)
+    ob.restrict_to_near(xb)
+    x_b, h_b = minimize(ob, xb, method="lbfgs", iters=25)
+    lengths = []
+    for i in range(3):
+        oi = ob.subset(torch.tensor([i]))
+        x_i, h_i = minimize(oi, xb[i : i + 1], method="lbfgs", iters=25)
+        assert torch.allclose(x_b[i], x_i[0], rtol=0, atol=1e-7)
+        lengths.append(len(h_i))
+    assert len(h_b) == max(lengths)  # one batched evaluation per round
+    assert not torch.allclose(x_b[0], xb[0])  # it did move
+
+    def until(terms, rows):  # element 1 is never allowed to stop early
+        return (terms.contact_residual < 0.002) & (rows != 1)
+
+    x_u, _ = minimize(ob, xb, method="lbfgs", iters=25, until=until)
+    with torch.no_grad():
+        t_u = ob.terms(x_u)
+    assert bool((t_u.contact_residual[[0, 2]] < 0.002).all())
+    assert torch.allclose(x_u[1], x_b[1], rtol=0, atol=1e-7)  # the same as its plain run
+
+
+def test_batched_lbfgs_raises_an_evaluation_error(planned):
+    x, obj, _ = planned
+    xb = x.repeat(2, 1)
+    xb[1, 0] = float("nan")  # a NaN pose: the hand model raises
+
+    with pytest.raises(Exception, match="finite|NaN"):
+        minimize(obj, xb, method="lbfgs", iters=5)
+
+
+def test_batched_transfer_runs_each_element(sphere, planned):
+    _, xb = _knocked_batch(planned)
+    ell = EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=(0.04, 0.035, 0.05), frame=FRAME)
+    path = ShapePath(sphere, ell)
+    trace = transfer_hand(path, xb, np.linspace(0, 1, 4), track=True, final_iters=40)
+    last = trace[-1]
+    assert last.x.shape == (3, 16) and last.quality.shape == (3,)
+    assert bool((last.residual < 0.002).all() and (last.penetration < 0.002).all() and (last.quality > 0).all())
+    assert last.terms.select(1).contacts.shape == (1, 3, 3)

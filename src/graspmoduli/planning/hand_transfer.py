@@ -73,6 +73,11 @@ class HandStep:
     seconds: float  # wall time of this t (the first t's includes the set-up: centre-of-mass grids)
     terms: GraspTerms
 
+    def select(self, i: int) -> HandStep:
+        """Batch element i as a one-element step (the wall time is the whole batch's)."""
+        return HandStep(self.t, self.x[i : i + 1].clone(), self.quality[i : i + 1], self.signed_quality[i : i + 1],
+                        self.residual[i : i + 1], self.penetration[i : i + 1], self.seconds, self.terms.select(i))
+
 
 def _objective(hand: SDH, surface, bounds, texels, grid_values=None, **kw) -> HandGraspObjective:
     z, rho = volume_centroid(surface_functions(surface)[0], bounds, COM_RESOLUTION, grid_values)
@@ -173,11 +178,19 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     bounds = path.frame.bounds_world()
     grid_value = path_grid_values(path, bounds, COM_RESOLUTION)
 
-    q_floor = torch.full((x.shape[0],), TRACK_QUALITY, dtype=x.dtype)  # re-bound after every t
+    B = x.shape[0]
+    q_floor = torch.full((B,), TRACK_QUALITY, dtype=x.dtype)  # re-bound after every t
 
-    def tracked(terms: GraspTerms) -> bool:
-        return bool((terms.signed_quality > q_floor).all() and (terms.contact_residual < TRACK_RESIDUAL).all()
-                    and (terms.penetration < TRACK_PENETRATION).all())
+    def tracked(terms: GraspTerms, rows: torch.Tensor) -> torch.Tensor:
+        return ((terms.signed_quality > q_floor[rows]) & (terms.contact_residual < TRACK_RESIDUAL)
+                & (terms.penetration < TRACK_PENETRATION))
+
+    def roll(surface_t, k: int):
+        if B == 1:
+            return nearest_texels(hand, surface_t, x, texels if k > 0 else None, hysteresis)
+        per = texels if isinstance(texels, list) else [texels] * B
+        return [nearest_texels(hand, surface_t, x[i : i + 1], per[i] if k > 0 else None, hysteresis)
+                for i in range(B)]
 
     trace: list[HandStep] = []
     clearance = None  # of every collision sample at the previous t's solution
@@ -185,8 +198,8 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         t0 = time.perf_counter() if k else t_setup
         last = k == len(ts) - 1
         surface_t = path.at(t)
-        if rolling and x.shape[0] == 1:
-            texels = nearest_texels(hand, surface_t, x, texels if k > 0 else None, hysteresis)
+        if rolling:
+            texels = roll(surface_t, k)
         obj = _objective(hand, surface_t, bounds, texels, grid_value(t), **objective_kw)
         obj.sigma = sigma
         if clearance is None:
@@ -196,25 +209,35 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         if predictor and len(trace) >= 2:  # secant predictor, kept where it starts lower
             (t1, x1), (t2, x2) = ((s.t, s.x) for s in trace[-2:])
             x_pred = x2 + (t - t2) / (t2 - t1) * (x2 - x1)
-            with torch.no_grad():  # both starts in one evaluation
-                e_pred, e_x = obj.terms(torch.cat([x_pred, x])).energy.split(x.shape[0])
+            with torch.no_grad():  # both starts in one evaluation (per-element texels: one each)
+                if isinstance(texels, list):
+                    e_pred, e_x = obj.terms(x_pred).energy, obj.terms(x).energy
+                else:
+                    e_pred, e_x = obj.terms(torch.cat([x_pred, x])).energy.split(x.shape[0])
                 better = e_pred < e_x
             if bool(better.any()):
                 x = torch.where(better[:, None], x_pred, x)
                 if clearance is None:
                     obj.restrict_to_near(x, RESTRICT_MARGIN)
+        todo = torch.arange(B)  # the elements still to optimise at this t
         for attempt in range(1 + max(0, retries)):
+            sub = obj.subset(todo)
             if attempt:
-                obj.sigma = sigma * 0.5**attempt  # a retry tightens the contact and penetration penalties 4x
-                obj.restrict_to_near(x, RESTRICT_MARGIN)
-            x, _ = minimize(obj, x, method=method, iters=final_iters if (last and final_iters) else iters,
-                            until=tracked if (track and not last) else None)
+                sub.sigma = sigma * 0.5**attempt  # a retry tightens the contact and penetration penalties 4x
+                sub.restrict_to_near(x[todo], RESTRICT_MARGIN)
+            until = None if (last or not track) else (lambda terms, rows, todo=todo: tracked(terms, todo[rows]))
+            x_new, _ = minimize(sub, x[todo], method=method, iters=final_iters if (last and final_iters) else iters,
+                                until=until)
+            x = x.clone()
+            x[todo] = x_new
             obj.active = None  # report against every sample
             with torch.no_grad():
                 terms = obj.terms(x)
             q = obj.quality(terms)
-            if bool(succeeded(q, terms.contact_residual.numpy(), terms.penetration.numpy()).all()):
+            ok = succeeded(q, terms.contact_residual.numpy(), terms.penetration.numpy())
+            if bool(ok.all()):
                 break
+            todo = torch.from_numpy(np.flatnonzero(~ok))  # a retry re-runs only the elements that failed
         clearance = terms.clearance
         q_floor = torch.clamp(TRACK_KEEP * terms.signed_quality.detach(), min=TRACK_QUALITY)
         trace.append(HandStep(t, x.clone(), q, terms.signed_quality.detach().numpy(), terms.contact_residual.numpy(),
@@ -255,7 +278,8 @@ def plan_grasp(surface, bounds: np.ndarray, *, chains: int = 16, iters: int = 10
         seed: seeds the proposals.
 
     Returns:
-        ``(x (1, 16) best grasp, its objective, info)`` with the energies and timings in ``info``.
+        ``(x (1, 16) best grasp, its objective, info)`` with the energies and timings in ``info``, and
+        ``info["candidates"]`` ``(k, 16)``: the refined chains that succeeded, best first (the first is x).
     """
     hand = hand or load_sdh()
     texels = texels or DEFAULT_TEXELS
@@ -301,8 +325,10 @@ def plan_grasp(surface, bounds: np.ndarray, *, chains: int = 16, iters: int = 10
     ok = succeeded(q, terms.contact_residual.numpy(), terms.penetration.numpy())
     score = np.where(ok, q, -1.0) - 1e-3 * terms.energy.numpy()
     i = int(np.argmax(score))
+    order = np.argsort(-score, kind="stable")
     info = {"anneal_s": t_anneal, "total_s": time.perf_counter() - t0, "energy": float(terms.energy[i]),
-            "chains_successful": int(ok.sum()), "chains": chains}
+            "chains_successful": int(ok.sum()), "chains": chains,
+            "candidates": x[torch.from_numpy(order[ok[order]].copy())]}
     return x[i : i + 1], obj, info
 
 

@@ -23,6 +23,7 @@ surface normals turn as the contacts move, and d's gradient includes the change 
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -131,6 +132,13 @@ class GraspTerms:
     normals: torch.Tensor  # (B, K, 3) surface normals at the contacts
     clearance: torch.Tensor | None = None  # (B, P) signed clearance d of each checked collision sample, metres
 
+    def select(self, rows) -> GraspTerms:
+        """The terms of batch elements ``rows`` (an index, a slice, a LongTensor or a bool mask)."""
+        rows = slice(rows, rows + 1) if isinstance(rows, int) else rows
+        return GraspTerms(*(None if v is None else v[rows] for v in
+                            (self.energy, self.contact_residual, self.penetration, self.opposition,
+                             self.signed_quality, self.contacts, self.normals, self.clearance)))
+
 
 class HandGraspObjective:
     """E(x) for the SDH on one implicit surface (see the module docstring).
@@ -140,7 +148,9 @@ class HandGraspObjective:
         surface: the implicit surface (anything with ``value``/``gradient``, ideally
             ``value_gradient_hessian``), or a bare ``x -> (f, ∇f)`` callable on ``(..., 3)`` world points.
         center_of_mass: ``(3,)`` z of the shape; ``torque_radius``: its ρ.
-        contact_texels: ``{finger: (pad name, texel index)}`` — the pad point that makes each contact.
+        contact_texels: ``{finger: (pad name, texel index)}`` — the pad point that makes each contact;
+            or a list of B such dicts, one per batch element (the same fingers in each), for batches
+            ``x (B, 16)`` of exactly that size.
         mu, n_edges: the quality's friction model.
         torsion: soft-contact torsion length γ (metres) of the pads (the SDH's pads are 20 mm wide
             elastic matrices, not points); None for hard point contacts.
@@ -158,15 +168,36 @@ class HandGraspObjective:
         self.hand = hand
         self.vg, self.fgh = surface_functions(surface)
         self.z, self.rho = center_of_mass.detach(), float(torque_radius)
-        self.contact_texels = dict(contact_texels)
         self.mu, self.n_edges, self.torsion, self.sigma = mu, n_edges, torsion, sigma
         self.table_height = table_height
         self.w_normal, self.w_limits, self.w_quality = w_normal, w_limits, w_quality
         self.q_margin, self.w_margin = q_margin, w_margin
         self.active: torch.Tensor | None = None  # collision samples checked for penetration (None: all)
         pads = {p.name: p for p in hand.pads}
-        self._pts = [(pads[name].link, pads[name].points[i], pads[name].normals[i])
-                     for name, i in self.contact_texels.values()]
+        if isinstance(contact_texels, dict):
+            self.contact_texels = dict(contact_texels)
+            self._pts = [(pads[name].link, pads[name].points[i], pads[name].normals[i])
+                         for name, i in self.contact_texels.values()]
+            self._pts_b = None
+        else:  # one texel set per batch element: per finger (link frame indices (B,), points (B, 3), normals (B, 3))
+            sets = [dict(c) for c in contact_texels]
+            if not sets or any(list(c) != list(sets[0]) for c in sets):
+                raise InvalidArgumentError("per-element contact_texels must be a non-empty list of dicts over the same "
+                                           f"fingers; received {contact_texels!r}")
+            self.contact_texels = sets
+            self._pts = None
+            self._pts_b = [(torch.tensor([hand.link_index(pads[c[f][0]].link) for c in sets]),
+                            torch.stack([pads[c[f][0]].points[c[f][1]] for c in sets]),
+                            torch.stack([pads[c[f][0]].normals[c[f][1]] for c in sets])) for f in sets[0]]
+
+    def subset(self, rows: torch.Tensor) -> HandGraspObjective:
+        """A shallow copy for the batch elements ``rows`` (LongTensor): per-element texels are indexed, and
+        ``sigma`` and the checked samples (``active``) can be changed on the copy without touching this one."""
+        sub = copy.copy(self)
+        if self._pts_b is not None:
+            sub.contact_texels = [self.contact_texels[int(i)] for i in rows]
+            sub._pts_b = [(li[rows], p[rows], n[rows]) for li, p, n in self._pts_b]
+        return sub
 
     def restrict_to_near(self, x: torch.Tensor, margin: float = 0.01) -> int:
         """Check penetration only on collision samples within ``margin`` (metres) of the surface or the
@@ -204,10 +235,21 @@ class HandGraspObjective:
         T_palm, q = self.split(x)
         frames = self.hand.frames(q, T_palm, limits="ignore")
         cs, nps = [], []
-        for link, p, n in self._pts:
-            Tl = frames[self.hand.link_index(link)]
-            cs.append(Tl[:, :3, :3] @ p.to(Tl) + Tl[:, :3, 3])
-            nps.append(Tl[:, :3, :3] @ n.to(Tl))
+        if self._pts_b is None:
+            for link, p, n in self._pts:
+                Tl = frames[self.hand.link_index(link)]
+                cs.append(Tl[:, :3, :3] @ p.to(Tl) + Tl[:, :3, 3])
+                nps.append(Tl[:, :3, :3] @ n.to(Tl))
+        else:
+            B = x.shape[0]
+            if self._pts_b[0][0].shape[0] != B:
+                raise InvalidArgumentError(f"this objective has contact texels for {self._pts_b[0][0].shape[0]} batch "
+                                           f"elements; received x of shape {tuple(x.shape)}")
+            rows = torch.arange(B)
+            for li, p, n in self._pts_b:
+                Tl = frames[li, rows]  # (B, 4, 4): each element's own pad link
+                cs.append((Tl[:, :3, :3] @ p.to(Tl).unsqueeze(-1)).squeeze(-1) + Tl[:, :3, 3])
+                nps.append((Tl[:, :3, :3] @ n.to(Tl).unsqueeze(-1)).squeeze(-1))
         c = torch.stack(cs, dim=1)  # (B, K, 3)
         samples = self._samples(frames)
         K = c.shape[1]

@@ -5,7 +5,10 @@ batch ``x (B, 16)`` (independent problems, summed) and returns the final x and t
 
 * ``"gd"`` — plain gradient descent with a fixed step (the seed's gradient ascent on -E);
 * ``"adam"`` — Adam (per-coordinate step sizes);
-* ``"lbfgs"`` — L-BFGS with a strong-Wolfe line search (``torch.optim.LBFGS``);
+* ``"lbfgs"`` — L-BFGS with a strong-Wolfe line search (``torch.optim.LBFGS``). A batch ``B > 1`` runs
+  one optimiser per element in lockstep (:func:`_lbfgs_lockstep`): each element keeps its own curvature
+  pairs and line search — L-BFGS on the sum of independent problems would share one line search and mix
+  their curvature — while every round of evaluations is one batched call of the objective;
 * ``"lm"`` — Levenberg–Marquardt on the residual vector (contacts, opposition, penetration, limits),
   Jacobian by central differences, with the quality as secondary objective: a step along ∇Q projected
   onto the residual Jacobian's approximate null space, kept only if E does not increase.
@@ -13,6 +16,7 @@ batch ``x (B, 16)`` (independent problems, summed) and returns the final x and t
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 
 import torch
@@ -29,6 +33,13 @@ class _Reached(Exception):
     """Raised from the L-BFGS closure to stop at the first point where ``until`` holds."""
 
 
+class _Aborted(Exception):
+    """Raised from a lockstep L-BFGS closure whose batched evaluation failed (the error is re-raised)."""
+
+
+_ROW0 = torch.tensor([0])
+
+
 def _energy(obj: HandGraspObjective, x: torch.Tensor) -> torch.Tensor:
     return obj.terms(x).energy
 
@@ -39,10 +50,11 @@ def minimize(obj: HandGraspObjective, x0: torch.Tensor, *, method: str = "adam",
     """Minimise the objective from ``x0 (B, 16)``; returns ``(x, [mean energy per evaluation])`` (one
     evaluation per iteration except for L-BFGS, whose line search may take several).
 
-    ``until(terms) -> bool`` (L-BFGS only) is tested on the terms of every point the optimiser evaluates
-    after the start (line-search trial points included; no extra evaluations), and the first point where
-    it holds is returned: a continuation's corrector needs only to bring the grasp back into a region,
-    not to converge. When it never holds the run is exactly the plain one.
+    ``until(terms, rows) -> (b,) bool`` (L-BFGS only) is tested on the terms of every point the optimiser
+    evaluates after the start (line-search trial points included; no extra evaluations); ``rows`` are the
+    batch positions (LongTensor) of the terms' b elements. Each element stops at the first of its points
+    where it holds: a continuation's corrector needs only to bring the grasp back into a region, not to
+    converge. When it never holds the run is exactly the plain one.
     """
     if method not in METHODS:
         raise InvalidArgumentError(f"method must be one of {METHODS}; received {method!r}")
@@ -60,6 +72,8 @@ def minimize(obj: HandGraspObjective, x0: torch.Tensor, *, method: str = "adam",
             opt.step()
             hist.append(float(e.detach().mean()))
         return x.detach(), hist
+    if method == "lbfgs" and x.shape[0] > 1:
+        return _lbfgs_lockstep(obj, x, iters, lr or 1.0, until, hist)
     if method == "lbfgs":
         x.requires_grad_(True)
         opt = torch.optim.LBFGS([x], lr=lr or 1.0, max_iter=iters, line_search_fn="strong_wolfe")
@@ -71,7 +85,7 @@ def minimize(obj: HandGraspObjective, x0: torch.Tensor, *, method: str = "adam",
             e = terms.energy.sum()
             e.backward()
             hist.append(float(e.detach()) / x.shape[0])
-            if until is not None and len(hist) > 1 and until(terms):
+            if until is not None and len(hist) > 1 and bool(until(terms, _ROW0)[0]):
                 reached.append(x.detach().clone())
                 raise _Reached
             return e
@@ -82,6 +96,94 @@ def minimize(obj: HandGraspObjective, x0: torch.Tensor, *, method: str = "adam",
             return reached[0], hist
         return x.detach(), hist
     return _levenberg_marquardt(obj, x, iters, hist)
+
+
+def _lbfgs_lockstep(obj: HandGraspObjective, x: torch.Tensor, iters: int, lr: float,
+                    until: Callable[[GraspTerms, torch.Tensor], torch.Tensor] | None, hist: list[float]):
+    """One ``torch.optim.LBFGS`` per batch element, each in its own thread, evaluated in lockstep.
+
+    Every optimiser's closure posts its element and waits; once each optimiser still running has posted,
+    the caller's thread evaluates all posted elements in one batched call of the objective (energies,
+    gradients and ``until``) and hands each its own result. So every element follows exactly the
+    iterates its own L-BFGS run would (up to the rounding of batched evaluation), while the evaluations
+    are batched; the threads never compute at the same time (the GIL is not the point: batching is).
+    An error in an evaluation is raised here, after every thread has stopped."""
+    B = x.shape[0]
+    xs = [x[i : i + 1].detach().clone().requires_grad_(True) for i in range(B)]
+    opts = [torch.optim.LBFGS([xi], lr=lr, max_iter=iters, line_search_fn="strong_wolfe") for xi in xs]
+    cond = threading.Condition()
+    posted: set[int] = set()
+    results: dict[int, tuple] = {}
+    running = set(range(B))
+    out = [xi.detach() for xi in xs]
+    errors: list[BaseException] = []
+
+    def work(i: int) -> None:
+        evals = 0
+
+        def closure():
+            nonlocal evals
+            opts[i].zero_grad()
+            with cond:
+                posted.add(i)
+                cond.notify_all()
+                while i not in results:
+                    cond.wait()
+                r = results.pop(i)
+            if isinstance(r, BaseException):
+                raise _Aborted from r
+            e, hit = r
+            evals += 1
+            if hit and evals > 1:
+                out[i] = xs[i].detach().clone()
+                raise _Reached
+            return e
+
+        try:
+            opts[i].step(closure)
+            out[i] = xs[i].detach().clone()
+        except _Reached:
+            pass
+        except _Aborted:
+            pass
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread
+            errors.append(exc)
+        finally:
+            with cond:
+                running.discard(i)
+                cond.notify_all()
+
+    threads = [threading.Thread(target=work, args=(i,), daemon=True) for i in range(B)]
+    for th in threads:
+        th.start()
+    while True:
+        with cond:
+            while running and not running <= posted:
+                cond.wait()
+            if not running:
+                break
+            rows = sorted(posted)
+            posted.clear()
+        try:
+            idx = torch.tensor(rows)
+            sub = obj.subset(idx)
+            with torch.enable_grad():
+                terms = sub.terms(torch.cat([xs[i] for i in rows]))
+                terms.energy.sum().backward()
+            hit = until(terms, idx) if until is not None else torch.zeros(len(rows), dtype=torch.bool)
+            hist.append(float(terms.energy.detach().mean()))
+            res = {i: (terms.energy[j].detach(), bool(hit[j])) for j, i in enumerate(rows)}
+        except BaseException as exc:  # noqa: BLE001 - handed to the waiting optimisers, then re-raised
+            errors.append(exc)
+            res = dict.fromkeys(rows, exc)
+        with cond:
+            results.update(res)
+            cond.notify_all()
+    for th in threads:
+        th.join()
+    if errors:
+        raise errors[0]
+    return torch.cat(out), hist
 
 
 def _jacobian(obj: HandGraspObjective, x: torch.Tensor, h: float = 1e-6) -> tuple[torch.Tensor, torch.Tensor]:
