@@ -4,13 +4,14 @@ For each pair (source -> target): observe both (one depth view + 5 probe touches
 one frame, plan a source grasp (simulated annealing + L-BFGS), transfer it along γ(t) in 20 steps
 (the default: L-BFGS, at most 20 iterations per step with the tracking stop, 60 at t = 1), and — the
 seed's contrast — plan from scratch on the target surface; beside it the same source grasp transferred
-in 10 steps. Transfer times are wall times of the whole transfer: the settle at t = 0 and its set-up
-(centre-of-mass grids) included.
+in 10 steps, and (``--candidates``, default 3) the planner's best source grasps transferred at once as
+one batch, the best at t = 1 kept. Transfer times are wall times of the whole transfer: the settle at
+t = 0 and its set-up (centre-of-mass grids) included.
 Success: Q > 0, contact residual < 2 mm and penetration < 2 mm at t = 1 on the estimated surface; the
 true-mesh Q and residual are printed beside. Then the optimiser table: the first pair transferred with
 each optimiser.
 
-Run:  python scripts/bench_transfer.py          (about 8 minutes on a 2-core CPU)
+Run:  python scripts/bench_transfer.py          (about 12 minutes on a 2-core CPU)
       python scripts/bench_transfer.py --robustness-seeds 3   (transfer success over 3 sensing seeds per pair, ~13 min)
 """
 
@@ -67,6 +68,7 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=len(PAIRS))
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--short", type=int, default=10, help="the shorter schedule reported beside (same source grasp)")
+    ap.add_argument("--candidates", type=int, default=3, help="source grasps of the batched column (0: skip it)")
     ap.add_argument("--robustness-seeds", type=int, default=0,
                     help="instead of the benchmark: transfer success over this many sensing seeds per pair")
     a = ap.parse_args()
@@ -76,8 +78,9 @@ def main() -> None:
     rows = []
     print(f"| pair | transfer ({a.steps} steps): success, Q, true-mesh Q / residual | transfer (s) | "
           f"plan from scratch: success, Q | plan (s) | plan / transfer time | transfer ({a.short} steps): success, Q, "
-          "time (s), plan / transfer |")
-    print("|---|---|---|---|---|---|---|")
+          f"time (s), plan / transfer | transfer, best of {a.candidates} source grasps: success, Q, time (s), "
+          "plan / transfer |")
+    print("|---|---|---|---|---|---|---|---|")
     for src_spec, tgt_spec in PAIRS[: a.pairs]:
         src, tgt = make_object(src_spec[0], **src_spec[1]), make_object(tgt_spec[0], **tgt_spec[1])
         r = transfer_job(src, tgt, steps=a.steps)
@@ -90,19 +93,27 @@ def main() -> None:
         ok_plan = bool(succeeded(q_plan, float(terms.contact_residual[0]), float(terms.penetration[0])))
         t_plan = time.perf_counter() - t0
         ms = transfer_job(src, tgt, steps=a.short, grasp=r.source_x).metrics  # same GP pair, same source grasp
+        mc = (transfer_job(src, tgt, steps=a.steps, candidates=a.candidates).metrics if a.candidates
+              else {"success": np.nan, "final_quality": np.nan, "transfer_time_s": np.nan, "candidates": []})
         rows.append((m["success"], m["final_quality"], m["transfer_time_s"], ok_plan, q_plan, t_plan,
-                     ms["success"], ms["final_quality"], ms["transfer_time_s"]))
+                     ms["success"], ms["final_quality"], ms["transfer_time_s"],
+                     mc["success"], mc["final_quality"], mc["transfer_time_s"]))
         print(f"| {label(src_spec)} -> {label(tgt_spec)} | {'yes' if m['success'] else 'no'}, {m['final_quality']:.3f}, "
               f"{m['true_mesh']['quality']:.3f} / {m['true_mesh']['residual_m'] * 1000:.1f} mm | "
               f"{m['transfer_time_s']:.1f} | {'yes' if ok_plan else 'no'}, {q_plan:.3f} | {t_plan:.1f} | "
               f"{t_plan / m['transfer_time_s']:.1f}x | {'yes' if ms['success'] else 'no'}, {ms['final_quality']:.3f}, "
-              f"{ms['transfer_time_s']:.1f}, {t_plan / ms['transfer_time_s']:.1f}x |", flush=True)
+              f"{ms['transfer_time_s']:.1f}, {t_plan / ms['transfer_time_s']:.1f}x | "
+              f"{'yes' if mc['success'] else 'no'}, {mc['final_quality']:.3f} (of {len(mc['candidates'])}), "
+              f"{mc['transfer_time_s']:.1f}, {t_plan / mc['transfer_time_s']:.1f}x |", flush=True)
     s = np.array(rows, dtype=float)
     print(f"\ntransfer ({a.steps} steps) success {s[:, 0].mean():.0%} (target >= 90 %), mean Q {s[:, 1].mean():.3f}; "
           f"planner success {s[:, 3].mean():.0%}, mean Q {s[:, 4].mean():.3f}; median time ratio plan/transfer "
           f"{np.median(s[:, 5] / s[:, 2]):.1f}x (target >= 10x)")
     print(f"transfer ({a.short} steps) success {s[:, 6].mean():.0%}, mean Q {s[:, 7].mean():.3f}; median time ratio "
           f"plan/transfer {np.median(s[:, 5] / s[:, 8]):.1f}x")
+    if a.candidates:
+        print(f"transfer (best of {a.candidates} source grasps) success {s[:, 9].mean():.0%}, mean Q {s[:, 10].mean():.3f}; "
+              f"median time ratio plan/transfer {np.median(s[:, 5] / s[:, 11]):.1f}x")
     src_spec, tgt_spec = PAIRS[0]
     src, tgt = make_object(src_spec[0], **src_spec[1]), make_object(tgt_spec[0], **tgt_spec[1])
     base = transfer_job(src, tgt, steps=1)

@@ -173,7 +173,8 @@ def test_transfer_bad_grasp_files(tmp_path, capsys):
 
 
 def test_transfer_rejects_bad_iteration_settings(tmp_path, capsys):
-    for extra, needle in ((["--iters", "0"], "iters"), (["--final-iters", "-1"], "final_iters")):
+    for extra, needle in ((["--iters", "0"], "iters"), (["--final-iters", "-1"], "final_iters"),
+                          (["--candidates", "0"], "candidates")):
         code = main(["transfer", "--source", "box", "--target", "bottle", *extra, "--out", str(tmp_path / "o")])
         err = capsys.readouterr().err.strip().splitlines()
         assert code == 2 and needle in err[-1] and err[-1].startswith("graspmoduli: error:")

@@ -66,3 +66,18 @@ def test_every_source_plan_failing_is_a_clear_error(monkeypatch):
     assert seeds == [0, 1000, 2000]
     with pytest.raises(InvalidArgumentError, match="plan_attempts"):
         jobs.transfer_job(make_object("box"), make_object("bottle"), plan_attempts=0)
+
+
+def test_several_candidates_transfer_at_once_and_the_best_is_kept():
+    from graspmoduli.planning import jobs
+
+    r = jobs.transfer_job(make_object("box"), make_object("cylinder"), steps=2, candidates=3)
+    cands = r.metrics["candidates"]
+    assert 1 <= len(cands) <= 3
+    chosen = cands[r.metrics["chosen_candidate"]]
+    assert r.metrics["final_quality"] == chosen["final_quality"] and r.metrics["success"] == chosen["success"]
+    assert all(chosen["final_quality"] >= c["final_quality"] for c in cands if c["success"] == chosen["success"])
+    assert all(st.x.shape == (1, 16) for st in r.trace) and r.source_x.shape == (1, 16)
+    assert r.metrics["source_quality"] == chosen["source_quality"] > 0
+    with pytest.raises(InvalidArgumentError, match="candidates"):
+        jobs.transfer_job(make_object("box"), make_object("cylinder"), candidates=0)

@@ -118,7 +118,13 @@ def plan_job(obj: ObjectModel, *, touches: int = 5, seed: int = 0, chains: int =
     true = mesh_metrics(hand, obj.mesh, x, terms.contacts[0].detach().numpy())
     return {"x": x, "surface": gp, "grasp": grasp_record(hand, x, terms, q), "quality": q, "residual_m": res,
             "penetration_m": pen, "success": bool(succeeded(q, res, pen)), "true_mesh": true,
-            "time_s": time.perf_counter() - t0, "planner": info}
+            "time_s": time.perf_counter() - t0, "planner": _json_info(info)}
+
+
+def _json_info(info: dict) -> dict:
+    """The planner's info for metrics.json: without the candidate grasps (a tensor; their number is
+    ``chains_successful``)."""
+    return {k: v for k, v in info.items() if k != "candidates"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,7 +140,8 @@ class TransferResult:
 
 def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, grasp: torch.Tensor | None = None,
                  method: str = "lbfgs", iters: int = 20, final_iters: int | None = None, track: bool | None = None,
-                 touches: int = 5, seed: int = 0, plan_attempts: int = 3, progress=None) -> TransferResult:
+                 touches: int = 5, seed: int = 0, plan_attempts: int = 3, candidates: int = 1,
+                 progress=None) -> TransferResult:
     """Observe both objects, fit one shared-frame GP pair, plan (or take) a source grasp, transfer it.
 
     The transfer is :func:`transfer_hand` over ``steps`` equal steps in t with ``iters`` optimiser
@@ -148,10 +155,18 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
     transfer's), it is planned again with seeds ``seed + 1000 k``, up to ``plan_attempts`` plans in all
     (their time counts as planning time).
 
+    With ``candidates = k > 1`` (planned source grasps only) up to k of the planner's successful refined
+    chains are transferred at once, as one batch, and the one best at t = 1 (successful first, then the
+    highest Q) is returned: the transfer is a local method, and which source grasp carries over best
+    is not known before (the source grasp with the best Q on the target before any deformation was
+    measured to be no better a choice than the planner's best). Its trace, grasp and metrics are the
+    chosen one's; ``metrics["candidates"]`` has every candidate's final Q and success; the transfer
+    time is the whole batch's.
+
     Raises:
         InvalidArgumentError: ``steps < 1``, ``iters`` or ``final_iters < 1``, ``track`` with another
-            method than L-BFGS, ``plan_attempts < 1``, or a source grasp (given, or every
-            planned one) that is not force closed on the source.
+            method than L-BFGS, ``plan_attempts < 1``, ``candidates < 1``, or a source grasp (given,
+            or every planned one) that is not force closed on the source.
     """
     if steps < 1:
         raise InvalidArgumentError(f"steps must be >= 1; received {steps}")
@@ -162,6 +177,8 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
     check_tracking(track, method)  # before any work
     if plan_attempts < 1:
         raise InvalidArgumentError(f"plan_attempts must be >= 1; received {plan_attempts}")
+    if int(candidates) != candidates or candidates < 1:
+        raise InvalidArgumentError(f"candidates must be a positive integer; received {candidates!r}")
     for o in (source, target):
         check_graspable(o)
     hand = load_sdh()
@@ -187,20 +204,38 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
         if grasp is None:
             x0, _, planned = plan_grasp(path.at(0.0), bounds, seed=seed + 1000 * attempt,
                                         progress=progress)
+            if candidates > 1 and planned["candidates"].shape[0] > 1:
+                x0 = planned["candidates"][:candidates]
+            planned = _json_info(planned)
         t_plan = time.perf_counter() - t0
         trace = transfer_hand(path, x0, ts[:1], method=method, iters=iters)  # settle on S_0 first
         first = trace[0]
-        if first.quality[0] > 0:
+        closed = first.quality > 0
+        if bool(closed.any()):
+            if not bool(closed.all()):  # carry on with the force-closed candidates only
+                keep = torch.from_numpy(np.flatnonzero(closed))
+                x0 = x0[keep]
+                trace = [HandStep(first.t, first.x[keep], first.quality[keep.numpy()],
+                                  first.signed_quality[keep.numpy()], first.residual[keep.numpy()],
+                                  first.penetration[keep.numpy()], first.seconds, first.terms.select(keep))]
+                first = trace[0]
             break
         failed_plans.append(seed + 1000 * attempt)
-    if first.quality[0] <= 0:
+    if first.quality.max() <= 0:
         what = "given" if grasp is not None else f"planned ({len(failed_plans)} plans, seeds {failed_plans})"
         raise InvalidArgumentError(
             f"the {what} source grasp is not force closed on the source surface (Q = {first.quality[0]:.3g}); "
             "plan one with `graspmoduli plan` or omit --grasp")
     trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, final_iters=final_iters, track=track,
                            progress=progress)
-    last = trace[-1]
+    end = trace[-1]
+    ok_end = succeeded(end.quality, end.residual, end.penetration)
+    chosen = int(np.argmax(np.where(ok_end, end.quality, -1.0 + end.quality)))  # successful first, then Q
+    n_cand = end.x.shape[0]
+    cand = [{"final_quality": float(end.quality[i]), "success": bool(ok_end[i]),
+             "source_quality": float(first.quality[i])} for i in range(n_cand)]
+    trace = [st.select(chosen) for st in trace]
+    x0, first, last = x0[chosen : chosen + 1], trace[0], trace[-1]
     q, res, pen = float(last.quality[0]), float(last.residual[0]), float(last.penetration[0])
     true = mesh_metrics(hand, target.mesh, last.x, last.terms.contacts[0].detach().numpy())
     metrics = {
@@ -210,6 +245,7 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
         "source_planned": planned is not None, "planner": planned, "failed_source_plans": failed_plans,
         "plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),
         "iters": iters, "final_iters": final_iters, "track": track,
+        "candidates": cand, "chosen_candidate": chosen,
         "total_time_s": time.perf_counter() - t0,
         "success_rule": "Q > 0, residual < 2 mm and penetration < 2 mm at t = 1",
     }
