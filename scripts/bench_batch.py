@@ -24,7 +24,9 @@ import time
 import numpy as np
 import torch
 
+from graspmoduli.hands.sdh import load_sdh
 from graspmoduli.objects import make_object
+from graspmoduli.planning.contact_transfer import path_grid_values
 from graspmoduli.planning.hand_transfer import (
     COM_RESOLUTION,
     RESTRICT_MARGIN,
@@ -33,9 +35,7 @@ from graspmoduli.planning.hand_transfer import (
     plan_grasp,
     transfer_hand,
 )
-from graspmoduli.planning.contact_transfer import path_grid_values
 from graspmoduli.planning.optimizers import minimize
-from graspmoduli.hands.sdh import load_sdh
 from graspmoduli.sensing.observation import observe
 from graspmoduli.surfaces.paths import fit_shape_pair
 
@@ -75,9 +75,9 @@ def main() -> None:
             obj.active = None
         n = int(obj.active.sum()) if obj.active is not None else sum(p.shape[0] for p in hand.collision_points.values())
         minimize(obj, X, method="lbfgs", iters=2)  # warm-up (first-call costs)
-        t_b, (xb, _) = _timed(lambda: minimize(obj, X, method="lbfgs", iters=iters), a.repeats)
+        t_b, (xb, _) = _timed(lambda iters=iters: minimize(obj, X, method="lbfgs", iters=iters), a.repeats)
 
-        def looped():
+        def looped(iters=iters):
             return torch.cat([minimize(obj.subset(torch.tensor([i])), X[i : i + 1], method="lbfgs", iters=iters)[0]
                               for i in range(B)])
 
