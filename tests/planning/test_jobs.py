@@ -68,12 +68,25 @@ def test_every_source_plan_failing_is_a_clear_error(monkeypatch):
         jobs.transfer_job(make_object("box"), make_object("bottle"), plan_attempts=0)
 
 
-def test_several_candidates_transfer_at_once_and_the_best_is_kept():
+def test_several_candidates_transfer_at_once_and_the_best_is_kept(monkeypatch):
     from graspmoduli.planning import jobs
 
+    real, settled = jobs.transfer_hand, []
+
+    def first_candidate_not_closed(path, x0, ts, **kw):  # the settle of candidate 0 "fails": it is dropped
+        trace = real(path, x0, ts, **kw)
+        if len(ts) == 1 and x0.shape[0] > 1:
+            settled.append(x0.shape[0])
+            q = trace[0].quality.copy()
+            q[0] = 0.0
+            trace = [dataclasses.replace(trace[0], quality=q)]
+        return trace
+
+    monkeypatch.setattr(jobs, "transfer_hand", first_candidate_not_closed)
     r = jobs.transfer_job(make_object("box"), make_object("cylinder"), steps=2, candidates=3)
     cands = r.metrics["candidates"]
-    assert 1 <= len(cands) <= 3
+    assert settled and settled[0] == 3  # this pair's planner has 3 successful chains
+    assert len(cands) == 2  # the one that did not settle force closed is not transferred
     chosen = cands[r.metrics["chosen_candidate"]]
     assert r.metrics["final_quality"] == chosen["final_quality"] and r.metrics["success"] == chosen["success"]
     assert all(chosen["final_quality"] >= c["final_quality"] for c in cands if c["success"] == chosen["success"])

@@ -73,10 +73,13 @@ class HandStep:
     seconds: float  # wall time of this t (the first t's includes the set-up: centre-of-mass grids)
     terms: GraspTerms
 
-    def select(self, i: int) -> HandStep:
-        """Batch element i as a one-element step (the wall time is the whole batch's)."""
-        return HandStep(self.t, self.x[i : i + 1].clone(), self.quality[i : i + 1], self.signed_quality[i : i + 1],
-                        self.residual[i : i + 1], self.penetration[i : i + 1], self.seconds, self.terms.select(i))
+    def select(self, rows: int | torch.Tensor) -> HandStep:
+        """Batch element ``rows`` (an int: a one-element step) or elements (a LongTensor); the wall time is
+        the whole batch's."""
+        rows = torch.tensor([rows]) if isinstance(rows, int) else rows
+        r = rows.numpy()
+        return HandStep(self.t, self.x[rows].clone(), self.quality[r], self.signed_quality[r], self.residual[r],
+                        self.penetration[r], self.seconds, self.terms.select(rows))
 
 
 def _objective(hand: SDH, surface, bounds, texels, grid_values=None, **kw) -> HandGraspObjective:

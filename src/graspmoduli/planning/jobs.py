@@ -215,10 +215,8 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
             if not bool(closed.all()):  # carry on with the force-closed candidates only
                 keep = torch.from_numpy(np.flatnonzero(closed))
                 x0 = x0[keep]
-                trace = [HandStep(first.t, first.x[keep], first.quality[keep.numpy()],
-                                  first.signed_quality[keep.numpy()], first.residual[keep.numpy()],
-                                  first.penetration[keep.numpy()], first.seconds, first.terms.select(keep))]
-                first = trace[0]
+                first = first.select(keep)
+                trace = [first]
             break
         failed_plans.append(seed + 1000 * attempt)
     if first.quality.max() <= 0:
