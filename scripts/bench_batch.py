@@ -23,6 +23,7 @@ import time
 
 import numpy as np
 import torch
+from bench_gp import timed  # scripts/ is on sys.path when this runs as a script
 
 from graspmoduli.hands.sdh import load_sdh
 from graspmoduli.objects import make_object
@@ -38,15 +39,6 @@ from graspmoduli.planning.hand_transfer import (
 from graspmoduli.planning.optimizers import minimize
 from graspmoduli.sensing.observation import observe
 from graspmoduli.surfaces.paths import fit_shape_pair
-
-
-def _timed(fn, repeats: int):
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)), out
 
 
 def main() -> None:
@@ -75,13 +67,13 @@ def main() -> None:
             obj.active = None
         n = int(obj.active.sum()) if obj.active is not None else sum(p.shape[0] for p in hand.collision_points.values())
         minimize(obj, X, method="lbfgs", iters=2)  # warm-up (first-call costs)
-        t_b, (xb, _) = _timed(lambda iters=iters: minimize(obj, X, method="lbfgs", iters=iters), a.repeats)
+        t_b, (xb, _) = timed(lambda iters=iters: minimize(obj, X, method="lbfgs", iters=iters), a.repeats)
 
         def looped(iters=iters):
             return torch.cat([minimize(obj.subset(torch.tensor([i])), X[i : i + 1], method="lbfgs", iters=iters)[0]
                               for i in range(B)])
 
-        t_l, xl = _timed(looped, a.repeats)
+        t_l, xl = timed(looped, a.repeats)
         print(f"| {regime} | {n} | {t_b:.2f} | {t_l:.2f} | {t_l / t_b:.2f}x | {float((xb - xl).abs().max()):.1e} |",
               flush=True)
     ts = np.linspace(0, 1, 21)

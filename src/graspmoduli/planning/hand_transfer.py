@@ -188,11 +188,12 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         return ((terms.signed_quality > q_floor[rows]) & (terms.contact_residual < TRACK_RESIDUAL)
                 & (terms.penetration < TRACK_PENETRATION))
 
-    def roll(surface_t, k: int):
+    def roll(surface_t, x: torch.Tensor, current, first: bool):
+        """The rolled texels at x: one dict for B = 1, one per element otherwise."""
         if B == 1:
-            return nearest_texels(hand, surface_t, x, texels if k > 0 else None, hysteresis)
-        per = texels if isinstance(texels, list) else [texels] * B
-        return [nearest_texels(hand, surface_t, x[i : i + 1], per[i] if k > 0 else None, hysteresis)
+            return nearest_texels(hand, surface_t, x, None if first else current, hysteresis)
+        per = current if isinstance(current, list) else [current] * B
+        return [nearest_texels(hand, surface_t, x[i : i + 1], None if first else per[i], hysteresis)
                 for i in range(B)]
 
     trace: list[HandStep] = []
@@ -202,7 +203,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         last = k == len(ts) - 1
         surface_t = path.at(t)
         if rolling:
-            texels = roll(surface_t, k)
+            texels = roll(surface_t, x, texels, k == 0)
         obj = _objective(hand, surface_t, bounds, texels, grid_value(t), **objective_kw)
         obj.sigma = sigma
         if clearance is None:

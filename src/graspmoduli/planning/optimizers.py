@@ -115,7 +115,7 @@ def _lbfgs_lockstep(obj: HandGraspObjective, x: torch.Tensor, iters: int, lr: fl
     posted: set[int] = set()
     results: dict[int, tuple] = {}
     running = set(range(B))
-    out = [xi.detach() for xi in xs]
+    out: list[torch.Tensor | None] = [None] * B  # each element's final point, set by its own thread
     errors: list[BaseException] = []
 
     def work(i: int) -> None:
@@ -142,9 +142,7 @@ def _lbfgs_lockstep(obj: HandGraspObjective, x: torch.Tensor, iters: int, lr: fl
         try:
             opts[i].step(closure)
             out[i] = xs[i].detach().clone()
-        except _Reached:
-            pass
-        except _Aborted:
+        except (_Reached, _Aborted):  # stopped at a point (out[i] is set) / the evaluation error is re-raised below
             pass
         except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread
             errors.append(exc)
