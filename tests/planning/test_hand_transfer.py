@@ -74,6 +74,24 @@ def test_objective_gradient_is_exact_on_a_gp_surface():
     fd = torch.tensor(fd, dtype=torch.float64)
     assert torch.allclose(xx.grad[0], fd, rtol=1e-4, atol=1e-3 * float(fd.abs().max()))
 
+    # a batch whose elements penetrate at different samples (the graph holds only the penetrating ones): the
+    # same energies with and without gradients, each element's gradient its own, and = central differences
+    xb = torch.cat([x, x + torch.tensor([[-0.01, 0.0, -0.005] + [0.0] * 13], dtype=torch.float64)])
+    with torch.no_grad():
+        plain = obj.terms(xb)
+    xg = xb.clone().requires_grad_(True)
+    terms = obj.terms(xg)
+    assert torch.allclose(terms.energy.detach(), plain.energy, rtol=1e-12) and torch.equal(terms.clearance, plain.clearance)
+    inside = (plain.clearance < 0).sum(-1)
+    assert int(inside.min()) > 0 and int(inside[0]) != int(inside[1])
+    terms.energy.sum().backward()
+    assert torch.allclose(xg.grad[:1], xx.grad, rtol=1e-10, atol=1e-10 * float(xx.grad.abs().max()))
+    e = torch.zeros_like(xb)
+    e[1, 0] = h
+    with torch.no_grad():
+        fd0 = float(obj.terms(xb + e).energy[1] - obj.terms(xb - e).energy[1]) / (2 * h)
+    assert xg.grad[1, 0] == pytest.approx(fd0, rel=1e-4, abs=1e-3 * float(xg.grad[1].abs().max()))
+
 
 def test_planner_finds_a_force_closed_grasp_on_a_sphere(planned):
     x, obj, info = planned

@@ -196,3 +196,20 @@ def test_invalid_arguments(sphere_obs):
     gp = GPImplicitSurface(sphere_obs)
     with pytest.raises(InvalidPointsError):
         gp.mean(torch.zeros(4, dtype=torch.float64))
+
+
+def test_thin_plate_mean_fast_path_equals_the_generic_expansion(sphere_obs):
+    from graspmoduli.surfaces.gp import radial_expansion, thin_plate_mean_expansion
+
+    gp = GPImplicitSurface(sphere_obs, kernel="thin_plate")
+    assert gp.thin_plate_radius == pytest.approx(3.0 * 3.0**0.5)
+    assert GPImplicitSurface(sphere_obs, kernel="matern32").thin_plate_radius is None
+    c = torch.cat([gp.frame.to_model(_query_points(gp, 50, 4)), gp.train_x[:7]])  # training points: r = 0
+    Ks, G, H = radial_expansion(c, gp.train_x, gp.alpha, gp.radial_profiles, True, True)
+    f2, G2, H2 = thin_plate_mean_expansion(c, gp.train_x, gp.alpha, gp.thin_plate_radius, hessian=True)
+    f = Ks @ gp.alpha
+    assert torch.allclose(f2, f, atol=1e-10 * float(f.abs().max()))
+    assert torch.allclose(G2, G, atol=1e-10 * float(G.abs().max()))
+    assert torch.allclose(H2, H, atol=1e-10 * float(H.abs().max()))
+    f3, G3, H3 = thin_plate_mean_expansion(c, gp.train_x, gp.alpha, gp.thin_plate_radius)
+    assert H3 is None and torch.equal(f3, f2) and torch.equal(G3, G2)

@@ -2,6 +2,7 @@ import pytest
 import torch
 
 from graspmoduli.errors import FrameMismatchError, InvalidArgumentError
+from graspmoduli.objects import ModelFrame
 from graspmoduli.surfaces import GPImplicitSurface, ShapePath, extract_level_set, fit_shape_pair
 
 
@@ -107,3 +108,29 @@ def test_t_outside_unit_interval(path):
         path.value(_x(path, 2), 1.5)
     with pytest.raises(InvalidArgumentError):
         path.at(-0.1)
+
+
+def test_the_path_keeps_one_expansion_per_t_and_sees_changed_ends(sphere_obs, box_obs):
+    frame = ModelFrame.fit(torch.cat([sphere_obs.points, box_obs.points]), side=3.0)
+    a = GPImplicitSurface(sphere_obs, kernel="matern32", frame=frame)
+    b = GPImplicitSurface(box_obs, kernel="matern32", frame=frame)
+    path = ShapePath(a, b)
+    x = _x(path, 10)
+
+    def fresh(t):
+        return (1 - t) * a.value(x) + t * b.value(x)
+
+    v1, _ = path.value_and_gradient(x, 0.4)
+    blend = path._blend[1]
+    path.value_and_gradient(x, 0.4)
+    assert path._blend[1] is blend  # reused at the same t
+    assert torch.allclose(v1, fresh(0.4), atol=1e-12)
+    b.add_observations(box_obs.points[:3] + 0.01)  # α replaced: rebuilt
+    v2, _ = path.value_and_gradient(x, 0.4)
+    assert path._blend[1] is not blend and torch.allclose(v2, fresh(0.4), atol=1e-12)
+    a.kernel.lengthscale = 0.7
+    b.kernel.lengthscale = 0.7  # a hyperparameter set by hand: the kernel's state changed, rebuilt
+    v3, _ = path.value_and_gradient(x, 0.4)
+    assert torch.allclose(v3, fresh(0.4), atol=1e-12) and not torch.allclose(v3, v2)
+    path.value_and_gradient(x, 0.5)
+    assert path._blend[0] == 0.5

@@ -173,6 +173,10 @@ class HandGraspObjective:
         self.w_normal, self.w_limits, self.w_quality = w_normal, w_limits, w_quality
         self.q_margin, self.w_margin = q_margin, w_margin
         self.active: torch.Tensor | None = None  # collision samples checked for penetration (None: all)
+        self._all_samples = (  # every collision sample: (P,) frame index, (P, 3) position in its link frame
+            torch.cat([torch.full((p.shape[0],), hand.link_index(link), dtype=torch.long)
+                       for link, p in hand.collision_points.items()]),
+            torch.cat(list(hand.collision_points.values())))
         pads = {p.name: p for p in hand.pads}
         if isinstance(contact_texels, dict):
             self.contact_texels = dict(contact_texels)
@@ -221,19 +225,30 @@ class HandGraspObjective:
         self.active = (clearance.reshape(-1, n) < margin).any(0)
         return int(self.active.sum())
 
+    def _sample_table(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(P,)`` frame index and ``(P, 3)`` link-frame position of each checked collision sample."""
+        links, local = self._all_samples
+        if self.active is None:
+            return links, local
+        key = (self.active, self.active._version)  # the selection, kept until active is replaced or changed
+        cached = getattr(self, "_table", None)
+        if cached is None or cached[0] is not key[0] or cached[1] != key[1]:
+            cached = (*key, links[self.active], local[self.active])
+            self._table = cached
+        return cached[2], cached[3]
+
     def _samples(self, frames: torch.Tensor) -> torch.Tensor:
-        samples = torch.cat([self.hand.points(None, link, pts, frames=frames)
-                             for link, pts in self.hand.collision_points.items()], dim=1)
-        return samples if self.active is None else samples[:, self.active]
+        """``(B, P, 3)`` world positions of the checked collision samples (one gather over the link frames)."""
+        links, local = self._sample_table()
+        T = frames[links]  # (P, B, 4, 4)
+        return (torch.einsum("pbij,pj->bpi", T[..., :3, :3], local.to(T)) + T[..., :3, 3].transpose(0, 1))
 
     def split(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, 16)`` → ``(B, 4, 4)`` T_world_palm and ``(B, 7)`` q."""
         return palm_pose_to_matrix(x[:, :9]), x[:, 9:]
 
-    def _geometry(self, x: torch.Tensor):
-        """Contacts, pad normals, contact distances, surface normals and penetrations at ``x``."""
-        T_palm, q = self.split(x)
-        frames = self.hand.frames(q, T_palm, limits="ignore")
+    def _contacts(self, x: torch.Tensor, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(B, K, 3)`` contact points and pad normals (world) of the contact texels."""
         cs, nps = [], []
         if self._pts_b is None:
             for link, p, n in self._pts:
@@ -250,29 +265,60 @@ class HandGraspObjective:
                 Tl = frames[li, rows]  # (B, 4, 4): each element's own pad link
                 cs.append((Tl[:, :3, :3] @ p.to(Tl).unsqueeze(-1)).squeeze(-1) + Tl[:, :3, 3])
                 nps.append((Tl[:, :3, :3] @ n.to(Tl).unsqueeze(-1)).squeeze(-1))
-        c = torch.stack(cs, dim=1)  # (B, K, 3)
-        samples = self._samples(frames)
-        K = c.shape[1]
-        # one surface evaluation for contacts and samples; Hessians only at the contacts and at the samples
-        # inside (the penetration relu(-d) has zero gradient elsewhere, and the samples' normals are unused)
-        d, n = _distance(self.fgh, torch.cat([c, samples], dim=1),
-                         lambda d: torch.cat([torch.ones_like(d[..., :K], dtype=torch.bool), d[..., K:] < 0], -1))
-        d_c, n_s = d[:, :K], n[:, :K]
-        opp = 1.0 + (torch.stack(nps, dim=1) * n_s).sum(-1)  # (B, K)
-        if samples.shape[1]:
-            clear = d[:, K:]
-            if self.table_height is not None:
+        return torch.stack(cs, dim=1), torch.stack(nps, dim=1)
+
+    def _geometry(self, x: torch.Tensor):
+        """Contacts, pad normals, contact distances, surface normals and penetrations at ``x``.
+
+        Returns ``(q, c, d_c, n_s, opp, pen, clear, pen_sq)``: ``pen`` and ``clear`` ``(B, P)`` are values only
+        (reports); ``pen_sq (B,)`` = Σ_p pen², differentiable in x. With gradients on, the graph holds the
+        contacts and only the penetrating samples — relu(−clearance)² has zero gradient at every other sample,
+        so building it for all of them (hundreds per element) would only cost time — with the same value."""
+        T_palm, q = self.split(x)
+        frames = self.hand.frames(q, T_palm, limits="ignore")
+        c, n_pad = self._contacts(x, frames)  # (B, K, 3)
+        B, K = c.shape[:2]
+        grad = torch.is_grad_enabled() and x.requires_grad
+        with torch.no_grad():
+            samples = self._samples(frames.detach())  # (B, P, 3)
+            P = samples.shape[1]
+            f, g = self.fgh(torch.cat([c.detach(), samples], dim=1), hessian=False)
+            d_all, n_all, _ = _normalised(f, g)
+            clear = d_all[:, K:]
+            if P and self.table_height is not None:
                 clear = torch.minimum(clear, samples[..., 2] - self.table_height)
-            pen = torch.relu(-clear)
-        else:
-            clear = pen = torch.zeros(c.shape[0], 1, dtype=c.dtype)
-        return q, c, d_c, n_s, opp, pen, clear
+            pen = torch.relu(-clear) if P else torch.zeros(B, 1, dtype=c.dtype)
+            if not P:
+                clear = torch.zeros(B, 1, dtype=c.dtype)
+        if not grad:
+            d_c, n_s = d_all[:, :K], n_all[:, :K]
+            opp = 1.0 + (n_pad * n_s).sum(-1)
+            return q, c, d_c, n_s, opp, pen, clear, (pen**2).sum(-1)
+        with torch.no_grad():  # Hessians at the contacts and at the samples inside the surface
+            bi, pi = torch.nonzero(clear < 0, as_tuple=True) if P else (torch.zeros(0, dtype=torch.long),) * 2
+            inside = d_all[:, K:][bi, pi] < 0
+            H_pts = torch.cat([c.detach().reshape(-1, 3), samples[bi[inside], pi[inside]]])
+            H = self.fgh(H_pts)[2]
+            H_s = torch.zeros(bi.shape[0], 3, 3, dtype=H.dtype)
+            H_s[inside] = H[B * K:]
+        d_c, n_s = SurfaceDistance.apply(c, f[:, :K], g[:, :K], H[: B * K].reshape(B, K, 3, 3))
+        opp = 1.0 + (n_pad * n_s).sum(-1)  # (B, K)
+        pen_sq = torch.zeros(B, dtype=c.dtype)
+        if bi.numel():  # the penetrating samples again, differentiable: their link frames gathered per sample
+            links, local = self._sample_table()
+            T = frames[links[pi], bi]  # (M, 4, 4)
+            p = (T[:, :3, :3] @ local[pi].to(T).unsqueeze(-1)).squeeze(-1) + T[:, :3, 3]
+            cl, _ = SurfaceDistance.apply(p, f[:, K:][bi, pi], g[:, K:][bi, pi], H_s)
+            if self.table_height is not None:
+                cl = torch.minimum(cl, p[:, 2] - self.table_height)
+            pen_sq = pen_sq.index_add(0, bi, torch.relu(-cl) ** 2)
+        return q, c, d_c, n_s, opp, pen, clear, pen_sq
 
     def terms(self, x: torch.Tensor, *, with_quality: bool = True) -> GraspTerms:
         """Every term of the objective for ``x (B, 16)``."""
-        q, c, d_c, n_s, opp, pen, clear = self._geometry(x)
+        q, c, d_c, n_s, opp, pen, clear, pen_sq = self._geometry(x)
         s2 = self.sigma**2
-        energy = (d_c**2).sum(-1) / s2 + self.w_normal * (opp**2).sum(-1) + (pen**2).sum(-1) / s2
+        energy = (d_c**2).sum(-1) / s2 + self.w_normal * (opp**2).sum(-1) + pen_sq / s2
         energy = energy + self.w_limits * self.hand.limit_penalty(q)
         if with_quality:
             g = Grasp(c, n_s, self.z.expand(c.shape[0], 3), torque_radius=self.rho)
@@ -289,8 +335,13 @@ class HandGraspObjective:
         return l1_quality(g, mu=self.mu, n_edges=self.n_edges, torsion=self.torsion).detach().numpy()
 
     def residuals(self, x: torch.Tensor) -> torch.Tensor:
-        """``(B, R)`` the least-squares part as a residual vector (Gauss–Newton / Levenberg–Marquardt)."""
-        q, _, d_c, _, opp, pen, _ = self._geometry(x)
+        """``(B, R)`` the least-squares part as a residual vector (Gauss–Newton / Levenberg–Marquardt), values only:
+        the Jacobian is taken by central differences."""
+        with torch.no_grad():
+            return self._residuals(x)
+
+    def _residuals(self, x: torch.Tensor) -> torch.Tensor:
+        q, _, d_c, _, opp, pen, _, _ = self._geometry(x)
         lim = torch.relu(self.hand.lower - q) + torch.relu(q - self.hand.upper)
         return torch.cat([d_c / self.sigma, self.w_normal**0.5 * opp, pen / self.sigma,
                           self.w_limits**0.5 * lim], dim=-1)

@@ -50,8 +50,8 @@ from graspmoduli.surfaces.kernels import (
     radial_profile,
 )
 
-__all__ = ["GPImplicitSurface", "blend_value_gradient_hessian", "can_blend", "fibonacci_sphere", "make_kernel",
-           "radial_expansion"]
+__all__ = ["BlendedExpansion", "GPImplicitSurface", "blend_value_gradient_hessian", "can_blend", "fibonacci_sphere",
+           "make_kernel", "radial_expansion", "thin_plate_mean_expansion", "thin_plate_moments"]
 
 KernelName = Literal["thin_plate", "matern32"]
 
@@ -92,6 +92,17 @@ def _chunked(xm: torch.Tensor, n_train: int, chunk_size: int | None = None) -> I
         yield xm[i : i + m]
 
 
+def _hessian_by_moments(c: torch.Tensor, X: torch.Tensor, Bw: torch.Tensor, Da: torch.Tensor) -> torch.Tensor:
+    """``(m, 3, 3)`` Σ_i Bw_i δ_i δ_iᵀ + Da I, δ_i = c − X_i, by moments: s0 c cᵀ − c s1ᵀ − s1 cᵀ + S2 (68x
+    faster than forming δ)."""
+    s1 = Bw @ X
+    cs1 = c.unsqueeze(-1) * s1.unsqueeze(-2)
+    H = (Bw @ (X.unsqueeze(-1) * X.unsqueeze(-2)).reshape(-1, 9)).reshape(-1, 3, 3) - cs1 - cs1.transpose(1, 2)
+    H += Bw.sum(-1)[:, None, None] * (c.unsqueeze(-1) * c.unsqueeze(-2))
+    H.diagonal(dim1=-2, dim2=-1).add_(Da.unsqueeze(-1))
+    return H
+
+
 def radial_expansion(c: torch.Tensor, X: torch.Tensor, alpha: torch.Tensor, profiles, gradient: bool = True,
                      hessian: bool = False) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
     """``K(c, X)``, ``∇ Σ_i α_i k(|c − X_i|)`` and its Hessian at model points ``c (m, 3)``, from one distance
@@ -109,14 +120,44 @@ def radial_expansion(c: torch.Tensor, X: torch.Tensor, alpha: torch.Tensor, prof
         Da = D @ alpha
         if gradient:
             G = c * Da.unsqueeze(-1) - D @ (alpha.unsqueeze(-1) * X)
-        if hessian:  # Σ_i b_i δ_i δ_iᵀ by moments: s0 c cᵀ − c s1ᵀ − s1 cᵀ + S2 (68x faster than forming δ)
-            Bw = w(r.clamp_min(_R_FLOOR)) * alpha
-            s1 = Bw @ X
-            cs1 = c.unsqueeze(-1) * s1.unsqueeze(-2)
-            H = (Bw @ (X.unsqueeze(-1) * X.unsqueeze(-2)).reshape(-1, 9)).reshape(-1, 3, 3) - cs1 - cs1.transpose(1, 2)
-            H += Bw.sum(-1)[:, None, None] * (c.unsqueeze(-1) * c.unsqueeze(-2))
-            H.diagonal(dim1=-2, dim2=-1).add_(Da.unsqueeze(-1))
+        if hessian:
+            H = _hessian_by_moments(c, X, w(r.clamp_min(_R_FLOOR)) * alpha, Da)
     return Ks, G, H
+
+
+def thin_plate_moments(X: torch.Tensor, alpha: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """The training-side constants of :func:`thin_plate_mean_expansion`: ``(Σα, Xᵀα, |X_i|², [α, α X], Σ α|X|²)``."""
+    xx = (X * X).sum(-1)
+    return alpha.sum(), X.T @ alpha, xx, torch.cat([alpha.unsqueeze(-1), alpha.unsqueeze(-1) * X], dim=-1), xx @ alpha
+
+
+def thin_plate_mean_expansion(c: torch.Tensor, X: torch.Tensor, alpha: torch.Tensor, R: float,
+                              hessian: bool = False, moments: tuple[torch.Tensor, ...] | None = None
+                              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+    """``Σ_i α_i k(r_i)``, its gradient and (``hessian``) Hessian at model points ``c (m, 3)`` for the thin-plate
+    kernel k(r) = 2r³ − 3Rr² + R³ — what :func:`radial_expansion` gives through ``K @ α``, with fewer passes
+    over the (m, N) distance matrix (the hot loop of grasp optimisation): the r² parts are moments of the
+    training points in closed form,
+
+        Σ α_i r_i² = |c|² Σα − 2 c·(Σ α_i X_i) + Σ α_i |X_i|²,    k'/r = 6 (r − R),
+
+    so only r and r³ are formed, and one product ``r @ [α, α X]`` gives the gradient. ``moments``: those of
+    :func:`thin_plate_moments` (X, α), if the caller keeps them. Returns ``(mean part (m,), G (m, 3),
+    H (m, 3, 3) or None)``, model units."""
+    sa, aX, xx, A, xxa = thin_plate_moments(X, alpha) if moments is None else moments
+    cc = (c * c).sum(-1)
+    r2 = torch.addmm(xx.unsqueeze(0), c, X.T, alpha=-2.0).add_(cc.unsqueeze(-1)).clamp_min_(0.0)
+    r = r2.sqrt()
+    rA = r @ A  # (m, 4): r α and r (α X)
+    H = None
+    if hessian:
+        Da = 6.0 * (rA[:, 0] - R * sa)
+        H = _hessian_by_moments(c, X, alpha * 6.0 / r.clamp_min(_R_FLOOR), Da)
+    r3a = r2.mul_(r) @ alpha  # r2 is r³ from here
+    r2a = cc * sa - 2.0 * (c @ aX) + xxa
+    f = 2.0 * r3a - 3.0 * R * r2a + R**3 * sa
+    G = 6.0 * (c * (rA[:, :1] - R * sa) - (rA[:, 1:] - R * aX))
+    return f, G, H
 
 
 class _ImplicitGP(gpytorch.models.ExactGP):
@@ -429,8 +470,20 @@ class GPImplicitSurface(torch.nn.Module):
         out: dict[str, list[torch.Tensor]] = {k: [] for k, w in (("mean", mean), ("variance", variance),
                                                                   ("gradient", gradient), ("hessian", hessian)) if w}
         fused = (gradient or hessian) and self.radial_profiles is not None
+        R = self.thin_plate_radius
+        tp = R is not None and (gradient or hessian) and not variance  # the mean's fast path
+        moments = thin_plate_moments(X, self.alpha) if tp else None
         s = self.frame.scale
         for c in self._chunks(xm, chunk_size):
+            if tp:
+                f, G, H = thin_plate_mean_expansion(c, X, self.alpha, R, hessian, moments)
+                if mean:
+                    out["mean"].append(f + self.prior_mean)
+                if gradient:
+                    out["gradient"].append(G * s)
+                if hessian:
+                    out["hessian"].append(H * (s * s))
+                continue
             if fused:
                 Ks, G, H = radial_expansion(c, X, self.alpha, self.radial_profiles, gradient, hessian)
                 if gradient:
@@ -454,6 +507,12 @@ class GPImplicitSurface(torch.nn.Module):
             shape = batch + {"gradient": (3,), "hessian": (3, 3)}.get(k, ())
             res[k] = t.reshape(shape)
         return res
+
+    @property
+    def thin_plate_radius(self) -> float | None:
+        """R of a plain :class:`ThinPlateKernel` (the mean then has the fast path
+        :func:`thin_plate_mean_expansion`), else None."""
+        return float(self.kernel.R) if type(self.kernel) is ThinPlateKernel else None
 
     def _mean_gradient_model(self, c: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
         """``(m, 3)`` ∇_model m at model points ``c``."""
@@ -572,26 +631,60 @@ def can_blend(surfaces) -> bool:
     return True
 
 
-@torch.no_grad()
+class BlendedExpansion:
+    """``Σ_j w_j m_j`` of GP surfaces (see :func:`can_blend`) prepared for repeated evaluation: the training
+    points, weighted α and (thin plate) the training-side moments are concatenated once.
+
+    Calling it is :func:`blend_value_gradient_hessian`. :meth:`current` says whether the surfaces are still
+    the ones it was built from (a refit or an added observation replaces a surface's α; a hyperparameter
+    set by hand changes the kernel's state)."""
+
+    def __init__(self, surfaces, weights) -> None:
+        if not can_blend(surfaces):
+            raise InvalidArgumentError("BlendedExpansion needs GP surfaces in one frame with the same radial kernel "
+                                       f"(see can_blend); received {[type(s).__name__ for s in surfaces]}")
+        self.first = surfaces[0]
+        self._surfaces, self._alphas = list(surfaces), [s.alpha for s in surfaces]
+        self._kernel_state = [(t, t.detach().clone()) for s in surfaces
+                              for t in (*s.kernel.parameters(), *s.kernel.buffers())]
+        self.X = torch.cat([s.train_x for s in surfaces])
+        self.alpha = torch.cat([float(w) * s.alpha for s, w in zip(surfaces, weights)])
+        self.prior = sum(float(w) * s.prior_mean for s, w in zip(surfaces, weights))
+        self.R = self.first.thin_plate_radius
+        self.moments = None if self.R is None else thin_plate_moments(self.X, self.alpha)
+
+    def current(self, surfaces) -> bool:
+        """True while every surface still has the α and kernel hyperparameters this expansion was built from."""
+        return (len(surfaces) == len(self._alphas)
+                and all(s.alpha is a and s is s0 for s, a, s0 in zip(surfaces, self._alphas, self._surfaces))
+                and all(torch.equal(t, v) for t, v in self._kernel_state))
+
+    @torch.no_grad()
+    def __call__(self, x: torch.Tensor, hessian: bool = True):
+        xm, batch = self.first._prep(x)
+        X, alpha, sc = self.X, self.alpha, self.first.frame.scale
+        fs, gs, hs = [], [], []
+        for c in _chunked(xm, X.shape[0]):
+            if self.R is not None:
+                f, G, H = thin_plate_mean_expansion(c, X, alpha, self.R, hessian, self.moments)
+            else:
+                Ks, G, H = radial_expansion(c, X, alpha, self.first.radial_profiles, True, hessian)
+                f = Ks @ alpha
+            fs.append(f + self.prior)
+            gs.append(G * sc)
+            if hessian:
+                hs.append(H * (sc * sc))
+
+        def joined(parts, *tail):
+            return parts[0] if len(parts) == 1 else (torch.cat(parts) if parts else torch.empty(0, *tail, dtype=X.dtype))
+
+        H = joined(hs, 3, 3).reshape(batch + (3, 3)) if hessian else None
+        return joined(fs).reshape(batch), joined(gs, 3).reshape(batch + (3,)), H
+
+
 def blend_value_gradient_hessian(surfaces, weights, x: torch.Tensor, hessian: bool = True):
     """``Σ_j w_j m_j`` of GP surfaces (see :func:`can_blend`), its world gradient and (``hessian``) Hessian
     at ``(*B, 3)`` world points, from one kernel expansion over all their training points: the path
-    γ(t) = (1 − t) m₁ + t m₂ in one pass instead of two. Returns ``(f, g, H or None)``."""
-    first = surfaces[0]
-    xm, batch = first._prep(x)
-    X = torch.cat([s.train_x for s in surfaces])
-    alpha = torch.cat([float(w) * s.alpha for s, w in zip(surfaces, weights)])
-    prior = sum(float(w) * s.prior_mean for s, w in zip(surfaces, weights))
-    sc = first.frame.scale
-    fs, gs, hs = [], [], []
-    for c in _chunked(xm, X.shape[0]):
-        Ks, G, H = radial_expansion(c, X, alpha, first.radial_profiles, True, hessian)
-        fs.append(Ks @ alpha + prior)
-        gs.append(G * sc)
-        if hessian:
-            hs.append(H * (sc * sc))
-    f = torch.cat(fs) if fs else torch.empty(0, dtype=X.dtype)
-    g = torch.cat(gs) if gs else torch.empty(0, 3, dtype=X.dtype)
-    H = (torch.cat(hs) if hs else torch.empty(0, 3, 3, dtype=X.dtype)).reshape(batch + (3, 3)) if hessian else None
-    return f.reshape(batch), g.reshape(batch + (3,)), H
-
+    γ(t) = (1 − t) m₁ + t m₂ in one pass instead of two. Returns ``(f, g, H or None)``. For repeated calls
+    with the same surfaces and weights keep a :class:`BlendedExpansion`."""
+    return BlendedExpansion(surfaces, weights)(x, hessian)

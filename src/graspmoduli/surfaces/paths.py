@@ -23,7 +23,7 @@ from graspmoduli.objects.frame import ModelFrame
 from graspmoduli.sensing.observation import Observation
 from graspmoduli.surfaces.base import value_and_gradient as _value_and_gradient
 from graspmoduli.surfaces.base import value_gradient_hessian
-from graspmoduli.surfaces.gp import GPImplicitSurface, KernelName, blend_value_gradient_hessian, can_blend
+from graspmoduli.surfaces.gp import BlendedExpansion, GPImplicitSurface, KernelName, can_blend
 
 __all__ = ["PathSurface", "ShapePath", "fit_shape_pair"]
 
@@ -55,6 +55,20 @@ class ShapePath:
             )
         self.start, self.end = start, end
         self.frame: ModelFrame = start.frame
+        self._blend: tuple | None = None  # (t, BlendedExpansion or None) of the last t
+
+    def _blended(self, t: float) -> BlendedExpansion | None:
+        """The one-expansion evaluator of γ(t) when both ends can blend (:func:`can_blend`), else None; kept
+        for the last t and rebuilt when t changes or an end changes (:meth:`BlendedExpansion.current`). Ends that
+        cannot blend are re-checked at every call when either is a GP (its kernel may be changed to match)."""
+        ends = [self.start, self.end]
+        cached = getattr(self, "_blend", None)  # (absent on paths unpickled from before it existed)
+        if cached is not None and cached[0] == t and (cached[1].current(ends) if cached[1] is not None else
+                                                      not any(isinstance(s, GPImplicitSurface) for s in ends)):
+            return cached[1]
+        blend = BlendedExpansion(ends, [1 - t, t]) if can_blend(ends) else None
+        self._blend = (t, blend)
+        return blend
 
     def value(self, x: torch.Tensor, t: float) -> torch.Tensor:
         """``(*B,)`` γ(t)(x) at ``(*B, 3)`` world points."""
@@ -76,8 +90,9 @@ class ShapePath:
             return _value_and_gradient(self.start, x)
         if t == 1.0:
             return _value_and_gradient(self.end, x)
-        if can_blend([self.start, self.end]):
-            return blend_value_gradient_hessian([self.start, self.end], [1 - t, t], x, hessian=False)[:2]
+        blend = self._blended(t)
+        if blend is not None:
+            return blend(x, hessian=False)[:2]
         m1, g1 = _value_and_gradient(self.start, x)
         m2, g2 = _value_and_gradient(self.end, x)
         return (1 - t) * m1 + t * m2, (1 - t) * g1 + t * g2
@@ -87,8 +102,9 @@ class ShapePath:
         t = _check_t(t)
         if t in (0.0, 1.0):
             return value_gradient_hessian(self.start if t == 0.0 else self.end, x)
-        if can_blend([self.start, self.end]):
-            return blend_value_gradient_hessian([self.start, self.end], [1 - t, t], x)
+        blend = self._blended(t)
+        if blend is not None:
+            return blend(x)
         a, b = value_gradient_hessian(self.start, x), value_gradient_hessian(self.end, x)
         return tuple((1 - t) * u + t * v for u, v in zip(a, b))
 
