@@ -213,3 +213,9 @@ def test_thin_plate_mean_fast_path_equals_the_generic_expansion(sphere_obs):
     assert torch.allclose(H2, H, atol=1e-10 * float(H.abs().max()))
     f3, G3, H3 = thin_plate_mean_expansion(c, gp.train_x, gp.alpha, gp.thin_plate_radius)
     assert H3 is None and torch.equal(f3, f2) and torch.equal(G3, G2)
+    f4, G4, _ = thin_plate_mean_expansion(c, gp.train_x, gp.alpha, gp.thin_plate_radius, gradient=False)
+    assert G4 is None and torch.equal(f4, f2)
+    # the surface's mean-only and mean+gradient queries take it; with the variance, the kernel matrix path
+    x = _query_points(gp, 30, 5)
+    m_ref = gp.mean_and_variance(x)[0]
+    assert torch.allclose(gp.mean(x), m_ref, atol=1e-10) and torch.allclose(gp.value_and_gradient(x)[0], m_ref, atol=1e-10)

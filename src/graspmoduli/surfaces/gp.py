@@ -132,8 +132,8 @@ def thin_plate_moments(X: torch.Tensor, alpha: torch.Tensor) -> tuple[torch.Tens
 
 
 def thin_plate_mean_expansion(c: torch.Tensor, X: torch.Tensor, alpha: torch.Tensor, R: float,
-                              hessian: bool = False, moments: tuple[torch.Tensor, ...] | None = None
-                              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+                              hessian: bool = False, moments: tuple[torch.Tensor, ...] | None = None,
+                              gradient: bool = True) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
     """``Σ_i α_i k(r_i)``, its gradient and (``hessian``) Hessian at model points ``c (m, 3)`` for the thin-plate
     kernel k(r) = 2r³ − 3Rr² + R³ — what :func:`radial_expansion` gives through ``K @ α``, with fewer passes
     over the (m, N) distance matrix (the hot loop of grasp optimisation): the r² parts are moments of the
@@ -142,22 +142,21 @@ def thin_plate_mean_expansion(c: torch.Tensor, X: torch.Tensor, alpha: torch.Ten
         Σ α_i r_i² = |c|² Σα − 2 c·(Σ α_i X_i) + Σ α_i |X_i|²,    k'/r = 6 (r − R),
 
     so only r and r³ are formed, and one product ``r @ [α, α X]`` gives the gradient. ``moments``: those of
-    :func:`thin_plate_moments` (X, α), if the caller keeps them. Returns ``(mean part (m,), G (m, 3),
-    H (m, 3, 3) or None)``, model units."""
+    :func:`thin_plate_moments` (X, α), if the caller keeps them. Returns ``(mean part (m,), G (m, 3) or None
+    (``gradient=False``), H (m, 3, 3) or None)``, model units."""
     sa, aX, xx, A, xxa = thin_plate_moments(X, alpha) if moments is None else moments
     cc = (c * c).sum(-1)
     r2 = torch.addmm(xx.unsqueeze(0), c, X.T, alpha=-2.0).add_(cc.unsqueeze(-1)).clamp_min_(0.0)
     r = r2.sqrt()
-    rA = r @ A  # (m, 4): r α and r (α X)
-    H = None
-    if hessian:
-        Da = 6.0 * (rA[:, 0] - R * sa)
-        H = _hessian_by_moments(c, X, alpha * 6.0 / r.clamp_min(_R_FLOOR), Da)
+    G = H = None
+    if gradient or hessian:
+        rA = r @ A  # (m, 4): r α and r (α X)
+        G = 6.0 * (c * (rA[:, :1] - R * sa) - (rA[:, 1:] - R * aX)) if gradient else None
+        if hessian:
+            H = _hessian_by_moments(c, X, alpha * 6.0 / r.clamp_min(_R_FLOOR), 6.0 * (rA[:, 0] - R * sa))
     r3a = r2.mul_(r) @ alpha  # r2 is r³ from here
     r2a = cc * sa - 2.0 * (c @ aX) + xxa
-    f = 2.0 * r3a - 3.0 * R * r2a + R**3 * sa
-    G = 6.0 * (c * (rA[:, :1] - R * sa) - (rA[:, 1:] - R * aX))
-    return f, G, H
+    return 2.0 * r3a - 3.0 * R * r2a + R**3 * sa, G, H
 
 
 class _ImplicitGP(gpytorch.models.ExactGP):
@@ -471,12 +470,12 @@ class GPImplicitSurface(torch.nn.Module):
                                                                   ("gradient", gradient), ("hessian", hessian)) if w}
         fused = (gradient or hessian) and self.radial_profiles is not None
         R = self.thin_plate_radius
-        tp = R is not None and (gradient or hessian) and not variance  # the mean's fast path
+        tp = R is not None and not variance  # the mean's fast path
         moments = thin_plate_moments(X, self.alpha) if tp else None
         s = self.frame.scale
         for c in self._chunks(xm, chunk_size):
             if tp:
-                f, G, H = thin_plate_mean_expansion(c, X, self.alpha, R, hessian, moments)
+                f, G, H = thin_plate_mean_expansion(c, X, self.alpha, R, hessian, moments, gradient)
                 if mean:
                     out["mean"].append(f + self.prior_mean)
                 if gradient:
