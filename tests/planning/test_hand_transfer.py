@@ -289,6 +289,46 @@ def test_batched_lbfgs_equals_one_run_per_element(sphere, planned):
     assert torch.allclose(x_u[1], x_b[1], rtol=0, atol=1e-7)  # the same as its plain run
 
 
+def test_lbfgs_memory_warm_starts_the_next_run(sphere, planned):
+    """A continuation's next corrector run starts from the previous run's curvature pairs: from a nearby start
+    its first iteration lands lower than a fresh run's; pairs made under another σ are not used; a batch
+    with per-element memories equals one run per element."""
+    import copy
+
+    from graspmoduli.planning import LBFGSMemory
+
+    obj, start = _knocked(planned)
+    mem = [LBFGSMemory()]
+    x1, _ = minimize(obj, start, method="lbfgs", iters=15, memory=mem)
+    assert mem[0].pairs is not None and mem[0].sigma == obj.sigma
+    nearby = x1.clone()
+    nearby[:, :3] += torch.tensor([0.002, 0.001, -0.001], dtype=torch.float64)
+    with torch.no_grad():
+        e0 = float(obj.terms(nearby).energy)
+    warm = copy.deepcopy(mem)
+    x_w, _ = minimize(obj, nearby, method="lbfgs", iters=1, memory=warm)
+    x_f, _ = minimize(obj, nearby, method="lbfgs", iters=1)
+    with torch.no_grad():
+        e_w, e_f = float(obj.terms(x_w).energy), float(obj.terms(x_f).energy)
+    assert e_w < e_f <= e0  # (fresh, the one iteration's steepest-descent trial may not even be accepted)
+    assert warm[0].pairs is not mem[0].pairs  # rewritten by the run
+    other = copy.copy(obj)
+    other.sigma = obj.sigma / 2  # a retry's scale: the pairs are not used, the run is the fresh one
+    x_o, _ = minimize(other, nearby, method="lbfgs", iters=3, memory=copy.deepcopy(mem))
+    assert torch.equal(x_o, minimize(other, nearby, method="lbfgs", iters=3)[0])
+    # batched (lockstep) with one memory per element = each element alone with its memory
+    xb = torch.cat([nearby, x1 + 0.001])
+    mems = [copy.deepcopy(mem[0]), copy.deepcopy(mem[0])]
+    x_b, _ = minimize(obj, xb, method="lbfgs", iters=6, memory=copy.deepcopy(mems))
+    for i in range(2):
+        x_i, _ = minimize(obj, xb[i : i + 1], method="lbfgs", iters=6, memory=[copy.deepcopy(mems[i])])
+        assert torch.allclose(x_b[i], x_i[0], rtol=0, atol=1e-7)
+    with pytest.raises(InvalidArgumentError, match="one LBFGSMemory per batch element"):
+        minimize(obj, xb, method="lbfgs", iters=2, memory=mem)
+    with pytest.raises(InvalidArgumentError, match="lbfgs"):
+        minimize(obj, nearby, method="adam", iters=2, memory=mem)
+
+
 def test_batched_lbfgs_raises_an_evaluation_error(planned):
     x, obj, _ = planned
     xb = x.repeat(2, 1)

@@ -3,7 +3,7 @@
 from graspmoduli.planning.contact_transfer import ContactStep, project_to_surface, transfer_contacts, volume_centroid
 from graspmoduli.planning.hand_transfer import DEFAULT_TEXELS, HandStep, grasp_record, plan_grasp, transfer_hand
 from graspmoduli.planning.objective import GraspTerms, HandGraspObjective, SurfaceDistance, surface_functions
-from graspmoduli.planning.optimizers import METHODS, minimize
+from graspmoduli.planning.optimizers import METHODS, LBFGSMemory, minimize
 
 __all__ = [
     "DEFAULT_TEXELS",
@@ -12,6 +12,7 @@ __all__ = [
     "GraspTerms",
     "HandGraspObjective",
     "HandStep",
+    "LBFGSMemory",
     "SurfaceDistance",
     "grasp_record",
     "minimize",

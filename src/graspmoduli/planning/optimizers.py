@@ -24,7 +24,7 @@ import torch
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.planning.objective import GraspTerms, HandGraspObjective
 
-__all__ = ["METHODS", "minimize"]
+__all__ = ["METHODS", "LBFGSMemory", "minimize"]
 
 METHODS = ("gd", "adam", "lbfgs", "lm")
 
@@ -40,13 +40,50 @@ class _Aborted(Exception):
 _ROW0 = torch.tensor([0])
 
 
+class LBFGSMemory:
+    """The curvature pairs of one element's last L-BFGS run, to warm-start its next run on a nearby problem.
+
+    A continuation's corrector at t + Δt solves nearly the problem it solved at t; started fresh, L-BFGS
+    takes a steepest-descent step of length min(1, 1/|g|₁) and rebuilds its inverse-Hessian estimate from
+    nothing. Seeded with the previous run's pairs (``torch.optim.LBFGS``'s ``old_dirs``, ``old_stps``,
+    ``ro``, ``H_diag``), its first step is already quasi-Newton with unit length. Pairs made under another
+    residual scale σ (a retry's 4× penalties change the curvature) are not used. :func:`minimize` reads and
+    rewrites it (``memory=``, one per batch element)."""
+
+    def __init__(self) -> None:
+        self.sigma: float | None = None
+        self.pairs: dict | None = None
+
+    def seed(self, opt: torch.optim.LBFGS, sigma: float) -> bool:
+        """Put the kept pairs into a fresh optimiser (True), unless there are none or σ differs (False)."""
+        if self.pairs is None or self.sigma != sigma:
+            return False
+        x = opt.param_groups[0]["params"][0]
+        zero = torch.zeros(x.numel(), dtype=x.dtype, device=x.device)
+        # n_iter = 1: the next iteration is not the first, so it uses the memory; s = d t = 0 adds no pair
+        opt.state[x].update(func_evals=0, n_iter=1, d=zero.clone(), t=0.0, prev_flat_grad=zero, prev_loss=None,
+                            old_dirs=[v.clone() for v in self.pairs["old_dirs"]],
+                            old_stps=[v.clone() for v in self.pairs["old_stps"]],
+                            ro=list(self.pairs["ro"]), H_diag=self.pairs["H_diag"])
+        return True
+
+    def keep(self, opt: torch.optim.LBFGS, sigma: float) -> None:
+        """Keep the optimiser's pairs after its run (if it made any)."""
+        st = opt.state[opt.param_groups[0]["params"][0]]
+        if st.get("old_dirs"):
+            self.sigma = sigma
+            self.pairs = {"old_dirs": [v.clone() for v in st["old_dirs"]],
+                          "old_stps": [v.clone() for v in st["old_stps"]], "ro": list(st["ro"]),
+                          "H_diag": st["H_diag"]}
+
+
 def _energy(obj: HandGraspObjective, x: torch.Tensor) -> torch.Tensor:
     return obj.terms(x).energy
 
 
 def minimize(obj: HandGraspObjective, x0: torch.Tensor, *, method: str = "adam", iters: int = 30,
-             lr: float | None = None, until: Callable[[GraspTerms], bool] | None = None
-             ) -> tuple[torch.Tensor, list[float]]:
+             lr: float | None = None, until: Callable[[GraspTerms], bool] | None = None,
+             memory: list[LBFGSMemory] | None = None) -> tuple[torch.Tensor, list[float]]:
     """Minimise the objective from ``x0 (B, 16)``; returns ``(x, [mean energy per evaluation])`` (one
     evaluation per iteration except for L-BFGS, whose line search may take several).
 
@@ -55,11 +92,17 @@ def minimize(obj: HandGraspObjective, x0: torch.Tensor, *, method: str = "adam",
     batch positions (LongTensor) of the terms' b elements. Each element stops at the first of its points
     where it holds: a continuation's corrector needs only to bring the grasp back into a region, not to
     converge. When it never holds the run is exactly the plain one.
+
+    ``memory`` (L-BFGS only): one :class:`LBFGSMemory` per batch element; each element's run starts from
+    its curvature pairs (when made under the same σ) and leaves its own there.
     """
     if method not in METHODS:
         raise InvalidArgumentError(f"method must be one of {METHODS}; received {method!r}")
     if until is not None and method != "lbfgs":
         raise InvalidArgumentError(f"until needs method='lbfgs'; received method={method!r}")
+    if memory is not None and (method != "lbfgs" or len(memory) != x0.shape[0]):
+        raise InvalidArgumentError(f"memory needs method='lbfgs' and one LBFGSMemory per batch element ({x0.shape[0]}); "
+                                   f"received method={method!r} and {len(memory)}")
     x = x0.detach().clone()
     hist: list[float] = []
     if method in ("gd", "adam"):
@@ -73,10 +116,12 @@ def minimize(obj: HandGraspObjective, x0: torch.Tensor, *, method: str = "adam",
             hist.append(float(e.detach().mean()))
         return x.detach(), hist
     if method == "lbfgs" and x.shape[0] > 1:
-        return _lbfgs_lockstep(obj, x, iters, lr or 1.0, until, hist)
+        return _lbfgs_lockstep(obj, x, iters, lr or 1.0, until, hist, memory)
     if method == "lbfgs":
         x.requires_grad_(True)
         opt = torch.optim.LBFGS([x], lr=lr or 1.0, max_iter=iters, line_search_fn="strong_wolfe")
+        if memory is not None:
+            memory[0].seed(opt, obj.sigma)
         reached: list[torch.Tensor] = []
 
         def closure():
@@ -93,13 +138,16 @@ def minimize(obj: HandGraspObjective, x0: torch.Tensor, *, method: str = "adam",
         try:
             opt.step(closure)
         except _Reached:
-            return reached[0], hist
-        return x.detach(), hist
+            pass
+        if memory is not None:
+            memory[0].keep(opt, obj.sigma)
+        return (reached[0] if reached else x.detach()), hist
     return _levenberg_marquardt(obj, x, iters, hist)
 
 
 def _lbfgs_lockstep(obj: HandGraspObjective, x: torch.Tensor, iters: int, lr: float,
-                    until: Callable[[GraspTerms, torch.Tensor], torch.Tensor] | None, hist: list[float]):
+                    until: Callable[[GraspTerms, torch.Tensor], torch.Tensor] | None, hist: list[float],
+                    memory: list[LBFGSMemory] | None = None):
     """One ``torch.optim.LBFGS`` per batch element, each in its own thread, evaluated in lockstep.
 
     Every optimiser's closure posts its element and waits; once each optimiser still running has posted,
@@ -111,6 +159,9 @@ def _lbfgs_lockstep(obj: HandGraspObjective, x: torch.Tensor, iters: int, lr: fl
     B = x.shape[0]
     xs = [x[i : i + 1].detach().clone().requires_grad_(True) for i in range(B)]
     opts = [torch.optim.LBFGS([xi], lr=lr, max_iter=iters, line_search_fn="strong_wolfe") for xi in xs]
+    if memory is not None:
+        for m, opt in zip(memory, opts):
+            m.seed(opt, obj.sigma)
     cond = threading.Condition()
     posted: set[int] = set()
     results: dict[int, tuple] = {}
@@ -181,6 +232,9 @@ def _lbfgs_lockstep(obj: HandGraspObjective, x: torch.Tensor, iters: int, lr: fl
         th.join()
     if errors:
         raise errors[0]
+    if memory is not None:
+        for m, opt in zip(memory, opts):
+            m.keep(opt, obj.sigma)
     return torch.cat(out), hist
 
 
