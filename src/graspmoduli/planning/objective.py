@@ -95,30 +95,6 @@ def surface_functions(surface) -> tuple[Callable, Callable]:
     return surface, fgh_fd
 
 
-def _distance(fgh, x: torch.Tensor, hessian_where: Callable[[torch.Tensor], torch.Tensor] | None = None
-              ) -> tuple[torch.Tensor, torch.Tensor]:
-    """First-order signed distance ``f/|∇f|`` (metres) at points ``x (..., 3)`` and the unit normals, both
-    differentiable in x (exactly, through the surface's Hessian).
-
-    ``hessian_where(d) -> bool mask`` (of d's shape) limits the Hessian to the points whose derivatives
-    the caller uses: elsewhere the backward sees H = 0, so pass it only where the gradient reaching d and
-    n is zero off the mask (e.g. the relu of a penetration, inactive at d >= 0). The surface is then
-    evaluated twice: values and gradients everywhere, Hessians on the mask."""
-    if not (torch.is_grad_enabled() and x.requires_grad):  # values only: no Hessian needed
-        return _normalised(*fgh(x, hessian=False))[:2]
-    xd = x.detach()
-    with torch.no_grad():
-        if hessian_where is None:
-            f, g, H = fgh(xd)
-        else:
-            f, g = fgh(xd, hessian=False)
-            need = hessian_where(_normalised(f, g)[0])
-            H = torch.zeros(*f.shape, 3, 3, dtype=g.dtype, device=g.device)
-            if bool(need.any()):
-                H[need] = fgh(xd[need])[2]
-    return SurfaceDistance.apply(x, f, g, H)
-
-
 @dataclass(frozen=True, eq=False)
 class GraspTerms:
     """The objective's terms for a batch (all ``(B,)`` unless noted)."""
@@ -210,7 +186,7 @@ class HandGraspObjective:
         T_palm, q = self.split(x)
         with torch.no_grad():
             samples = self.hand.collision_samples(q, T_palm, limits="ignore")
-            d, _ = _distance(self.fgh, samples)
+            d = _normalised(*self.fgh(samples, hessian=False))[0]
             if self.table_height is not None:  # the table is an obstacle too
                 d = torch.minimum(d, samples[..., 2] - self.table_height)
         return self.restrict_by_clearance(d, margin)
