@@ -157,6 +157,7 @@ def test_transfer_from_a_grasp_file(planned_sphere, tmp_path, capsys):
     m = json.loads((out / "metrics.json").read_text())
     assert set(m) >= {"final_quality", "success", "total_time_s", "true_mesh"}
     assert m["track"] is True and m["iters"] == 20 and m["final_iters"] == 60  # the defaults, recorded
+    assert m["warm_start"] is True
     assert m["success"] == (m["final_quality"] > 0 and m["final_residual_m"] < 0.002 and m["final_penetration_m"] < 0.002)
     assert (out / "transfer.png").stat().st_size > 10_000 and (out / "final.glb").exists()
 

@@ -278,8 +278,8 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
     out = _out_dir(args.out)
     r = _run_job("transfer", transfer_job, source=src, target=tgt, steps=args.steps, grasp=x0,
                  method=args.method, iters=args.iters, final_iters=args.final_iters,
-                 track=False if args.no_track else None, seed=args.seed, touches=args.touches,
-                 candidates=args.candidates)
+                 track=False if args.no_track else None, warm_start=not args.no_warm_start, seed=args.seed,
+                 touches=args.touches, candidates=args.candidates)
     recs = trace_records(r.trace)
     _write_json(out / "trace.json", {"steps": recs, "units": {"residual": "m", "penetration": "m", "q": "rad"}})
     _write_json(out / "grasp.json", r.grasp)
@@ -536,6 +536,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-track", action="store_true",
                    help="run every step's iterations in full (default with lbfgs: stop a step once the grasp is "
                         "back within half the success tolerances)")
+    s.add_argument("--no-warm-start", action="store_true",
+                   help="start every step's L-BFGS afresh (default: from the previous step's curvature pairs)")
     s.add_argument("--candidates", type=int, default=1,
                    help="transfer up to this many of the planner's source grasps at once and keep the best at "
                         "t = 1 (slower, higher Q; default 1)")

@@ -140,13 +140,15 @@ class TransferResult:
 
 def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, grasp: torch.Tensor | None = None,
                  method: str = "lbfgs", iters: int = 20, final_iters: int | None = None, track: bool | None = None,
+                 warm_start: bool = True,
                  touches: int = 5, seed: int = 0, plan_attempts: int = 3, candidates: int = 1,
                  progress=None) -> TransferResult:
     """Observe both objects, fit one shared-frame GP pair, plan (or take) a source grasp, transfer it.
 
     The transfer is :func:`transfer_hand` over ``steps`` equal steps in t with ``iters`` optimiser
     iterations per step and ``final_iters`` (default ``3 * iters``) at t = 1; ``track`` (default: on for
-    L-BFGS) stops each intermediate step's corrector once the grasp is back in the tracking region.
+    L-BFGS) stops each intermediate step's corrector once the grasp is back in the tracking region;
+    ``warm_start`` (L-BFGS) starts each step from the previous step's curvature pairs (:func:`transfer_hand`).
 
     A given ``grasp`` must have its contacts within 1 cm of the estimated source surface (it may have
     been planned on another estimate of the object) and be force closed once settled on it (one step
@@ -225,7 +227,7 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
             f"the {what} source grasp is not force closed on the source surface (Q = {first.quality[0]:.3g}); "
             "plan one with `graspmoduli plan` or omit --grasp")
     trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, final_iters=final_iters, track=track,
-                           progress=progress)
+                           warm_start=warm_start, progress=progress)
     end = trace[-1]
     ok_end = succeeded(end.quality, end.residual, end.penetration)
     chosen = int(np.argmax(np.where(ok_end, end.quality, -1.0 + end.quality)))  # successful first, then Q
@@ -242,7 +244,7 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
         "true_mesh": true, "source_quality": float(first.quality[0]),
         "source_planned": planned is not None, "planner": planned, "failed_source_plans": failed_plans,
         "plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),
-        "iters": iters, "final_iters": final_iters, "track": track,
+        "iters": iters, "final_iters": final_iters, "track": track, "warm_start": warm_start,
         "candidates": cand, "chosen_candidate": chosen,
         "total_time_s": time.perf_counter() - t0,
         "success_rule": "Q > 0, residual < 2 mm and penetration < 2 mm at t = 1",
