@@ -116,8 +116,17 @@ def test_lookahead_equals_touching_each_candidate():
         e2.touch(k)
         assert abs(e2.proxy_error() - la[k]) < 1e-12
     assert make_strategy("oracle").name == "oracle"
-    with pytest.raises(InvalidArgumentError, match="probe"):
-        TouchExplorer(make_object("sphere"), sensor="sdh").lookahead_errors()
+    # with the SDH sensor: one simulated finger closing per candidate, equal to touching for real
+    sdh = TouchExplorer(make_object("sphere"), seed=3, sensor="sdh", n_directions=12)
+    la = sdh.lookahead_errors()
+    assert la.shape == (12,) and np.isfinite(la).all()
+    moved = 0
+    for k in range(12):
+        e2 = copy.deepcopy(sdh)
+        hit = e2.touch(k)["added"] > 0
+        assert abs(e2.proxy_error() - la[k]) < 1e-12
+        moved += hit
+    assert moved > 0
 
 
 def test_the_shipped_policy_loads_by_name_and_acts():

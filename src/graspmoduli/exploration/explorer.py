@@ -152,16 +152,7 @@ class TouchExplorer:
         if not (isinstance(k, (int, np.integer)) and 0 <= int(k) < D):
             raise InvalidArgumentError(f"candidate index must be an integer in [0, {D}); received {k!r}")
         c = self.candidates()
-        p, n = c.points[int(k)], c.normals[int(k)]
-        if self.sensor == "probe":
-            res = ProbeTouch().reach(self.obj.mesh, p[None], -n[None], standoff=self.standoff)
-        else:
-            from graspmoduli.hands.touch import SDHTouch
-
-            res = SDHTouch().touch(self.obj.mesh, (p + self.standoff * n)[None], -n[None])
-        pts, nrm = res.contacts
-        keep = np.isfinite(pts).all(axis=1) if len(pts) else np.zeros(0, dtype=bool)
-        pts, nrm = (pts[keep], nrm[keep]) if len(pts) else (np.zeros((0, 3)), np.zeros((0, 3)))
+        pts, nrm = self._sense(c.points[int(k)], c.normals[int(k)])
         added = 0
         if len(pts):
             ok = self._in_cube(pts)
@@ -175,6 +166,21 @@ class TouchExplorer:
         self.touched.append(int(k))
         self._cand = None
         return {"hit": bool(len(pts)), "contacts": pts, "added": added}
+
+    def _sense(self, p: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The contacts ``(C, 3)`` and normals of one touch of the true mesh at candidate point p, approached
+        along −n by the configured sensor (C = 0 for a miss)."""
+        if self.sensor == "probe":
+            res = ProbeTouch().reach(self.obj.mesh, p[None], -n[None], standoff=self.standoff)
+        else:
+            from graspmoduli.hands.touch import SDHTouch
+
+            res = SDHTouch().touch(self.obj.mesh, (p + self.standoff * n)[None], -n[None])
+        pts, nrm = res.contacts
+        if not len(pts):
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        keep = np.isfinite(pts).all(axis=1)
+        return pts[keep], nrm[keep]
 
     def observation_with_touches(self):
         """The depth view plus every contact made so far, as an :class:`~graspmoduli.sensing.Observation`."""
@@ -198,22 +204,27 @@ class TouchExplorer:
 
     def lookahead_errors(self) -> np.ndarray:
         """``(D,)`` the proxy error after touching each candidate, without touching (privileged: it
-        uses the true mesh; the greedy oracle's one-step look-ahead). Probe touches only.
-
-        Raises:
-            InvalidArgumentError: the explorer uses the SDH sensor.
-        """
-        if self.sensor != "probe":
-            raise InvalidArgumentError("the look-ahead oracle simulates probe touches only; use sensor='probe'")
+        uses the true mesh; the greedy oracle's one-step look-ahead), with the explorer's sensor: probe
+        touches in one batched ray cast, SDH touches one simulated finger closing per candidate (slow:
+        D closings per step)."""
         c = self.candidates()
-        res = ProbeTouch().reach(self.obj.mesh, c.points, -c.normals, standoff=self.standoff)
         now = self.proxy_error()
         out = np.full(len(c.points), now)
-        ok = res.hit.copy()
-        ok[ok] = self._in_cube(res.points[ok])
-        for k in np.flatnonzero(ok):
+        if self.sensor == "probe":
+            res = ProbeTouch().reach(self.obj.mesh, c.points, -c.normals, standoff=self.standoff)
+            ok = res.hit.copy()
+            ok[ok] = self._in_cube(res.points[ok])
+            touches = {int(k): res.points[k : k + 1] for k in np.flatnonzero(ok)}
+        else:
+            touches = {}
+            for k in range(len(c.points)):
+                pts, _ = self._sense(c.points[k], c.normals[k])
+                pts = pts[self._in_cube(pts)] if len(pts) else pts
+                if len(pts):
+                    touches[k] = pts
+        for k, pts in touches.items():
             gp = copy.deepcopy(self.gp)
-            gp.add_observations(torch.from_numpy(res.points[k : k + 1]))
+            gp.add_observations(torch.from_numpy(pts))
             out[k] = self.proxy_error(gp)
         return out
 
