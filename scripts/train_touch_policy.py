@@ -19,7 +19,8 @@ import time
 from pathlib import Path
 
 
-def make_env(rank: int, seed: int, object_set: str, touches: int, n_directions: int, reward: str):
+def make_env(rank: int, seed: int, object_set: str, touches: int, n_directions: int, reward: str,
+             sensor: str = "probe"):
     def _init():
         import torch
 
@@ -30,7 +31,7 @@ def make_env(rank: int, seed: int, object_set: str, touches: int, n_directions: 
         import graspmoduli.envs  # noqa: F401  (registers the env)
 
         env = gym.make("graspmoduli/HapticExploration-v0", object_set=object_set, touches=touches,
-                       n_directions=n_directions, reward=reward)
+                       n_directions=n_directions, reward=reward, sensor=sensor)
         env = Monitor(env)
         env.reset(seed=seed + 1000 * rank)
         return env
@@ -47,6 +48,8 @@ def main() -> None:
     ap.add_argument("--touches", type=int, default=10)
     ap.add_argument("--n-directions", type=int, default=48)
     ap.add_argument("--reward", choices=["shape", "variance"], default="shape")
+    ap.add_argument("--sensor", choices=["probe", "sdh"], default="probe",
+                    help="what executes a touch (sdh: the hand closing its fingers; ~6x slower per step)")
     ap.add_argument("--out", default="runs/touch_ppo", help="logs and checkpoints")
     ap.add_argument("--checkpoint-every", type=int, default=20_000)
     ap.add_argument("--resume", help="checkpoint .zip to continue from")
@@ -65,7 +68,7 @@ def main() -> None:
     torch.set_num_threads(1)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    fns = [make_env(i, a.seed, a.object_set, a.touches, a.n_directions, a.reward) for i in range(a.n_envs)]
+    fns = [make_env(i, a.seed, a.object_set, a.touches, a.n_directions, a.reward, a.sensor) for i in range(a.n_envs)]
     venv = SubprocVecEnv(fns, start_method="fork") if a.n_envs > 1 else DummyVecEnv(fns)
     venv.seed(a.seed)
     try:
@@ -93,7 +96,7 @@ def main() -> None:
     model.save(str(save))
     record = {"algorithm": "PPO (stable-baselines3)", "policy": "CandidateScorerPolicy", "timesteps": model.num_timesteps,
               "n_envs": a.n_envs, "seed": a.seed, "object_set": a.object_set, "touches": a.touches,
-              "n_directions": a.n_directions, "reward": a.reward, "wall_s": wall,
+              "n_directions": a.n_directions, "reward": a.reward, "sensor": a.sensor, "wall_s": wall,
               "steps_per_s": a.timesteps / wall, "hyperparameters": {
                   "n_steps": model.n_steps, "batch_size": model.batch_size, "n_epochs": model.n_epochs,
                   "gamma": model.gamma, "gae_lambda": model.gae_lambda, "learning_rate": 3e-4, "ent_coef": model.ent_coef}}
