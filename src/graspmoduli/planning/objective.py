@@ -194,7 +194,7 @@ class HandGraspObjective:
     def restrict_by_clearance(self, clearance: torch.Tensor, margin: float) -> int:
         """As :meth:`restrict_to_near`, from known clearances ``(B, P)`` of every collision sample (e.g. the
         ``clearance`` of :meth:`terms` evaluated with no restriction). Returns the number of samples kept."""
-        n = sum(p.shape[0] for p in self.hand.collision_points.values())
+        n = self._all_samples[0].numel()
         if clearance.shape[-1] != n:
             raise InvalidArgumentError(f"clearance must have one value per collision sample ({n}); "
                                        f"received shape {tuple(clearance.shape)}")

@@ -474,32 +474,22 @@ class GPImplicitSurface(torch.nn.Module):
         moments = thin_plate_moments(X, self.alpha) if tp else None
         s = self.frame.scale
         for c in self._chunks(xm, chunk_size):
+            f = Ks = G = H = None
             if tp:
                 f, G, H = thin_plate_mean_expansion(c, X, self.alpha, R, hessian, moments, gradient)
-                if mean:
-                    out["mean"].append(f + self.prior_mean)
-                if gradient:
-                    out["gradient"].append(G * s)
-                if hessian:
-                    out["hessian"].append(H * (s * s))
-                continue
-            if fused:
+            elif fused:
                 Ks, G, H = radial_expansion(c, X, self.alpha, self.radial_profiles, gradient, hessian)
-                if gradient:
-                    out["gradient"].append(G * s)
-                if hessian:
-                    out["hessian"].append(H * (s * s))
             elif mean or variance:
                 Ks = self._kernel_matrix(c, X)  # (m, N)
             if mean:
-                out["mean"].append(Ks @ self.alpha + self.prior_mean)
-            if variance:
+                out["mean"].append((Ks @ self.alpha if f is None else f) + self.prior_mean)
+            if variance:  # (never on the thin-plate mean path: Ks is set)
                 V = torch.linalg.solve_triangular(self.L, Ks.T, upper=False)  # (N, m)
                 out["variance"].append(torch.clamp(self._kernel_diag(c) - (V * V).sum(0), min=0.0))
-            if gradient and not fused:
-                out["gradient"].append(self._mean_gradient_model(c, X) * s)
-            if hessian and not fused:
-                out["hessian"].append(self._mean_hessian_model(c, X) * (s * s))
+            if gradient:
+                out["gradient"].append((self._mean_gradient_model(c, X) if G is None else G) * s)
+            if hessian:
+                out["hessian"].append((self._mean_hessian_model(c, X) if H is None else H) * (s * s))
         res = {}
         for k, parts in out.items():
             t = torch.cat(parts) if parts else torch.empty(0, dtype=X.dtype)
