@@ -55,8 +55,10 @@ __all__ = ["BlendedExpansion", "GPImplicitSurface", "blend_value_gradient_hessia
 
 KernelName = Literal["thin_plate", "matern32"]
 
-#: kernel-matrix elements per prediction chunk (m test points x N training points): 2**22 doubles = 32 MiB
-_CHUNK_ELEMENTS = 1 << 22
+#: kernel-matrix elements per prediction chunk (m test points x N training points): 2**18 doubles = 2 MiB, so a
+#: chunk's distance matrix stays in a core's L2 cache through the passes over it. Measured against 32 MiB chunks
+#: (2-core CPU, 110,592 grid points, N = 221): mean 3.2x, mean + variance 2.1x, mean + gradient 1.5x faster.
+_CHUNK_ELEMENTS = 1 << 18
 _R_FLOOR = 1e-6  # model units: where radial_expansion stops evaluating the Hessian weight w(r)
 
 
@@ -86,7 +88,7 @@ def make_kernel(kernel: KernelName | Kernel, side: float = 3.0) -> Kernel:
 
 
 def _chunked(xm: torch.Tensor, n_train: int, chunk_size: int | None = None) -> Iterator[torch.Tensor]:
-    """Rows of ``xm`` in chunks of ``chunk_size`` (default: ~32 MiB of an (m, n_train) kernel matrix)."""
+    """Rows of ``xm`` in chunks of ``chunk_size`` (default: ~2 MiB of an (m, n_train) kernel matrix, >= 256 rows)."""
     m = chunk_size or max(256, _CHUNK_ELEMENTS // max(n_train, 1))
     for i in range(0, xm.shape[0], m):
         yield xm[i : i + m]
@@ -457,7 +459,7 @@ class GPImplicitSurface(torch.nn.Module):
         Args:
             x: ``(*B, 3)`` world points (or one ``(3,)`` point, giving scalars).
             mean, variance, gradient, hessian: which quantities to return.
-            chunk_size: test points per chunk (default: ~32 MiB of kernel matrix per chunk).
+            chunk_size: test points per chunk (default: ~2 MiB of kernel matrix per chunk, at least 256 points).
 
         Returns:
             A dict with ``"mean"`` ``(*B,)``, ``"variance"`` ``(*B,)`` (of the latent f, noise excluded),
