@@ -6,7 +6,8 @@ posterior mean and variance of the latent f on a 64^3 grid (262,144 points) are 
 * **project**  — ``GPImplicitSurface.mean_and_variance`` (fast path on GPyTorch's kernel objects);
 * **dense**    — a plain dense-Cholesky reference written here from the formulas with torch only
                  (distances by the |a|² + |b|² - 2 a·b matrix product, the kernel's closed form,
-                 ``cholesky``, ``solve_triangular``), the hardware limit of an exact GP;
+                 ``cholesky``, ``solve_triangular``), the hardware limit of an exact GP, in the same
+                 chunks of test points as the project (~2 MiB of kernel matrix each);
 * **gpytorch** — GPyTorch's default ``ExactGP`` prediction path (``model(x).mean`` / ``.variance``, its
                  default settings: for N > 800 it solves with conjugate gradients). It is evaluated in
                  chunks of 4096 points (a full grid in one call does not fit in memory) and, because it
@@ -35,6 +36,7 @@ import torch
 from graspmoduli.objects import make_object
 from graspmoduli.sensing import DepthCamera, observe
 from graspmoduli.surfaces import GPImplicitSurface, extract_level_set, grid_points
+import graspmoduli.surfaces.gp as gp_module
 
 
 def dense_reference(X: torch.Tensor, y: torch.Tensor, kernel: str, R: float, noise: float, Xs: torch.Tensor,
@@ -95,7 +97,7 @@ def main() -> None:
         grid = grid_points(gp.frame.bounds_world(), args.grid).reshape(-1, 3)
         Xs = gp.frame.to_model(grid)
         t_proj, (m_p, v_p) = timed(lambda: gp.mean_and_variance(grid), args.repeats)
-        chunk = max(256, (1 << 22) // N)
+        chunk = max(256, gp_module._CHUNK_ELEMENTS // N)  # the project's chunking: compare formulas, not cache use
         R = math.sqrt(3.0) * gp.frame.side
         t_dense, (m_d, v_d) = timed(
             lambda: dense_reference(gp.train_x, gp.train_y, args.kernel, R, gp.noise, Xs, chunk), args.repeats)
