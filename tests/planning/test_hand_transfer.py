@@ -192,36 +192,6 @@ def test_tracking_transfer_needs_fewer_evaluations(sphere, planned, monkeypatch)
         transfer_hand(path, x, [0.0, 1.0], track=True, method="adam")
 
 
-def test_track_final_stops_the_settle_inside_the_tracking_region(sphere, planned, monkeypatch):
-    """A settle at t = 0 with track_final stops at the first evaluated point inside the tracking region: no
-    more evaluations than the full settle, and the grasp it returns is inside that region."""
-    import graspmoduli.planning.hand_transfer as ht
-
-    x, _, _ = planned
-    path = ShapePath(sphere, EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=(0.04, 0.035, 0.05), frame=FRAME))
-    start = x.clone()
-    start[0, 9:] += 0.05  # joints off the planned grasp: the settle has work to do
-    counts = []
-    real = ht.minimize
-
-    def counting(*a, **k):
-        out = real(*a, **k)
-        counts.append(len(out[1]))
-        return out
-
-    monkeypatch.setattr(ht, "minimize", counting)
-    monkeypatch.setattr(ht, "TRACK_RESIDUAL", 0.0015)  # this sphere grasp settles at ~1.4 mm under σ = 2 mm
-    full = transfer_hand(path, start, [0.0], iters=20, track=True)[0]
-    n_full, counts[:] = sum(counts), []
-    short = transfer_hand(path, start, [0.0], iters=20, track=True, track_final=True)[0]
-    assert 2 <= sum(counts) < n_full
-    assert short.residual[0] < ht.TRACK_RESIDUAL and short.penetration[0] < ht.TRACK_PENETRATION
-    assert short.quality[0] > ht.TRACK_QUALITY
-    assert full.quality[0] > 0
-    with pytest.raises(InvalidArgumentError, match="track_final needs track"):
-        transfer_hand(path, start, [0.0], track_final=True)
-
-
 def test_restrict_by_clearance_equals_restrict_to_near(planned):
     x, obj, _ = planned
     obj.active = None

@@ -134,7 +134,7 @@ def check_tracking(track: bool, method: str) -> None:
 
 
 def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = "lbfgs", iters: int = 20,
-                  final_iters: int | None = None, track: bool = False, track_final: bool = False, retries: int = 2,
+                  final_iters: int | None = None, track: bool = False, retries: int = 2,
                   texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
                   rolling: bool = True, hysteresis: float = 0.0, predictor: bool = True, warm_start: bool = True,
                   progress: Callable[[int, int, str], None] | None = None, **objective_kw) -> list[HandStep]:
@@ -150,9 +150,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     ``TRACK_KEEP`` (3/4) of the previous t's Q, tested at every point the optimiser evaluates — rather
     than spending all ``iters`` on raising Q; the last t (the grasp that is returned) gets the full
     ``final_iters``. Measured on the six benchmark pairs: the same successes and final Q in about half
-    the time (README, transfer benchmark). ``track_final`` stops the last t's corrector there too: for a
-    settle whose result a continuation carries on (the t = 0 step of
-    :func:`~graspmoduli.planning.jobs.transfer_job`), not for the grasp that is returned at t = 1.
+    the time (README, transfer benchmark).
 
     With ``rolling`` (default) each finger's contact texel is re-chosen at every t as the one nearest the
     surface and facing it (:func:`nearest_texels`), so contacts roll along the pads; measured on the six
@@ -183,8 +181,6 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     if not ts or any(not 0 <= t <= 1 for t in ts) or any(b <= a for a, b in zip(ts, ts[1:])):
         raise InvalidArgumentError(f"ts must increase within [0, 1]; received {ts}")
     check_tracking(track, method)
-    if track_final and not track:
-        raise InvalidArgumentError("track_final needs track=True")
     t_setup = time.perf_counter()  # the set-up counts in the first step's time
     x = x0.reshape(-1, 16).detach().clone().to(torch.float64)
     sigma = objective_kw.pop("sigma", 0.002)
@@ -240,8 +236,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
             if attempt:
                 sub.sigma = sigma * 0.5**attempt  # a retry tightens the contact and penetration penalties 4x
                 sub.restrict_to_near(x[todo], RESTRICT_MARGIN)
-            until = (None if (last and not track_final) or not track
-                     else (lambda terms, rows, todo=todo: tracked(terms, todo[rows])))
+            until = None if (last or not track) else (lambda terms, rows, todo=todo: tracked(terms, todo[rows]))
             x_new, _ = minimize(sub, x[todo], method=method, iters=final_iters if (last and final_iters) else iters,
                                 until=until, memory=None if memory is None else [memory[int(i)] for i in todo])
             x = x.clone()
@@ -249,7 +244,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
             obj.active = None  # report against every sample
             with torch.no_grad():
                 terms = obj.terms(x)
-            q = terms.signed_quality.clamp_min(0.0).numpy()  # = obj.quality(terms): the same hull, unsigned
+            q = obj.quality(terms)
             ok = succeeded(q, terms.contact_residual.numpy(), terms.penetration.numpy())
             if bool(ok.all()):
                 break

@@ -151,9 +151,8 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
     ``warm_start`` (L-BFGS) starts each step from the previous step's curvature pairs (:func:`transfer_hand`).
 
     A given ``grasp`` must have its contacts within 1 cm of the estimated source surface (it may have
-    been planned on another estimate of the object) and be force closed once settled on it (the optimiser
-    at t = 0: with ``track``, only until the grasp is inside the tracking region, as at every later t but
-    the last). Without ``grasp``, the source grasp is planned with ``seed``; if the
+    been planned on another estimate of the object) and be force closed once settled on it (one step
+    of the optimiser at t = 0). Without ``grasp``, the source grasp is planned with ``seed``; if the
     plan, settled on the source surface, is not force closed (the planner's failure, not the
     transfer's), it is planned again with seeds ``seed + 1000 k``, up to ``plan_attempts`` plans in all
     (their time counts as planning time).
@@ -211,8 +210,7 @@ def transfer_job(source: ObjectModel, target: ObjectModel, *, steps: int = 20, g
                 x0 = planned["candidates"][:candidates]
             planned = _json_info(planned)
         t_plan = time.perf_counter() - t0
-        # settle on S_0 first: into the tracking region only (the continuation's correctors follow)
-        trace = transfer_hand(path, x0, ts[:1], method=method, iters=iters, track=track, track_final=track)
+        trace = transfer_hand(path, x0, ts[:1], method=method, iters=iters)  # settle on S_0 first
         first = trace[0]
         closed = first.quality > 0
         if bool(closed.any()):
