@@ -244,7 +244,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
             obj.active = None  # report against every sample
             with torch.no_grad():
                 terms = obj.terms(x)
-            q = obj.quality(terms)
+            q = terms.signed_quality.clamp_min(0.0).numpy()  # = obj.quality(terms): the same hull, unsigned
             ok = succeeded(q, terms.contact_residual.numpy(), terms.penetration.numpy())
             if bool(ok.all()):
                 break
