@@ -33,10 +33,10 @@ import time
 import gpytorch
 import torch
 
+import graspmoduli.surfaces.gp as gp_module
 from graspmoduli.objects import make_object
 from graspmoduli.sensing import DepthCamera, observe
 from graspmoduli.surfaces import GPImplicitSurface, extract_level_set, grid_points
-import graspmoduli.surfaces.gp as gp_module
 
 
 def dense_reference(X: torch.Tensor, y: torch.Tensor, kernel: str, R: float, noise: float, Xs: torch.Tensor,
