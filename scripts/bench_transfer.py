@@ -10,6 +10,8 @@ t = 0 and its set-up (centre-of-mass grids) included.
 Success: Q > 0, contact residual < 2 mm and penetration < 2 mm at t = 1 on the estimated surface; the
 true-mesh Q and residual are printed beside. Then the optimiser table: the first pair transferred with
 each optimiser.
+One setting of each method against the other: scripts/bench_transfer_frontier.py runs both at several
+settings (their Q-time trade-offs).
 
 Run:  python scripts/bench_transfer.py          (about 12 minutes on a 2-core CPU)
       python scripts/bench_transfer.py --robustness-seeds 3   (transfer success over 3 sensing seeds per pair, ~13 min)
