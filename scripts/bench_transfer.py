@@ -43,6 +43,17 @@ def label(spec) -> str:
     return name if not params else f"{name}({', '.join(f'{k}={v:g}' for k, v in params.items())})"
 
 
+def plan_on_target(path, **planner_kw) -> tuple[bool, float, float]:
+    """Plan from scratch on the path's target surface S_1 (seed 1) and score the grasp:
+    ``(success, Q, seconds)``, the seconds including the scoring."""
+    t0 = time.perf_counter()
+    x, obj, _ = plan_grasp(path.at(1.0), path.frame.bounds_world(), seed=1, **planner_kw)
+    terms = obj.terms(x)
+    q = float(obj.quality(terms)[0])
+    ok = bool(succeeded(q, float(terms.contact_residual[0]), float(terms.penetration[0])))
+    return ok, q, time.perf_counter() - t0
+
+
 def robustness(seeds: int, pairs: int, steps: int) -> None:
     """Transfer success per pair over sensing seeds 0..seeds-1 (different depth noise, touches, source plan)."""
     print("| pair | successes | final Q per seed |")
@@ -87,13 +98,7 @@ def main() -> None:
         src, tgt = make_object(src_spec[0], **src_spec[1]), make_object(tgt_spec[0], **tgt_spec[1])
         r = transfer_job(src, tgt, steps=a.steps)
         m = r.metrics
-        t0 = time.perf_counter()
-        path = r.path
-        x, obj, info = plan_grasp(path.at(1.0), path.frame.bounds_world(), seed=1)
-        terms = obj.terms(x)
-        q_plan = float(obj.quality(terms)[0])
-        ok_plan = bool(succeeded(q_plan, float(terms.contact_residual[0]), float(terms.penetration[0])))
-        t_plan = time.perf_counter() - t0
+        ok_plan, q_plan, t_plan = plan_on_target(r.path)
         ms = transfer_job(src, tgt, steps=a.short, grasp=r.source_x).metrics  # same GP pair, same source grasp
         mc = (transfer_job(src, tgt, steps=a.steps, candidates=a.candidates).metrics if a.candidates
               else {"success": np.nan, "final_quality": np.nan, "transfer_time_s": np.nan, "candidates": []})

@@ -21,13 +21,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import numpy as np
-from bench_transfer import PAIRS, label  # scripts/ is on sys.path when this runs as a script
+from bench_transfer import PAIRS, label, plan_on_target  # scripts/ is on sys.path when this runs as a script
 
 from graspmoduli.objects import make_object
-from graspmoduli.planning.hand_transfer import plan_grasp, succeeded
 from graspmoduli.planning.jobs import transfer_job
 
 #: (steps, iterations at t = 1) of the transfer; the first, transfer_job's default, also plans the source grasp
@@ -50,14 +48,8 @@ def run(seeds: int, pairs: int) -> dict:
                 m = (base if (steps, fin) == TRANSFERS[0] else
                      transfer_job(src, tgt, seed=seed, steps=steps, final_iters=fin, grasp=base.source_x)).metrics
                 T[(steps, fin)].append((bool(m["success"]), float(m["final_quality"]), float(m["transfer_time_s"])))
-            S1, bounds = base.path.at(1.0), base.path.frame.bounds_world()
             for chains, iters, refine in PLANNERS:
-                t0 = time.perf_counter()
-                x, obj, _ = plan_grasp(S1, bounds, seed=1, chains=chains, iters=iters, refine=refine)
-                terms = obj.terms(x)
-                q = float(obj.quality(terms)[0])
-                ok = bool(succeeded(q, float(terms.contact_residual[0]), float(terms.penetration[0])))
-                P[(chains, iters, refine)].append((ok, q, time.perf_counter() - t0))
+                P[(chains, iters, refine)].append(plan_on_target(base.path, chains=chains, iters=iters, refine=refine))
             cases.append(f"seed {seed}, {label(src_spec)} -> {label(tgt_spec)}")
             print(f"{cases[-1]}: transfer Q {' '.join(f'{T[s][-1][1]:.3f}' for s in TRANSFERS)}; planner Q "
                   f"{' '.join(f'{P[s][-1][1]:.3f}' for s in PLANNERS)}", flush=True)
