@@ -27,17 +27,11 @@ from bench_gp import timed  # scripts/ is on sys.path when this runs as a script
 
 from graspmoduli.hands.sdh import load_sdh
 from graspmoduli.objects import make_object
-from graspmoduli.planning.contact_transfer import path_grid_values
-from graspmoduli.planning.hand_transfer import (
-    COM_RESOLUTION,
-    RESTRICT_MARGIN,
-    _objective,
-    nearest_texels,
-    plan_grasp,
-    transfer_hand,
-)
-from graspmoduli.planning.optimizers import minimize
+from graspmoduli.planning import minimize, nearest_texels, objective_on, plan_grasp, transfer_hand
+from graspmoduli.planning.objective import COM_RESOLUTION
+from graspmoduli.planning.transfer import RESTRICT_MARGIN
 from graspmoduli.sensing.observation import observe
+from graspmoduli.surfaces.geometry import path_grid_values
 from graspmoduli.surfaces.paths import fit_shape_pair
 
 
@@ -56,7 +50,7 @@ def main() -> None:
         raise SystemExit(f"the planner found only {B} successful chain; nothing to batch")
     S1 = path.at(1.0)
     texels = [nearest_texels(hand, S1, X[i : i + 1]) for i in range(B)]
-    obj = _objective(hand, S1, bounds, texels, path_grid_values(path, bounds, COM_RESOLUTION)(1.0))
+    obj = objective_on(hand, S1, bounds, texels, path_grid_values(path, bounds, COM_RESOLUTION)(1.0))
     print(f"{B} source grasps (box -> cylinder, seed 0), on the target's GP surface\n")
     print("| regime | samples checked | batched (s) | one run per element (s) | looped / batched | max abs dx |")
     print("|---|---|---|---|---|---|")

@@ -25,8 +25,8 @@ import time
 import numpy as np
 
 from graspmoduli.objects import make_object
-from graspmoduli.planning.hand_transfer import plan_grasp, succeeded
-from graspmoduli.planning.jobs import transfer_job
+from graspmoduli.pipeline import transfer
+from graspmoduli.planning import plan_grasp, succeeded
 
 PAIRS = [
     (("box", {}), ("spray_bottle", {})),
@@ -64,7 +64,7 @@ def robustness(seeds: int, pairs: int, steps: int) -> None:
         oks, qs = [], []
         for seed in range(seeds):
             try:
-                m = transfer_job(src, tgt, steps=steps, seed=seed).metrics
+                m = transfer(src, tgt, steps=steps, seed=seed).to_json()
                 oks.append(m["success"])
                 qs.append(f"{m['final_quality']:.3f}")
             except Exception as exc:  # noqa: BLE001 - a failed source plan counts as a failed transfer
@@ -96,11 +96,11 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     for src_spec, tgt_spec in PAIRS[: a.pairs]:
         src, tgt = make_object(src_spec[0], **src_spec[1]), make_object(tgt_spec[0], **tgt_spec[1])
-        r = transfer_job(src, tgt, steps=a.steps)
-        m = r.metrics
+        r = transfer(src, tgt, steps=a.steps)
+        m = r.to_json()
         ok_plan, q_plan, t_plan = plan_on_target(r.path)
-        ms = transfer_job(src, tgt, steps=a.short, grasp=r.source_x).metrics  # same GP pair, same source grasp
-        mc = (transfer_job(src, tgt, steps=a.steps, candidates=a.candidates).metrics if a.candidates
+        ms = transfer(src, tgt, steps=a.short, grasp=r.source_grasp).to_json()  # same GP pair, same source grasp
+        mc = (transfer(src, tgt, steps=a.steps, candidates=a.candidates).to_json() if a.candidates
               else {"success": np.nan, "final_quality": np.nan, "transfer_time_s": np.nan, "candidates": []})
         rows.append((m["success"], m["final_quality"], m["transfer_time_s"], ok_plan, q_plan, t_plan,
                      ms["success"], ms["final_quality"], ms["transfer_time_s"],
@@ -123,15 +123,15 @@ def main() -> None:
               f"median time ratio plan/transfer {np.median(s[:, 5] / s[:, 11]):.1f}x")
     src_spec, tgt_spec = PAIRS[0]
     src, tgt = make_object(src_spec[0], **src_spec[1]), make_object(tgt_spec[0], **tgt_spec[1])
-    base = transfer_job(src, tgt, steps=1)
-    x0 = base.source_x
+    base = transfer(src, tgt, steps=1)
+    x0 = base.source_grasp
     print(f"\noptimisers on {label(src_spec)} -> {label(tgt_spec)} ({a.steps} steps, same source grasp)")
     print("| optimiser | success | final Q | max residual (mm) | max penetration (mm) | transfer time (s) |")
     print("|---|---|---|---|---|---|")
     for method, track in (("gd", False), ("adam", False), ("lbfgs", False), ("lbfgs", True), ("lm", False)):
         iters = 8 if method == "lm" else 20
-        r = transfer_job(src, tgt, steps=a.steps, grasp=x0, method=method, iters=iters, track=track)
-        m = r.metrics
+        r = transfer(src, tgt, steps=a.steps, grasp=x0, method=method, iters=iters, track=track)
+        m = r.to_json()
         how = f"at most {iters} it/step, tracking" if track else f"{iters} it/step"
         print(f"| {method} ({how}, {3 * iters} at t = 1) | {'yes' if m['success'] else 'no'} | {m['final_quality']:.3f} | "
               f"{m['final_residual_m'] * 1000:.2f} | {m['final_penetration_m'] * 1000:.2f} | {m['transfer_time_s']:.1f} |",

@@ -7,9 +7,9 @@ the median wall time — the two methods' Q-time curves — and the time ratio o
 the planner's default. With ``--figure`` it plots both methods' settings (Q against time).
 
 Cases: the six pairs of bench_transfer.py for each sensing seed (``--seeds``, default 0-4). Per case one
-``transfer_job`` (the default: 20 steps, 60 iterations at t = 1) fits the GP pair and plans the source
+``transfer`` (the default: 20 steps, 60 iterations at t = 1) fits the GP pair and plans the source
 grasp; every other transfer setting carries that same source grasp over the same GP pair
-(``transfer_job(grasp=...)``), and every planner setting plans on the same target surface S_1 (seed 1, as
+(``transfer(grasp=...)``), and every planner setting plans on the same target surface S_1 (seed 1, as
 bench_transfer.py). Transfer times are ``transfer_time_s`` (the settle at t = 0 and its set-up
 included); planner times the whole ``plan_grasp``.
 
@@ -26,9 +26,9 @@ import numpy as np
 from bench_transfer import PAIRS, label, plan_on_target  # scripts/ is on sys.path when this runs as a script
 
 from graspmoduli.objects import make_object
-from graspmoduli.planning.jobs import transfer_job
+from graspmoduli.pipeline import transfer
 
-#: (steps, iterations at t = 1) of the transfer; the first, transfer_job's default, also plans the source grasp
+#: (steps, iterations at t = 1) of the transfer; the first, transfer's default, also plans the source grasp
 TRANSFERS = [(20, 60), (5, 60), (7, 100), (10, 60), (10, 120), (20, 120)]
 #: (annealing chains, annealing steps, refinement iterations per refined chain); the first is the default
 PLANNERS = [(16, 100, 150), (4, 25, 40), (8, 50, 75), (16, 200, 300)]
@@ -43,10 +43,10 @@ def run(seeds: int, pairs: int) -> dict:
     for seed in range(seeds):
         for src_spec, tgt_spec in PAIRS[:pairs]:
             src, tgt = make_object(src_spec[0], **src_spec[1]), make_object(tgt_spec[0], **tgt_spec[1])
-            base = transfer_job(src, tgt, seed=seed, steps=TRANSFERS[0][0], final_iters=TRANSFERS[0][1])
+            base = transfer(src, tgt, seed=seed, steps=TRANSFERS[0][0], final_iters=TRANSFERS[0][1])
             for steps, fin in TRANSFERS:
                 m = (base if (steps, fin) == TRANSFERS[0] else
-                     transfer_job(src, tgt, seed=seed, steps=steps, final_iters=fin, grasp=base.source_x)).metrics
+                     transfer(src, tgt, seed=seed, steps=steps, final_iters=fin, grasp=base.source_grasp)).to_json()
                 T[(steps, fin)].append((bool(m["success"]), float(m["final_quality"]), float(m["transfer_time_s"])))
             for chains, iters, refine in PLANNERS:
                 P[(chains, iters, refine)].append(plan_on_target(base.path, chains=chains, iters=iters, refine=refine))

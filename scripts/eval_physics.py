@@ -1,9 +1,9 @@
 """Does the L1 quality predict physical success? Planner and transfer grasps validated in MuJoCo.
 
 1. **Grasps** (cached under ``OUT/grasps/*/grasp.json``; delete the folder to regenerate):
-   the planner from scratch (``plan_job``: one depth view + 5 probe touches, GP, simulated annealing) on
+   the planner from scratch (``graspmoduli.plan``: one depth view + 5 probe touches, GP, simulated annealing) on
    each built-in object with seeds 0..S-1, and the final grasps of the six transfer pairs of
-   ``bench_transfer.py`` (``transfer_job``, 20 steps, L-BFGS). Each record keeps the object it belongs
+   ``bench_transfer.py`` (``graspmoduli.transfer``, 20 steps, L-BFGS). Each record keeps the object it belongs
    to (the transfer's *target*), Q on the estimated surface and Q against the true mesh.
 2. **Validation** of every grasp on its true mesh with :func:`graspmoduli.sim.validate_many` (the
    lift-and-disturb protocol of ``graspmoduli.sim.protocol``, default numbers), in ``--jobs`` processes.
@@ -37,7 +37,7 @@ def _label(spec) -> str:
 
 def generate(out: Path, seeds: int) -> list[dict]:
     """Plan and transfer grasps (cached); returns one record per grasp."""
-    from graspmoduli.planning.jobs import plan_job, transfer_job
+    from graspmoduli.pipeline import plan, reconstruct, transfer
 
     records = []
     jobs = [("planner", (name, {}), None, s) for name in sorted(BUILTIN_OBJECTS) for s in range(seeds)]
@@ -50,13 +50,14 @@ def generate(out: Path, seeds: int) -> list[dict]:
             t0 = time.perf_counter()
             obj = make_object(tgt[0], **tgt[1])
             if kind == "planner":
-                r = plan_job(obj, seed=seed)
-                grasp, q_est, true = r["grasp"], r["quality"], r["true_mesh"]
+                r = plan(reconstruct(obj, seed=seed))
+                q_est = r.quality
             else:
-                r = transfer_job(make_object(src[0], **src[1]), obj, steps=20)
-                grasp, q_est, true = r.grasp, r.metrics["final_quality"], r.metrics["true_mesh"]
+                r = transfer(make_object(src[0], **src[1]), obj, steps=20)
+                q_est = r.quality
+            grasp, true = r.grasp, r.true_mesh.to_json()
             folder.mkdir(parents=True, exist_ok=True)
-            (folder / "grasp.json").write_text(json.dumps(grasp, indent=1))
+            grasp.save(folder / "grasp.json")
             f.write_text(json.dumps({"tag": tag, "kind": kind, "object": list(tgt), "quality": q_est,
                                      "true_mesh": true, "grasp": "grasp.json"}, indent=1))
             print(f"[{i + 1}/{len(jobs)}] {tag}: Q {q_est:.3f} (true mesh {true['quality']:.3f}) "
@@ -90,17 +91,14 @@ def main() -> None:
     records = generate(out, a.seeds)
     if a.generate_only:
         return
-    from graspmoduli.hands.sdh import load_sdh
-    from graspmoduli.planning.jobs import load_grasp
+    from graspmoduli.hands import HandGrasp
     from graspmoduli.sim import ValidationJob, validate_many
 
-    hand = load_sdh()
     jobs = []
     for r in records:
-        x = load_grasp(r["grasp_path"], hand)
-        rec = json.loads(Path(r["grasp_path"]).read_text())
+        g = HandGrasp.load(r["grasp_path"])
         jobs.append(ValidationJob(mesh=make_object(r["object"][0], **r["object"][1]).mesh,
-                                  T_world_palm=np.asarray(rec["T_world_palm"]), q=x[0, 9:].numpy(), label=r["tag"]))
+                                  T_world_palm=g.T_world_palm[0].numpy(), q=g.q[0].numpy(), label=r["tag"]))
     t0 = time.perf_counter()
     results = validate_many(jobs, processes=a.jobs)
     wall = time.perf_counter() - t0

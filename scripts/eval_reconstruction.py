@@ -2,7 +2,7 @@
 
 One simulated Kinect view (200 points) plus K random probe touches, K in --touches, averaged over
 --seeds seeds; prints a Markdown table (the README's). Thin wrapper over
-``graspmoduli.surfaces.reconstruction.reconstruct``.
+``graspmoduli.reconstruct``.
 
 Run:  python scripts/eval_reconstruction.py            (about 2 minutes)
 """
@@ -14,7 +14,7 @@ import argparse
 import numpy as np
 
 from graspmoduli.objects import list_objects, make_object
-from graspmoduli.surfaces.reconstruction import reconstruct
+from graspmoduli.pipeline import reconstruct
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])

@@ -8,6 +8,15 @@ import trimesh
 from graspmoduli.cli import main
 
 
+def _figure(path, min_side=300):
+    """A written figure: a PNG image of at least ``min_side`` pixels a side that is not blank."""
+    import matplotlib.image
+
+    img = matplotlib.image.imread(path)
+    assert min(img.shape[:2]) >= min_side and float(img[..., :3].std()) > 0.01, (path, img.shape)
+    return img
+
+
 def _run(args, capsys):
     code = main(args)
     cap = capsys.readouterr()
@@ -35,7 +44,7 @@ def test_reconstruct_writes_metrics_mesh_and_figure(tmp_path, capsys):
     mesh = trimesh.load(out / "surface.ply")
     assert len(mesh.faces) > 100
     assert len(trimesh.load(out / "surface.glb", force="mesh").faces) == len(mesh.faces)
-    assert (out / "reconstruction.png").stat().st_size > 10_000
+    _figure(out / "reconstruction.png")
 
 
 def test_reconstruct_from_a_mesh_file(tmp_path, capsys):
@@ -57,7 +66,7 @@ def test_deform_writes_each_t_and_the_figure(tmp_path, capsys):
             assert (out / f"{k}_t{t}.ply").exists()
     m = json.loads((out / "metrics.json").read_text())
     assert m["t"] == [0.0, 0.5, 1.0] and set(m["levels"]) == {"matern32", "thin_plate"}
-    assert (out / "deformation.png").stat().st_size > 10_000
+    _figure(out / "deformation.png")
 
 
 @pytest.mark.parametrize(
@@ -99,7 +108,7 @@ def test_hand_writes_figure_glb_and_tips(tmp_path, capsys):
     m = json.loads((out / "metrics.json").read_text())
     assert all(abs(t[2] - 0.246) < 1e-9 for t in m["fingertips_m"].values())
     assert m["n_texels"] == 486
-    assert (out / "hand.png").stat().st_size > 10_000
+    _figure(out / "hand.png")
     assert len(trimesh.load(out / "hand.glb").geometry) > 10
 
 
@@ -134,12 +143,15 @@ def test_plan_writes_grasp_and_metrics(planned_sphere):
     code, out = planned_sphere
     assert code == 0
     g = json.loads((out / "grasp.json").read_text())
-    assert g["hand"] == "sdh" and len(g["q"]) == 7 and len(g["palm_pose_9d"]) == 9 and len(g["contacts"]) == 3
+    assert g["hand"] == "sdh" and len(g["q"]) == 7 and len(g["T_world_palm"]) == 4 and len(g["contacts"]) == 3
+    assert g["format_version"] == 1 and g["object"] == "sphere" and g["made_by"] == "plan"
     m = json.loads((out / "metrics.json").read_text())
     for key in ("quality", "residual_m", "penetration_m", "success", "true_mesh"):
         assert key in m
-    assert m["success"] and m["quality"] > 0
-    assert (out / "grasp.glb").stat().st_size > 1000
+    assert m["success"] and 0 < m["quality"] < 0.5 and m["quality"] == pytest.approx(g["quality"])
+    assert m["residual_m"] < 0.002 and m["penetration_m"] < 0.002 and m["success_on"] == "estimated surface"
+    assert m["true_mesh"]["residual_m"] < 0.01  # a sphere is seen well: the grasp is on the real one too
+    assert len(trimesh.load(out / "grasp.glb").geometry) > 10  # the surface and the hand's parts
 
 
 def test_transfer_from_a_grasp_file(planned_sphere, tmp_path, capsys):
@@ -159,12 +171,13 @@ def test_transfer_from_a_grasp_file(planned_sphere, tmp_path, capsys):
     assert m["track"] is True and m["iters"] == 20 and m["final_iters"] == 60  # the defaults, recorded
     assert m["warm_start"] is True
     assert m["success"] == (m["final_quality"] > 0 and m["final_residual_m"] < 0.002 and m["final_penetration_m"] < 0.002)
-    assert (out / "transfer.png").stat().st_size > 10_000 and (out / "final.glb").exists()
+    _figure(out / "transfer.png")
+    assert len(trimesh.load(out / "final.glb").geometry) > 10
 
 
 def test_transfer_bad_grasp_files(tmp_path, capsys):
     other = tmp_path / "other.json"
-    other.write_text(json.dumps({"hand": "allegro", "q": [0] * 16, "palm_pose_9d": [0] * 9}))
+    other.write_text(json.dumps({"hand": "allegro", "q": [0] * 16, "palm_pose_9d": [0, 0, 0, 1, 0, 0, 0, 1, 0]}))
     nan = tmp_path / "nan.json"
     nan.write_text(json.dumps({"hand": "sdh", "q": [float("nan")] * 7, "palm_pose_9d": [0] * 9}).replace("NaN", "NaN"))
     for path, needle in ((other, "allegro"), (nan, "NaN"), (tmp_path / "missing.json", "cannot read")):
@@ -214,7 +227,7 @@ def test_validate_writes_metrics_frames_and_plot(small_box, three_finger_grasp, 
     assert m["success"] and m["n_success"] == 1 and m["protocol"]["force_N"] == pytest.approx(0.981)
     assert [d["direction"] for d in m["directions"]] == ["+x", "-x", "+y", "-y", "+z", "-z"]
     assert all(d["passed"] for d in m["directions"]) and m["shake"]["passed"]
-    assert (out / "displacement.png").stat().st_size > 10_000
+    _figure(out / "displacement.png")
     assert m["files"]["frames"] is None or (out / "frames.png").exists()
     # batch mode: two grasps, two processes, one result each in input order
     bad = _grasp_file(tmp_path / "bad.json", *one_side_grasp[:2])
@@ -260,7 +273,7 @@ def test_explore_writes_curves_metrics_and_plot(tmp_path, capsys):
         assert len(s["mean_mm"]) == 3 and s["ci95_low_mm"][2] <= s["mean_mm"][2] <= s["ci95_high_mm"][2]
     # same objects and seeds: identical Chamfer before the first touch
     assert [c[0] for c in m["chamfer_mm"]["random"]] == [c[0] for c in m["chamfer_mm"]["max_variance"]]
-    assert (out / "exploration.png").stat().st_size > 10_000
+    _figure(out / "exploration.png")
 
 
 def test_explore_on_mesh_files(tmp_path, capsys):

@@ -249,3 +249,33 @@ def save_exploration_figure(path: str | Path, summary: dict[str, dict], *, title
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     return _finish(fig, path, title)
+
+
+def save_hand_pose(out: str | Path, hand, q) -> dict:
+    """A posed hand: ``hand.png`` (two views), ``hand.glb`` (links and texels) and ``metrics.json`` (fingertips,
+    texel counts) in the folder ``out``; returns the metrics."""
+    import json
+
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        from graspmoduli.errors import InvalidArgumentError
+
+        raise InvalidArgumentError(f"cannot create output folder {str(out)!r}: {exc.strerror}") from exc
+    tex = {k: v[0][0].numpy() for k, v in hand.texels(q).items()}
+    tips = hand.fingertips(q)[0].numpy()
+    meshes = hand.meshes(q)
+    scene = trimesh.Scene()
+    for i, m in enumerate(meshes):
+        scene.add_geometry(m, geom_name=f"link_part_{i}")
+    pts = np.vstack(list(tex.values()))
+    scene.add_geometry(trimesh.PointCloud(pts, colors=np.tile([30, 80, 220, 255], (len(pts), 1))), geom_name="texels")
+    scene.export(out / "hand.glb")
+    fig = save_hand_figure(out / "hand.png", meshes=meshes, texels=tex, tips=tips,
+                           title=f"{hand.name.upper()} at q = [{', '.join(f'{v:.2f}' for v in q[0].tolist())}] rad")
+    info = {"hand": hand.name, "q": q[0].tolist(), "actuated_joints": list(hand.actuated),
+            "fingertips_m": {f: tips[i].tolist() for i, f in enumerate(hand.fingers)}, "n_texels": len(pts),
+            "pads": {k: len(v) for k, v in tex.items()}, "files": {"figure": fig.name, "glb": "hand.glb"}}
+    (out / "metrics.json").write_text(json.dumps(info, indent=2, sort_keys=True) + "\n")
+    return info

@@ -8,14 +8,14 @@ from graspmoduli.objects import ModelFrame
 from graspmoduli.planning import (
     METHODS,
     HandGraspObjective,
-    SurfaceDistance,
-    grasp_record,
     minimize,
     plan_grasp,
     transfer_hand,
 )
-from graspmoduli.planning.hand_transfer import DEFAULT_TEXELS
 from graspmoduli.surfaces import EllipsoidSurface, ShapePath, SphereSurface
+from graspmoduli.surfaces.geometry import SurfaceDistance
+
+DEFAULT_TEXELS = load_sdh().default_contact_texels
 
 FRAME = ModelFrame(center=(0.0, 0.0, 0.05), scale=1.5 / 0.1)
 
@@ -54,13 +54,13 @@ def test_objective_gradient_is_exact_on_a_gp_surface():
     """∂E/∂x by autograd = central differences of E, on a GP surface far from the optimum (contacts
     centimetres off, parts of the hand inside): the regime where a first-order gradient misled L-BFGS."""
     from graspmoduli.objects import make_object
-    from graspmoduli.planning.hand_transfer import _objective
+    from graspmoduli.planning import objective_on
     from graspmoduli.sensing.observation import observe
     from graspmoduli.surfaces import GPImplicitSurface
 
     gp = GPImplicitSurface(observe(make_object("cylinder").mesh, touches=2, seed=1))
     hand = load_sdh()
-    obj = _objective(hand, gp, gp.frame.bounds_world(), DEFAULT_TEXELS)
+    obj = objective_on(hand, gp, gp.frame.bounds_world(), DEFAULT_TEXELS)
     x = torch.tensor([[0.2015, 0.0091, 0.0614, 0.0653, 0.0690, -0.9955, -0.7304, 0.6830, -0.0009,
                        1.562, 0.679, 0.533, 0.708, 0.539, 0.681, 0.533]], dtype=torch.float64)
     xx = x.clone().requires_grad_(True)
@@ -98,7 +98,10 @@ def test_planner_finds_a_force_closed_grasp_on_a_sphere(planned):
     terms = obj.terms(x)
     assert float(terms.contact_residual) < 0.002 and float(terms.penetration) < 0.002
     assert obj.quality(terms)[0] > 0
-    rec = grasp_record(load_sdh(), x, terms, float(obj.quality(terms)[0]))
+    from graspmoduli.hands import HandGrasp
+
+    g = HandGrasp.from_state(load_sdh(), x, terms.contacts, terms.normals, obj.quality(terms))
+    rec = g.to_json()
     assert len(rec["q"]) == 7 and len(rec["contacts"]) == 3 and rec["quality"] > 0
 
 
@@ -171,7 +174,7 @@ def test_tracking_transfer_needs_fewer_evaluations(sphere, planned, monkeypatch)
     x, _, _ = planned
     ell = EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=(0.04, 0.035, 0.05), frame=FRAME)
     path = ShapePath(sphere, ell)
-    import graspmoduli.planning.hand_transfer as ht
+    import graspmoduli.planning.transfer as ht
 
     counts = []
     real = ht.minimize
@@ -208,7 +211,7 @@ def test_restrict_by_clearance_equals_restrict_to_near(planned):
 
 def test_nearest_texels_batched_equals_per_pad(sphere, planned):
     from graspmoduli.hands.hand import palm_pose_to_matrix
-    from graspmoduli.planning.hand_transfer import nearest_texels
+    from graspmoduli.planning import nearest_texels
 
     x, _, _ = planned
     hand = load_sdh()
@@ -240,7 +243,7 @@ def _knocked_batch(planned):
 
 
 def test_per_element_texels_equal_one_objective_per_element(sphere, planned):
-    from graspmoduli.planning.hand_transfer import nearest_texels
+    from graspmoduli.planning import nearest_texels
 
     hand, xb = _knocked_batch(planned)
     _, obj, _ = planned
@@ -262,7 +265,7 @@ def test_per_element_texels_equal_one_objective_per_element(sphere, planned):
 def test_batched_lbfgs_equals_one_run_per_element(sphere, planned):
     """A batch runs one L-BFGS per element in lockstep: each element's result is that of its own run
     (not of one L-BFGS on the summed energies, which shares the line search), with until per element."""
-    from graspmoduli.planning.hand_transfer import nearest_texels
+    from graspmoduli.planning import nearest_texels
 
     hand, xb = _knocked_batch(planned)
     _, obj, _ = planned

@@ -174,6 +174,36 @@ class Hand(torch.nn.Module):
         """Number of actuated joints."""
         return len(self.actuated)
 
+    # ------------------------------------------------------------------ the packed grasp state
+    @property
+    def state_dim(self) -> int:
+        """Size of the optimisers' packed state ``x = [palm pose (9: t, 6-D rotation), q (n_act)]``."""
+        return 9 + self.n_act
+
+    def pack_state(self, T_world_palm: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        """``(B, 4, 4)`` palm poses and ``(B, n_act)`` joints → ``(B, state_dim)`` packed states.
+
+        The packed state is what the grasp optimisers work on; everything else speaks in
+        ``T_world_palm`` and ``q`` (:class:`~graspmoduli.hands.HandGrasp`). Only this class knows its layout.
+        """
+        T = torch.as_tensor(T_world_palm, dtype=self.M.dtype).reshape(-1, 4, 4)
+        q = torch.as_tensor(q, dtype=self.M.dtype).reshape(T.shape[0], -1)
+        if q.shape[-1] != self.n_act:
+            raise InvalidPointsError(f"q must have {self.n_act} values per grasp for the {self.name}; "
+                                     f"received shape {tuple(q.shape)}")
+        return torch.cat([matrix_to_palm_pose(T), q], dim=-1)
+
+    def split_state(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(B, state_dim)`` packed states → ``(B, 4, 4)`` T_world_palm and ``(B, n_act)`` q (differentiable)."""
+        if x.shape[-1] != self.state_dim:
+            raise InvalidPointsError(f"a packed {self.name} state has {self.state_dim} values [palm pose (9), "
+                                     f"q ({self.n_act})]; received shape {tuple(x.shape)}")
+        return palm_pose_to_matrix(x[..., :9]), x[..., 9:]
+
+    def with_joints(self, x: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        """The packed states ``x`` with their joints replaced by ``q (B, n_act)`` (palm poses kept)."""
+        return torch.cat([x[..., :9], q.to(x)], dim=-1)
+
     def extra_repr(self) -> str:
         return f"name={self.name!r}, actuated={len(self.actuated)}, links={len(self.link_names)}"
 

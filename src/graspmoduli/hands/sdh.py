@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -100,6 +101,19 @@ class SDH(Hand):
         E[2, [2, 4, 6]] = 1.0 / math.sqrt(3)
         self.register_buffer("eigengrasps", E)
         self.register_buffer("eigengrasp_origin", torch.tensor([math.pi / 3, 0, 0, 0, 0, 0, 0], dtype=dtype))
+
+    #: the fingers, in contact order; each finger's pads are ``{finger}_proximal`` and ``{finger}_distal``
+    fingers: ClassVar[tuple[str, ...]] = ("F1", "F2", "F3")
+    #: the contact point of each finger: the middle of the distal pad's planar part (row 10, column 2)
+    default_contact_texels: ClassVar[dict[str, tuple[str, int]]] = {f: (f"{f}_distal", 10 * 6 + 2) for f in ("F1", "F2", "F3")}
+    #: the planner's sampling box: palm distance from the object's centre (metres) and eigengrasp amplitudes
+    #: (spread, proximal, distal; radians along :attr:`eigengrasps`)
+    approach_distance: ClassVar[tuple[float, float]] = (0.10, 0.20)
+    eigengrasp_bounds: ClassVar[tuple[tuple[float, ...], tuple[float, ...]]] = ((-0.8, -0.3, -0.3), (0.8, 1.2, 1.2))
+
+    def finger_pads(self, finger: str) -> tuple[str, str]:
+        """The pads of one finger (proximal, distal)."""
+        return f"{finger}_proximal", f"{finger}_distal"
 
     def fingertips(self, q, T_world_palm=None, *, limits: str = "clamp") -> torch.Tensor:
         """``(B, 3, 3)`` fingertip positions of F1, F2, F3."""

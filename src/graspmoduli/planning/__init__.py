@@ -1,25 +1,50 @@
-"""Planning: grasp transfer along shape paths (contact level and SDH hand level) and a sampling planner."""
+"""Planning: grasps from scratch and grasps carried along shape paths, one concept per module.
 
-from graspmoduli.planning.contact_transfer import ContactStep, project_to_surface, transfer_contacts, volume_centroid
-from graspmoduli.planning.hand_transfer import DEFAULT_TEXELS, HandStep, grasp_record, plan_grasp, transfer_hand
-from graspmoduli.planning.objective import GraspTerms, HandGraspObjective, SurfaceDistance, surface_functions
+* :mod:`~graspmoduli.planning.objective` — the hand-grasp energy on an implicit surface;
+* :mod:`~graspmoduli.planning.optimizers` — the optimisers behind one ``minimize``;
+* :mod:`~graspmoduli.planning.planner` — simulated annealing + refinement from scratch (the baseline);
+* :mod:`~graspmoduli.planning.transfer` — the hand-level continuation along γ(t);
+* :mod:`~graspmoduli.planning.contact_transfer` — the contact-level transfer (no hand);
+* :mod:`~graspmoduli.planning.criteria` — the success rule and the true-mesh score.
+"""
+
+from graspmoduli.planning.contact_transfer import ContactStep, transfer_contacts
+from graspmoduli.planning.criteria import (
+    SUCCESS_PENETRATION,
+    SUCCESS_RESIDUAL,
+    SUCCESS_RULE,
+    GraspabilityWarning,
+    TrueMeshScore,
+    check_graspable,
+    succeeded,
+    true_mesh_score,
+)
+from graspmoduli.planning.objective import GraspTerms, HandGraspObjective, objective_on
 from graspmoduli.planning.optimizers import METHODS, LBFGSMemory, minimize
+from graspmoduli.planning.planner import plan_grasp, preshape_states
+from graspmoduli.planning.transfer import HandStep, check_tracking, nearest_texels, transfer_hand
 
 __all__ = [
-    "DEFAULT_TEXELS",
     "METHODS",
+    "SUCCESS_PENETRATION",
+    "SUCCESS_RESIDUAL",
+    "SUCCESS_RULE",
     "ContactStep",
     "GraspTerms",
+    "GraspabilityWarning",
     "HandGraspObjective",
     "HandStep",
     "LBFGSMemory",
-    "SurfaceDistance",
-    "grasp_record",
+    "TrueMeshScore",
+    "check_graspable",
+    "check_tracking",
     "minimize",
+    "nearest_texels",
+    "objective_on",
     "plan_grasp",
-    "project_to_surface",
-    "surface_functions",
+    "preshape_states",
+    "succeeded",
     "transfer_contacts",
     "transfer_hand",
-    "volume_centroid",
+    "true_mesh_score",
 ]

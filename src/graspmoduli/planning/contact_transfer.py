@@ -26,73 +26,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from graspmoduli.errors import EmptyLevelSetError, InvalidArgumentError
+from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.grasps import Grasp, l1_quality
-from graspmoduli.surfaces.level_sets import grid_points
+from graspmoduli.surfaces.geometry import path_grid_values, project_to_surface, volume_centroid
 
-__all__ = ["ContactStep", "path_grid_values", "project_to_surface", "transfer_contacts", "volume_centroid"]
+__all__ = ["ContactStep", "transfer_contacts"]
 
 ValueGrad = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
-
-
-def project_to_surface(value_and_gradient: ValueGrad, x: torch.Tensor, *, iters: int = 30, tol: float = 1e-9
-                       ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Newton-project ``(m, 3)`` points onto the zero level set; returns the points and ``(m,)`` residuals (m)."""
-    x = x.detach().clone()
-    res = torch.full(x.shape[:-1], float("inf"), dtype=x.dtype)
-    for _ in range(iters):
-        f, g = value_and_gradient(x)
-        g2 = (g * g).sum(-1).clamp_min(1e-300)
-        res = f.abs() / g2.sqrt()
-        if bool((res < tol).all()):
-            break
-        x = x - (f / g2).unsqueeze(-1) * g
-    f, g = value_and_gradient(x)
-    return x, f.abs() / torch.linalg.norm(g, dim=-1).clamp_min(1e-300)
-
-
-def volume_centroid(value_and_gradient: ValueGrad, bounds: np.ndarray, resolution: int = 40,
-                    grid_values: torch.Tensor | None = None) -> tuple[torch.Tensor, float]:
-    """Centroid z of {value < 0} on a grid over ``bounds``, and the largest distance from z to the surface.
-
-    The distance is refined: the 64 interior grid points farthest from z are Newton-projected onto the
-    surface and the farthest projection counts (exact for a sphere, not limited by the grid).
-
-    Args:
-        grid_values: the values on that grid if already known (e.g. a linear path's mix of two cached
-            grids), to skip evaluating the surface there.
-
-    Raises:
-        EmptyLevelSetError: no grid point is inside.
-    """
-    pts = grid_points(bounds, resolution).reshape(-1, 3)
-    inside = (value_and_gradient(pts)[0] if grid_values is None else grid_values.reshape(-1)) < 0
-    if not bool(inside.any()):
-        raise EmptyLevelSetError(f"the surface encloses no volume on the {resolution}^3 grid (the path tears?)")
-    p = pts[inside]
-    z = p.mean(0)
-    d = torch.linalg.norm(p - z, dim=-1)
-    far = p[torch.topk(d, min(64, d.numel())).indices]
-    proj, _ = project_to_surface(value_and_gradient, far)
-    return z, float(torch.linalg.norm(proj - z, dim=-1).max())
-
-
-def path_grid_values(path, bounds: np.ndarray, resolution: int) -> Callable[[float], torch.Tensor | None]:
-    """``t -> values of γ(t) on the grid``: for a linear :class:`~graspmoduli.surfaces.ShapePath` both ends
-    are evaluated once and mixed per t; for any other path it returns None (evaluate per t).
-
-    The two end grids are kept on the path (keyed by its ends, the bounds and the resolution), so a
-    second call on the same path — the transfer after the source grasp's settle — evaluates nothing."""
-    if not (hasattr(path, "start") and hasattr(path, "end")):
-        return lambda t: None
-    key = (id(path.start), id(path.end), np.asarray(bounds, dtype=float).tobytes(), int(resolution))
-    cache = path.__dict__.setdefault("_grid_values_cache", {})
-    if key not in cache:
-        pts = grid_points(bounds, resolution).reshape(-1, 3)
-        cache.clear()
-        cache[key] = (path.start.value(pts), path.end.value(pts))
-    v1, v2 = cache[key]
-    return lambda t: (1 - t) * v1 + t * v2
 
 
 @dataclass(frozen=True, eq=False)

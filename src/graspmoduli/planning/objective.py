@@ -1,6 +1,7 @@
 """The hand-grasp objective on an implicit surface, differentiable in the palm pose and the joints.
 
-Unknowns ``x = [palm pose (9: translation, 6-D rotation), q (7)]`` per batch element. With the surface
+Unknowns: the hand's packed state ``x = [palm pose (9: translation, 6-D rotation), q (n_act)]`` per batch
+element (:meth:`~graspmoduli.hands.Hand.pack_state`). With the surface
 S = {f = 0} (f < 0 inside) and the first-order distance ``d(p) = f(p) / |∇f(p)|`` (metres):
 
 * **contact residuals** ``d(c_k)`` of one chosen texel per finger (the contact points ``c_k``, on the pads);
@@ -16,7 +17,7 @@ S = {f = 0} (f < 0 inside) and the first-order distance ``d(p) = f(p) / |∇f(p)
 
 (the last term keeps the grasp away from losing force closure while the shape deforms)
 
-with σ = 2 mm by default. :class:`SurfaceDistance` makes d and n_S differentiable in the points through the
+with σ = 2 mm by default. :class:`~graspmoduli.surfaces.geometry.SurfaceDistance` makes d and n_S differentiable in the points through the
 surface's own gradient and Hessian, so ∂E/∂x is exact: the quality and the opposition terms see how the
 surface normals turn as the contacts move, and d's gradient includes the change of |∇f|.
 """
@@ -24,7 +25,6 @@ surface normals turn as the contacts move, and d's gradient includes the change 
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,67 +32,13 @@ import torch
 
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.grasps import Grasp, l1_quality
-from graspmoduli.hands.hand import palm_pose_to_matrix
-from graspmoduli.hands.sdh import SDH
-from graspmoduli.surfaces.base import hessian_by_differences, value_and_gradient, value_gradient_hessian
+from graspmoduli.hands.hand import Hand
+from graspmoduli.surfaces.geometry import SurfaceDistance, normalised_distance, surface_functions, volume_centroid
 
-__all__ = ["GraspTerms", "HandGraspObjective", "SurfaceDistance", "surface_functions"]
+__all__ = ["COM_RESOLUTION", "GraspTerms", "HandGraspObjective", "objective_on"]
 
-
-def _normalised(f: torch.Tensor, g: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """``(f/|g|, g/|g|, |g|)`` with |g| clamped at 1e-12."""
-    gn = torch.linalg.norm(g, dim=-1).clamp_min(1e-12)
-    return f / gn, g / gn.unsqueeze(-1), gn
-
-
-class SurfaceDistance(torch.autograd.Function):
-    """``d = f / |∇f|`` and ``n = ∇f / |∇f|`` at points x, with exact derivatives from the surface's Hessian H.
-
-    ``forward(x (M, 3), f (M,), g (M, 3), H (M, 3, 3))`` → ``(d (M,), n (M, 3))``; the backward uses
-
-        ∂d/∂x = n − f H n / |g|²,        ∂n/∂x = (I − n nᵀ) H / |g|,
-
-    so the objective's gradient is that of the energy it evaluates (the line search relies on it).
-    """
-
-    @staticmethod
-    def forward(ctx, x: torch.Tensor, f: torch.Tensor, g: torch.Tensor, H: torch.Tensor):
-        d, n, gn = _normalised(f, g)
-        ctx.save_for_backward(f, gn, n, H)
-        return d, n
-
-    @staticmethod
-    def backward(ctx, grad_d: torch.Tensor, grad_n: torch.Tensor):
-        f, gn, n, H = ctx.saved_tensors
-        Hn = (H @ n.unsqueeze(-1)).squeeze(-1)
-        gx = grad_d.unsqueeze(-1) * (n - (f / gn**2).unsqueeze(-1) * Hn)
-        if grad_n is not None:
-            v = grad_n - (grad_n * n).sum(-1, keepdim=True) * n  # (I − n nᵀ) grad_n
-            gx = gx + (H @ v.unsqueeze(-1)).squeeze(-1) / gn.unsqueeze(-1)
-        return gx, None, None, None
-
-
-def surface_functions(surface) -> tuple[Callable, Callable]:
-    """``(vg, fgh)`` of an implicit surface, or of a bare ``x -> (f, ∇f)`` callable: ``vg(x) -> (f, ∇f)`` and
-    ``fgh(x, hessian=True) -> (f, ∇f, ∇²f)`` (``(f, ∇f)`` with ``hessian=False``). A callable's Hessian
-    comes from central differences of ∇f (step 10 µm)."""
-    if hasattr(surface, "gradient") or hasattr(surface, "value_gradient_hessian"):
-        def vg(x: torch.Tensor):
-            return value_and_gradient(surface, x)
-
-        def fgh(x: torch.Tensor, hessian: bool = True):
-            return value_gradient_hessian(surface, x) if hessian else value_and_gradient(surface, x)
-
-        return vg, fgh
-    if not callable(surface):
-        raise InvalidArgumentError(
-            f"expected an implicit surface or an x -> (f, grad f) callable; received {surface!r}")
-
-    def fgh_fd(x: torch.Tensor, hessian: bool = True):
-        f, g = surface(x)
-        return (f, g, hessian_by_differences(lambda p: surface(p)[1], x)) if hessian else (f, g)
-
-    return surface, fgh_fd
+#: grid points per axis for the centre of mass of {f < 0}
+COM_RESOLUTION = 40
 
 
 @dataclass(frozen=True, eq=False)
@@ -117,10 +63,10 @@ class GraspTerms:
 
 
 class HandGraspObjective:
-    """E(x) for the SDH on one implicit surface (see the module docstring).
+    """E(x) for a hand on one implicit surface (see the module docstring).
 
     Args:
-        hand: the SDH.
+        hand: the hand (a :class:`~graspmoduli.hands.Hand` with pads and collision samples, e.g. the SDH).
         surface: the implicit surface (anything with ``value``/``gradient``, ideally
             ``value_gradient_hessian``), or a bare ``x -> (f, ∇f)`` callable on ``(..., 3)`` world points.
         center_of_mass: ``(3,)`` z of the shape; ``torque_radius``: its ρ.
@@ -136,7 +82,7 @@ class HandGraspObjective:
         q_margin, w_margin: the quality margin and the weight of falling below it.
     """
 
-    def __init__(self, hand: SDH, surface, center_of_mass: torch.Tensor, torque_radius: float,
+    def __init__(self, hand: Hand, surface, center_of_mass: torch.Tensor, torque_radius: float,
                  contact_texels: dict[str, tuple[str, int]], *, mu: float = 0.5, n_edges: int = 8,
                  torsion: float | None = 0.005, table_height: float | None = 0.0, sigma: float = 0.002,
                  w_normal: float = 1.0, w_limits: float = 100.0, w_quality: float = 10.0,
@@ -186,7 +132,7 @@ class HandGraspObjective:
         T_palm, q = self.split(x)
         with torch.no_grad():
             samples = self.hand.collision_samples(q, T_palm, limits="ignore")
-            d = _normalised(*self.fgh(samples, hessian=False))[0]
+            d = normalised_distance(*self.fgh(samples, hessian=False))[0]
             if self.table_height is not None:  # the table is an obstacle too
                 d = torch.minimum(d, samples[..., 2] - self.table_height)
         return self.restrict_by_clearance(d, margin)
@@ -220,8 +166,8 @@ class HandGraspObjective:
         return (torch.einsum("pbij,pj->bpi", T[..., :3, :3], local.to(T)) + T[..., :3, 3].transpose(0, 1))
 
     def split(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(B, 16)`` → ``(B, 4, 4)`` T_world_palm and ``(B, 7)`` q."""
-        return palm_pose_to_matrix(x[:, :9]), x[:, 9:]
+        """``(B, hand.state_dim)`` packed states → ``(B, 4, 4)`` T_world_palm and ``(B, n_act)`` q."""
+        return self.hand.split_state(x)
 
     def _contacts(self, x: torch.Tensor, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, K, 3)`` contact points and pad normals (world) of the contact texels."""
@@ -259,7 +205,7 @@ class HandGraspObjective:
             samples = self._samples(frames.detach())  # (B, P, 3)
             P = samples.shape[1]
             f, g = self.fgh(torch.cat([c.detach(), samples], dim=1), hessian=False)
-            d_all, n_all, _ = _normalised(f, g)
+            d_all, n_all, _ = normalised_distance(f, g)
             clear = d_all[:, K:]
             if P and self.table_height is not None:
                 clear = torch.minimum(clear, samples[..., 2] - self.table_height)
@@ -321,3 +267,11 @@ class HandGraspObjective:
         lim = torch.relu(self.hand.lower - q) + torch.relu(q - self.hand.upper)
         return torch.cat([d_c / self.sigma, self.w_normal**0.5 * opp, pen / self.sigma,
                           self.w_limits**0.5 * lim], dim=-1)
+
+
+def objective_on(hand: Hand, surface, bounds: np.ndarray, texels, grid_values: torch.Tensor | None = None,
+                 **kw) -> HandGraspObjective:
+    """The objective on ``surface`` with the centre of mass and torque radius of its volume {f < 0} on a
+    :data:`COM_RESOLUTION`³ grid over ``bounds (2, 3)`` (``grid_values``: that grid's values, if known)."""
+    z, rho = volume_centroid(surface_functions(surface)[0], bounds, COM_RESOLUTION, grid_values)
+    return HandGraspObjective(hand, surface, z, rho, texels, **kw)

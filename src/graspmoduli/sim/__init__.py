@@ -10,7 +10,20 @@
 from graspmoduli.sim.batch import ValidationJob, validate_many
 from graspmoduli.sim.protocol import DIRECTIONS, Protocol, ValidationResult, validate_grasp
 from graspmoduli.sim.render import RenderUnavailableError, render_keyframes
-from graspmoduli.sim.scene import HAND_ACTUATED, SimScene, build_scene, convex_parts
+from graspmoduli.sim.scene import HAND_ACTUATED, SIM_HANDS, SimScene, build_scene, convex_parts
 
-__all__ = ["DIRECTIONS", "HAND_ACTUATED", "Protocol", "RenderUnavailableError", "SimScene", "ValidationJob",
-           "ValidationResult", "build_scene", "convex_parts", "render_keyframes", "validate_grasp", "validate_many"]
+__all__ = [
+           "DIRECTIONS",
+           "HAND_ACTUATED",
+           "SIM_HANDS",
+           "Protocol",
+           "RenderUnavailableError",
+           "SimScene",
+           "ValidationJob",
+           "ValidationResult",
+           "build_scene",
+           "convex_parts",
+           "render_keyframes",
+           "validate_grasp",
+           "validate_many",
+]

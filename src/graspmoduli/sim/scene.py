@@ -34,8 +34,10 @@ import trimesh
 from graspmoduli._resources import data_path
 from graspmoduli.errors import InvalidArgumentError, MeshError
 
-__all__ = ["HAND_ACTUATED", "SimScene", "build_scene", "convex_parts"]
+__all__ = ["HAND_ACTUATED", "SIM_HANDS", "SimScene", "build_scene", "convex_parts"]
 
+#: the hands this module has a MuJoCo model for
+SIM_HANDS = ("sdh",)
 #: the SDH's actuated joints in q order (SDHLibrary axes; the same order as ``load_sdh().actuated``)
 HAND_ACTUATED = ("sdh_knuckle_joint", "sdh_finger_22_joint", "sdh_finger_23_joint", "sdh_thumb_2_joint",
                  "sdh_thumb_3_joint", "sdh_finger_12_joint", "sdh_finger_13_joint")

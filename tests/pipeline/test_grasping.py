@@ -7,14 +7,7 @@ import trimesh
 
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.objects import ObjectModel, make_object
-from graspmoduli.planning.jobs import GraspabilityWarning, check_graspable
-
-
-def test_graspability_warning_for_objects_in_wrong_units():
-    big = trimesh.creation.box(extents=(70.0, 50.0, 160.0))  # a box in millimetres read as metres
-    with pytest.warns(GraspabilityWarning, match="units"):
-        check_graspable(ObjectModel("mm_box", big))
-    check_graspable(make_object("box"))  # a built-in object is in range: no warning
+from graspmoduli.pipeline import grasping as jobs
 
 
 def _far_plan(*args, **kwargs):
@@ -28,8 +21,6 @@ def _far_plan(*args, **kwargs):
 def _settle_fails_for(monkeypatch, bad_seeds):
     """Make the settle on S_0 of the plans with these seeds report Q = 0 (a planner failure), and of the
     others Q = 0.05."""
-    from graspmoduli.planning import jobs
-
     seeds, real = [], jobs.transfer_hand
 
     def plan(*args, seed=0, **kw):
@@ -49,28 +40,22 @@ def _settle_fails_for(monkeypatch, bad_seeds):
 
 
 def test_a_failed_source_plan_is_planned_again(monkeypatch):
-    from graspmoduli.planning import jobs
-
     seeds = _settle_fails_for(monkeypatch, {0})
-    r = jobs.transfer_job(make_object("box"), make_object("bottle"), steps=1)
+    r = jobs.transfer(make_object("box"), make_object("bottle"), steps=1)
     assert seeds == [0, 1000]
-    assert r.metrics["failed_source_plans"] == [0] and r.metrics["source_quality"] > 0
+    assert r.failed_source_plans == [0] and r.to_json()["source_quality"] > 0
 
 
 def test_every_source_plan_failing_is_a_clear_error(monkeypatch):
-    from graspmoduli.planning import jobs
-
     seeds = _settle_fails_for(monkeypatch, {0, 1000, 2000})
     with pytest.raises(InvalidArgumentError, match=r"planned \(3 plans, seeds \[0, 1000, 2000\]\).*not force closed"):
-        jobs.transfer_job(make_object("box"), make_object("bottle"), steps=1)
+        jobs.transfer(make_object("box"), make_object("bottle"), steps=1)
     assert seeds == [0, 1000, 2000]
     with pytest.raises(InvalidArgumentError, match="plan_attempts"):
-        jobs.transfer_job(make_object("box"), make_object("bottle"), plan_attempts=0)
+        jobs.transfer(make_object("box"), make_object("bottle"), plan_attempts=0)
 
 
 def test_several_candidates_transfer_at_once_and_the_best_is_kept(monkeypatch):
-    from graspmoduli.planning import jobs
-
     real, settled = jobs.transfer_hand, []
 
     def first_candidate_not_closed(path, x0, ts, **kw):  # the settle of candidate 0 "fails": it is dropped
@@ -83,14 +68,14 @@ def test_several_candidates_transfer_at_once_and_the_best_is_kept(monkeypatch):
         return trace
 
     monkeypatch.setattr(jobs, "transfer_hand", first_candidate_not_closed)
-    r = jobs.transfer_job(make_object("box"), make_object("cylinder"), steps=2, candidates=3)
-    cands = r.metrics["candidates"]
+    r = jobs.transfer(make_object("box"), make_object("cylinder"), steps=2, candidates=3)
+    cands, m = r.candidates, r.to_json()
     assert settled and settled[0] == 3  # this pair's planner has 3 successful chains
     assert len(cands) == 2  # the one that did not settle force closed is not transferred
-    chosen = cands[r.metrics["chosen_candidate"]]
-    assert r.metrics["final_quality"] == chosen["final_quality"] and r.metrics["success"] == chosen["success"]
+    chosen = cands[r.chosen_candidate]
+    assert m["final_quality"] == chosen["final_quality"] and r.success == chosen["success"]
     assert all(chosen["final_quality"] >= c["final_quality"] for c in cands if c["success"] == chosen["success"])
-    assert all(st.x.shape == (1, 16) for st in r.trace) and r.source_x.shape == (1, 16)
-    assert r.metrics["source_quality"] == chosen["source_quality"] > 0
+    assert all(st.x.shape == (1, 16) for st in r.trace) and len(r.source_grasp) == 1
+    assert m["source_quality"] == chosen["source_quality"] > 0
     with pytest.raises(InvalidArgumentError, match="candidates"):
-        jobs.transfer_job(make_object("box"), make_object("cylinder"), candidates=0)
+        jobs.transfer(make_object("box"), make_object("cylinder"), candidates=0)

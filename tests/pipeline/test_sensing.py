@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from graspmoduli.objects import list_objects, make_object
-from graspmoduli.surfaces.reconstruction import deform, reconstruct
+from graspmoduli.pipeline import deform, reconstruct
 
 
 @pytest.mark.parametrize("kernel", ["thin_plate", "matern32"])

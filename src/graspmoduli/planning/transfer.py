@@ -1,25 +1,16 @@
-"""Hand-level grasp transfer and the sampling planner from scratch, with the SDH.
+"""Hand-level grasp transfer along a shape path γ(t): a continuation in the hand's joint space.
 
-**Transfer** (:func:`transfer_hand`). The unknowns are the palm pose and the 7 joint angles; the contacts
-are texels on the pads (one per finger, re-chosen at each t so they can roll along the pad). For each t of the schedule the objective of
+The unknowns are the palm pose and the joint angles (the hand's packed state,
+:meth:`~graspmoduli.hands.Hand.pack_state`); the contacts are texels on the pads (one per finger, re-chosen
+at each t so they can roll along the pad). For each t of the schedule the objective of
 :class:`~graspmoduli.planning.objective.HandGraspObjective` is built on S_t (centre of mass and torque
 radius of {γ_t < 0}) and minimised from the previous t's solution (or its secant extrapolation) by the
 chosen optimiser — with ``track``, only until the grasp is back inside a tracking region, the full
 iterations being kept for t = 1. Batches run several transfers at once.
-
-**Planner** (:func:`plan_grasp`, the seed's contrast: GraspIt!-style sampling re-run for every object).
-Simulated annealing over the approach direction (2 angles), the palm's roll and distance, and the three
-SDH eigengrasp amplitudes, on the same energy, with parallel chains; the best 4 chains are each refined by
-the local optimiser and the best successful one is returned. It supplies source grasps and is the
-baseline the transfer must beat.
-
-A grasp state is ``x = [palm pose (9), q (7)]``; :func:`grasp_record` turns it into the JSON-ready
-record of ``grasp.json``.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -28,36 +19,31 @@ import numpy as np
 import torch
 
 from graspmoduli.errors import InvalidArgumentError
-from graspmoduli.hands.hand import matrix_to_palm_pose, palm_pose_to_matrix
-from graspmoduli.hands.sdh import SDH, load_sdh
-from graspmoduli.hands.touch import palm_frame_along
-from graspmoduli.planning.contact_transfer import path_grid_values, volume_centroid
-from graspmoduli.planning.objective import GraspTerms, HandGraspObjective, surface_functions
+from graspmoduli.hands.hand import Hand
+from graspmoduli.hands.registry import load_hand
+from graspmoduli.planning.criteria import succeeded
+from graspmoduli.planning.objective import COM_RESOLUTION, GraspTerms, objective_on
 from graspmoduli.planning.optimizers import LBFGSMemory, minimize
+from graspmoduli.surfaces.geometry import path_grid_values, surface_functions
 
 __all__ = [
-    "DEFAULT_TEXELS",
-    "SUCCESS_PENETRATION",
-    "SUCCESS_RESIDUAL",
+    "CLEARANCE_SLACK",
+    "RESTRICT_MARGIN",
+    "TRACK_KEEP",
+    "TRACK_PENETRATION",
+    "TRACK_QUALITY",
+    "TRACK_RESIDUAL",
     "HandStep",
-    "grasp_record",
+    "check_tracking",
     "nearest_texels",
-    "plan_grasp",
-    "succeeded",
     "transfer_hand",
 ]
 
-SUCCESS_RESIDUAL = 0.002  # metres
-SUCCESS_PENETRATION = 0.002  # metres
-COM_RESOLUTION = 40  # grid points per axis for the centre of mass of {γ_t < 0}
 RESTRICT_MARGIN = 0.01  # metres: collision samples this near the surface or table are checked while minimising
 CLEARANCE_SLACK = 0.005  # metres: added to the margin when the samples come from the previous t's clearances
 #: the tracking region of ``transfer_hand(track=True)``: residual and penetration below half the success
 #: tolerances, Q above TRACK_QUALITY and above TRACK_KEEP x the Q at the previous t
 TRACK_QUALITY, TRACK_KEEP, TRACK_RESIDUAL, TRACK_PENETRATION = 0.01, 0.75, 0.001, 0.001
-
-#: the contact point of each finger: the middle of the distal pad's planar part (row 10, column 2)
-DEFAULT_TEXELS: dict[str, tuple[str, int]] = {f: (f"{f}_distal", 10 * 6 + 2) for f in ("F1", "F2", "F3")}
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,7 +51,7 @@ class HandStep:
     """One t of a hand-level transfer (batch of B transfers)."""
 
     t: float
-    x: torch.Tensor  # (B, 16)
+    x: torch.Tensor  # (B, state_dim) the hand's packed states
     quality: np.ndarray  # (B,) Q of the pad contacts on S_t
     signed_quality: np.ndarray
     residual: np.ndarray  # (B,) max contact distance to S_t, metres
@@ -82,26 +68,16 @@ class HandStep:
                         self.penetration[r], self.seconds, self.terms.select(rows))
 
 
-def _objective(hand: SDH, surface, bounds, texels, grid_values=None, **kw) -> HandGraspObjective:
-    z, rho = volume_centroid(surface_functions(surface)[0], bounds, COM_RESOLUTION, grid_values)
-    return HandGraspObjective(hand, surface, z, rho, texels, **kw)
-
-
-def succeeded(quality, residual, penetration) -> np.ndarray:
-    """The success rule, elementwise: Q > 0, residual < 2 mm and penetration < 2 mm."""
-    return ((np.asarray(quality) > 0) & (np.asarray(residual) < SUCCESS_RESIDUAL)
-            & (np.asarray(penetration) < SUCCESS_PENETRATION))
-
-
-def nearest_texels(hand: SDH, surface, x: torch.Tensor, current: dict[str, tuple[str, int]] | None = None,
+def nearest_texels(hand: Hand, surface, x: torch.Tensor, current: dict[str, tuple[str, int]] | None = None,
                    hysteresis: float = 0.0) -> dict[str, tuple[str, int]]:
     """Per finger, the texel (on either of its pads) closest to the surface with its normal facing it, at
-    the hand state ``x (1, 16)``: lets a contact roll along the pad as the shape changes. With
+    the hand state ``x (1, state_dim)``: lets a contact roll along the pad as the shape changes. With
     ``current`` texels, a finger switches only if the new texel scores ``hysteresis`` (metres) better.
     ``surface``: an implicit surface or an ``x -> (f, ∇f)`` callable."""
     vg = surface_functions(surface)[0]
-    tex = hand.texels(x[:1, 9:], palm_pose_to_matrix(x[:1, :9]), limits="ignore")
-    pads = [f"{finger}_{part}" for finger in ("F1", "F2", "F3") for part in ("proximal", "distal")]
+    T_palm, q = hand.split_state(x[:1])
+    tex = hand.texels(q, T_palm, limits="ignore")
+    pads = [pad for finger in hand.fingers for pad in hand.finger_pads(finger)]
     p = torch.cat([tex[pad][0][0] for pad in pads])
     n = torch.cat([tex[pad][1][0] for pad in pads])
     with torch.no_grad():  # every pad's texels in one surface evaluation
@@ -110,9 +86,9 @@ def nearest_texels(hand: SDH, surface, x: torch.Tensor, current: dict[str, tuple
     facing = (n * g / gn.unsqueeze(-1)).sum(-1)  # -1 when the pad faces the surface
     scores = dict(zip(pads, torch.split((f / gn).abs() + 0.01 * (1 + facing), [tex[pad][0].shape[1] for pad in pads])))
     out = {}
-    for finger in ("F1", "F2", "F3"):
+    for finger in hand.fingers:
         best = None
-        for pad in (f"{finger}_proximal", f"{finger}_distal"):
+        for pad in hand.finger_pads(finger):
             score = scores[pad]
             i = int(torch.argmin(score))
             if best is None or float(score[i]) < best[0]:
@@ -135,10 +111,11 @@ def check_tracking(track: bool, method: str) -> None:
 
 def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = "lbfgs", iters: int = 20,
                   final_iters: int | None = None, track: bool = False, retries: int = 2,
-                  texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
+                  texels: dict[str, tuple[str, int]] | None = None, hand: Hand | str | None = None,
                   rolling: bool = True, hysteresis: float = 0.0, predictor: bool = True, warm_start: bool = True,
                   progress: Callable[[int, int, str], None] | None = None, **objective_kw) -> list[HandStep]:
-    """Carry hand grasps ``x0 (B, 16)`` (or ``(16,)``) along ``path`` over the increasing ``ts``.
+    """Carry hand grasps ``x0 (B, state_dim)`` (packed states of ``hand``, default the SDH) along ``path`` over the
+    increasing ``ts``.
 
     Each t is one predictor-corrector step of a continuation: the objective is built on S_t and
     minimised (the corrector, ``method`` with ``iters`` iterations; ``final_iters`` at the last t, default
@@ -149,12 +126,10 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     ``TRACK_PENETRATION`` (half the success tolerances), Q above ``TRACK_QUALITY`` and above
     ``TRACK_KEEP`` (3/4) of the previous t's Q, tested at every point the optimiser evaluates — rather
     than spending all ``iters`` on raising Q; the last t (the grasp that is returned) gets the full
-    ``final_iters``. Measured on the six benchmark pairs: the same successes and final Q in about half
-    the time (README, transfer benchmark).
+    ``final_iters``.
 
     With ``rolling`` (default) each finger's contact texel is re-chosen at every t as the one nearest the
-    surface and facing it (:func:`nearest_texels`), so contacts roll along the pads; measured on the six
-    benchmark pairs this raised the success rate from 4/6 to 5/6. Without it the texels stay those given.
+    surface and facing it (:func:`nearest_texels`), so contacts roll along the pads. Without it the texels stay those given.
 
     With ``predictor`` (default) each t after the second starts from the secant extrapolation
     ``x_k + (t − t_k)/(t_k − t_{k−1}) (x_k − x_{k−1})`` where its energy on S_t is lower than that of x_k
@@ -163,8 +138,6 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     With ``warm_start`` (default; L-BFGS) each element's corrector starts from the curvature pairs its run at
     the previous t left (:class:`~graspmoduli.planning.optimizers.LBFGSMemory`): the problem at t + Δt is
     nearly the one at t, so the first step is already quasi-Newton instead of a short steepest-descent step.
-    Measured on 18 cached transfers (seeds 0–2 of the six benchmark pairs): evaluations −10 %, median wall
-    time −9 to −12 %, mean final Q 0.087 → 0.091, the same successes.
 
     Penetration is minimised on the collision samples near the start (within 1 cm, plus
     ``CLEARANCE_SLACK`` for the shape's change over one step, of the previous t's clearances, which the
@@ -175,14 +148,14 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     scale σ halved (contact and penetration penalties 4× stronger) and the samples re-selected: a penalty
     method trades a violation ∝ σ² against quality, and the restart also drops L-BFGS's stale curvature.
     """
-    hand = hand or load_sdh()
-    texels = texels or DEFAULT_TEXELS
+    hand = load_hand(hand)
+    texels = texels or hand.default_contact_texels
     ts = [float(t) for t in ts]
     if not ts or any(not 0 <= t <= 1 for t in ts) or any(b <= a for a, b in zip(ts, ts[1:])):
         raise InvalidArgumentError(f"ts must increase within [0, 1]; received {ts}")
     check_tracking(track, method)
     t_setup = time.perf_counter()  # the set-up counts in the first step's time
-    x = x0.reshape(-1, 16).detach().clone().to(torch.float64)
+    x = x0.reshape(-1, hand.state_dim).detach().clone().to(torch.float64)
     sigma = objective_kw.pop("sigma", 0.002)
     bounds = path.frame.bounds_world()
     grid_value = path_grid_values(path, bounds, COM_RESOLUTION)
@@ -211,7 +184,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         surface_t = path.at(t)
         if rolling:
             texels = roll(surface_t, x, texels, k == 0)
-        obj = _objective(hand, surface_t, bounds, texels, grid_value(t), **objective_kw)
+        obj = objective_on(hand, surface_t, bounds, texels, grid_value(t), **objective_kw)
         obj.sigma = sigma
         if clearance is None:
             obj.restrict_to_near(x, RESTRICT_MARGIN)
@@ -258,102 +231,3 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     return trace
 
 
-def _state_to_x(hand: SDH, center: np.ndarray, params: torch.Tensor) -> torch.Tensor:
-    """``(B, 7)`` [azimuth, elevation, roll, distance, spread, proximal, distal] → ``(B, 16)``."""
-    xs = []
-    for p in params.numpy():
-        az, el, roll, dist = p[:4]
-        u = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])  # palm -> object
-        T = palm_frame_along(center - dist * u, u)
-        c, s = math.cos(roll), math.sin(roll)
-        Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-        T[:3, :3] = T[:3, :3] @ Rz
-        pose = matrix_to_palm_pose(torch.from_numpy(T)[None])[0]
-        xs.append(torch.cat([pose, torch.zeros(7, dtype=torch.float64)]))
-    x = torch.stack(xs)
-    x[:, 9:] = hand.from_eigengrasps(params[:, 4:])
-    return x
-
-
-def plan_grasp(surface, bounds: np.ndarray, *, chains: int = 16, iters: int = 100, refine: int = 150,
-               seed: int = 0, texels: dict[str, tuple[str, int]] | None = None, hand: SDH | None = None,
-               method: str = "lbfgs", progress: Callable[[int, int, str], None] | None = None,
-               **objective_kw) -> tuple[torch.Tensor, HandGraspObjective, dict]:
-    """Simulated annealing over approach, roll, distance and eigengrasps, then local refinement.
-
-    Args:
-        surface: the implicit surface (or an ``x -> (f, ∇f)`` callable; its Hessian then by differences).
-        bounds: ``(2, 3)`` world box for the centre of mass grid (the model cube).
-        chains: parallel annealing chains; iters: annealing steps; refine: optimiser iterations for each of
-            the best 4 chains after.
-        seed: seeds the proposals.
-
-    Returns:
-        ``(x (1, 16) best grasp, its objective, info)`` with the energies and timings in ``info``, and
-        ``info["candidates"]`` ``(k, 16)``: the refined chains that succeeded, best first (the first is x).
-    """
-    hand = hand or load_sdh()
-    texels = texels or DEFAULT_TEXELS
-    t0 = time.perf_counter()
-    obj = _objective(hand, surface, bounds, texels, **objective_kw)
-    g = torch.Generator().manual_seed(seed)
-    center = obj.z.numpy()
-    lo = torch.tensor([-math.pi, -0.3, -math.pi, 0.10, -0.8, -0.3, -0.3], dtype=torch.float64)
-    hi = torch.tensor([math.pi, 1.2, math.pi, 0.20, 0.8, 1.2, 1.2], dtype=torch.float64)
-    scale = (hi - lo) * 0.08
-    state = lo + (hi - lo) * torch.rand(chains, 7, generator=g, dtype=torch.float64)
-    with torch.no_grad():
-        e = obj.terms(_state_to_x(hand, center, state)).energy
-    best_state, best_e = state.clone(), e.clone()
-    for k in range(iters):
-        T = 50.0 * 0.97**k
-        prop = state + scale * torch.randn(chains, 7, generator=g, dtype=torch.float64)
-        prop = torch.maximum(torch.minimum(prop, hi), lo)
-        with torch.no_grad():
-            e_new = obj.terms(_state_to_x(hand, center, prop)).energy
-        accept = (e_new < e) | (torch.rand(chains, generator=g, dtype=torch.float64) < torch.exp(-(e_new - e) / T))
-        state = torch.where(accept[:, None], prop, state)
-        e = torch.where(accept, e_new, e)
-        improved = e < best_e
-        best_state = torch.where(improved[:, None], state, best_state)
-        best_e = torch.where(improved, e, best_e)
-        if progress is not None and (k + 1) % 10 == 0:
-            progress(k + 1, iters + refine, f"anneal E={float(best_e.min()):.2f}")
-    t_anneal = time.perf_counter() - t0
-    top = torch.argsort(best_e)[: max(1, min(4, chains))]  # refine the best few chains only
-    x = _state_to_x(hand, center, best_state[top])
-    # one optimiser run per chain: L-BFGS on the sum of independent problems shares one line search and
-    # mixes their curvature pairs (measured: 1 of 4 GP objects planned successfully that way, 3 of 4 so)
-    refined = []
-    for i in range(x.shape[0]):
-        refined.append(minimize(obj, x[i : i + 1], method=method, iters=refine)[0])
-        if progress is not None:
-            progress(iters + (i + 1) * refine // x.shape[0], iters + refine, f"refine chain {i + 1}/{x.shape[0]}")
-    x = torch.cat(refined)
-    with torch.no_grad():
-        terms = obj.terms(x)
-    q = obj.quality(terms)
-    ok = succeeded(q, terms.contact_residual.numpy(), terms.penetration.numpy())
-    score = np.where(ok, q, -1.0) - 1e-3 * terms.energy.numpy()
-    i = int(np.argmax(score))
-    order = np.argsort(-score, kind="stable")
-    info = {"anneal_s": t_anneal, "total_s": time.perf_counter() - t0, "energy": float(terms.energy[i]),
-            "chains_successful": int(ok.sum()), "chains": chains,
-            "candidates": x[torch.from_numpy(order[ok[order]].copy())]}
-    return x[i : i + 1], obj, info
-
-
-def grasp_record(hand: SDH, x: torch.Tensor, terms: GraspTerms, quality: float, i: int = 0) -> dict:
-    """The ``grasp.json`` record of batch element i: palm pose, joints, contacts, normals, Q."""
-    T_palm, q = palm_pose_to_matrix(x[i : i + 1, :9]), x[i : i + 1, 9:]
-    return {
-        "hand": hand.name,
-        "actuated_joints": list(hand.actuated),
-        "q": q[0].tolist(),
-        "T_world_palm": T_palm[0].tolist(),
-        "palm_pose_9d": x[i, :9].tolist(),
-        "contacts": terms.contacts[i].detach().tolist(),
-        "normals": terms.normals[i].detach().tolist(),
-        "quality": float(quality),
-        "units": {"positions": "m", "angles": "rad"},
-    }

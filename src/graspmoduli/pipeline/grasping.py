@@ -1,0 +1,212 @@
+"""The pipeline's grasp steps: plan a grasp from scratch, transfer a grasp to a new shape.
+
+Both report every grasp twice: against the estimated surface the optimiser saw (``success``), and — where
+the true mesh is known (built-in objects, mesh files) — against the true mesh (``true_mesh``: contact
+residual, penetration and Q with the mesh's normals, centre of mass and radius;
+:func:`~graspmoduli.planning.criteria.true_mesh_score`). Success means Q > 0, residual < 2 mm and
+penetration < 2 mm (:data:`~graspmoduli.planning.criteria.SUCCESS_RULE`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from graspmoduli.errors import InvalidArgumentError
+from graspmoduli.hands.grasp import HandGrasp
+from graspmoduli.hands.hand import Hand
+from graspmoduli.hands.registry import load_hand
+from graspmoduli.objects.model import ObjectModel
+from graspmoduli.pipeline.results import PlanResult, Reconstruction, TransferResult
+from graspmoduli.pipeline.sensing import as_object, reconstruct
+from graspmoduli.planning.criteria import check_graspable, succeeded, true_mesh_score
+from graspmoduli.planning.objective import objective_on
+from graspmoduli.planning.planner import plan_grasp
+from graspmoduli.planning.transfer import check_tracking, nearest_texels, transfer_hand
+from graspmoduli.surfaces.paths import fit_shape_pair
+
+__all__ = ["GIVEN_GRASP_TOLERANCE", "plan", "transfer"]
+
+Progress = Callable[[int, int, str], None]
+
+#: how far (metres) a given grasp's contacts may be from the estimated source surface before the settle on
+#: it: a grasp planned on another estimate of the same object is millimetres off, not centimetres
+GIVEN_GRASP_TOLERANCE = 0.01
+
+
+def _planner_info(info: dict) -> dict:
+    """The planner's info for metrics.json: without the candidate grasps (their number is ``chains_successful``)."""
+    return {k: v for k, v in info.items() if k != "candidates"}
+
+
+def _true_score(hand: Hand, obj: ObjectModel, x: torch.Tensor, contacts: torch.Tensor):
+    T, q = hand.split_state(x[:1].detach())
+    return true_mesh_score(hand, obj.mesh, T, q, contacts.detach().numpy())
+
+
+def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str | Hand | None = None,
+         chains: int = 16, iters: int = 100, seed: int | None = None, progress: Progress | None = None) -> PlanResult:
+    """Plan a grasp from scratch on a reconstructed surface (simulated annealing + L-BFGS refinement).
+
+    Args:
+        reconstruction: from :func:`~graspmoduli.reconstruct` (an object or name is reconstructed with the
+            defaults: 5 random touches, ``seed``).
+        hand: the hand (default the SDH).
+        chains, iters: annealing chains and steps.
+        seed: seeds the planner (default the reconstruction's seed).
+
+    Raises:
+        InvalidArgumentError: ``chains`` or ``iters`` < 1, or an unknown hand.
+    """
+    if int(chains) != chains or chains < 1 or int(iters) != iters or iters < 0:
+        raise InvalidArgumentError(f"chains must be >= 1 and iters >= 0; received chains={chains!r}, iters={iters!r}")
+    if not isinstance(reconstruction, Reconstruction):
+        reconstruction = reconstruct(reconstruction, seed=0 if seed is None else seed)
+    seed = reconstruction.seed if seed is None else seed
+    hand = load_hand(hand)
+    obj = reconstruction.object
+    check_graspable(obj)
+    t0 = time.perf_counter()
+    gp = reconstruction.surface
+    x, o, info = plan_grasp(gp, gp.frame.bounds_world(), chains=chains, iters=iters, seed=seed, hand=hand,
+                            progress=progress)
+    with torch.no_grad():
+        terms = o.terms(x)
+    q = float(o.quality(terms)[0])
+    res, pen = float(terms.contact_residual[0]), float(terms.penetration[0])
+    ok = bool(succeeded(q, res, pen))
+    grasp = HandGrasp.from_state(hand, x, terms.contacts, terms.normals, [q], object=obj.name, made_by="plan",
+                                 extra={"success": ok})
+    return PlanResult(grasp, ok, q, res, pen, _true_score(hand, obj, x, terms.contacts[0]), reconstruction, hand,
+                      _planner_info(info), time.perf_counter() - t0, seed)
+
+
+def _settled_residual(hand: Hand, path, x0: torch.Tensor) -> float:
+    """The largest distance (m) of the grasp's contacts from S_0, with the texels nearest the surface."""
+    s0 = path.at(0.0)
+    obj0 = objective_on(hand, s0, path.frame.bounds_world(), nearest_texels(hand, s0, x0))
+    with torch.no_grad():
+        return float(obj0.terms(x0, with_quality=False).contact_residual[0])
+
+
+def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
+             target: Reconstruction | ObjectModel | str | Path, *, grasp: HandGrasp | None = None,
+             hand: str | Hand | None = None, steps: int = 20, method: str = "lbfgs", iters: int = 20,
+             final_iters: int | None = None, track: bool | None = None, warm_start: bool = True, seed: int = 0,
+             touches: int = 5, plan_attempts: int = 3, candidates: int = 1,
+             progress: Progress | None = None) -> TransferResult:
+    """Carry a grasp from the source shape to the target shape along γ(t) = (1 − t)·m_source + t·m_target.
+
+    Both reconstructions' observations are fitted again as one GP pair in a shared model frame; the grasp is
+    settled on S_0 and then transferred by :func:`~graspmoduli.planning.transfer_hand` over ``steps`` equal steps
+    in t, ``iters`` optimiser iterations per step and ``final_iters`` (default ``3 * iters``) at t = 1; ``track``
+    (default: on for L-BFGS) stops each intermediate step once the grasp is back in the tracking region;
+    ``warm_start`` (L-BFGS) starts each step from the previous step's curvature pairs.
+
+    The source grasp: ``grasp`` if given, else the grasp of a :class:`PlanResult` ``source``; either must have its
+    contacts within 1 cm of the estimated source surface (it may have been planned on another estimate of the
+    object) and be force closed once settled on it. With neither (``source`` a reconstruction or an object) the
+    source grasp is planned on S_0 with ``seed``; a plan that does not settle force closed (the planner's failure,
+    not the transfer's) is planned again with seeds ``seed + 1000 k``, up to ``plan_attempts`` plans. With
+    ``candidates = k > 1`` (planned source grasps only) up to k of the planner's successful chains are transferred
+    as one batch and the best at t = 1 (successful first, then the highest Q) is returned.
+
+    Objects or names given as ``source`` / ``target`` are reconstructed with ``touches`` random touches, seeds
+    ``seed`` and ``seed + 1``.
+
+    Raises:
+        InvalidArgumentError: bad settings, a grasp for another hand, or a source grasp (given, or every planned
+            one) that is not force closed on the source.
+    """
+    if steps < 1:
+        raise InvalidArgumentError(f"steps must be >= 1; received {steps}")
+    track = method == "lbfgs" if track is None else track
+    final_iters = 3 * iters if final_iters is None else final_iters
+    if iters < 1 or final_iters < 1:
+        raise InvalidArgumentError(f"iters and final_iters must be >= 1; received {iters} and {final_iters}")
+    check_tracking(track, method)
+    if plan_attempts < 1:
+        raise InvalidArgumentError(f"plan_attempts must be >= 1; received {plan_attempts}")
+    if int(candidates) != candidates or candidates < 1:
+        raise InvalidArgumentError(f"candidates must be a positive integer; received {candidates!r}")
+    hand = load_hand(hand if hand is not None or grasp is None else grasp.hand)
+    x_given = None
+    if grasp is not None:
+        x_given = grasp.state(hand)[:1]
+    elif isinstance(source, PlanResult):
+        source.grasp.check_hand(hand)
+        x_given = source.grasp.state(hand)[:1]
+    src = source.reconstruction if isinstance(source, PlanResult) else source
+    if not isinstance(src, Reconstruction):
+        src = reconstruct(as_object(src), touches=touches, seed=seed)
+    if not isinstance(target, Reconstruction):
+        target = reconstruct(as_object(target), touches=touches, seed=seed + 1, kernel=src.kernel)
+    if src.kernel != target.kernel:
+        raise InvalidArgumentError(f"source and target must share a kernel; received {src.kernel!r} and {target.kernel!r}")
+    for o in (src.object, target.object):
+        check_graspable(o)
+    t0 = time.perf_counter()
+    path = fit_shape_pair(src.observation, target.observation, kernel=src.kernel)
+    bounds = path.frame.bounds_world()
+    if x_given is not None:
+        res_given = _settled_residual(hand, path, x_given)
+        if res_given > GIVEN_GRASP_TOLERANCE:
+            raise InvalidArgumentError(
+                f"the given source grasp is not force closed on the source surface: its contacts are up to "
+                f"{res_given * 1000:.0f} mm from it (at most {GIVEN_GRASP_TOLERANCE * 1000:.0f} mm); plan one with "
+                "`graspmoduli plan` or omit --grasp")
+    ts = np.linspace(0.0, 1.0, steps + 1)
+    t_plan, failed_plans, planned = 0.0, [], None
+    x0 = x_given
+    for attempt in range(1 if x_given is not None else plan_attempts):
+        if x_given is None:
+            x0, _, info = plan_grasp(path.at(0.0), bounds, seed=seed + 1000 * attempt, hand=hand, progress=progress)
+            if candidates > 1 and info["candidates"].shape[0] > 1:
+                x0 = info["candidates"][:candidates]
+            planned = _planner_info(info)
+        t_plan = time.perf_counter() - t0
+        trace = transfer_hand(path, x0, ts[:1], method=method, iters=iters, hand=hand)  # settle on S_0 first
+        first = trace[0]
+        closed = first.quality > 0
+        if bool(closed.any()):
+            if not bool(closed.all()):  # carry on with the force-closed candidates only
+                keep = torch.from_numpy(np.flatnonzero(closed))
+                x0, first = x0[keep], first.select(keep)
+                trace = [first]
+            break
+        failed_plans.append(seed + 1000 * attempt)
+    if first.quality.max() <= 0:
+        what = "given" if x_given is not None else f"planned ({len(failed_plans)} plans, seeds {failed_plans})"
+        raise InvalidArgumentError(
+            f"the {what} source grasp is not force closed on the source surface (Q = {first.quality[0]:.3g}); "
+            "plan one with `graspmoduli plan` or omit --grasp")
+    trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, final_iters=final_iters, track=track,
+                           warm_start=warm_start, hand=hand, progress=progress)
+    end = trace[-1]
+    ok_end = succeeded(end.quality, end.residual, end.penetration)
+    chosen = int(np.argmax(np.where(ok_end, end.quality, -1.0 + end.quality)))  # successful first, then Q
+    cand = [{"final_quality": float(end.quality[i]), "success": bool(ok_end[i]),
+             "source_quality": float(first.quality[i])} for i in range(end.x.shape[0])]
+    trace = [st.select(chosen) for st in trace]
+    first, last = trace[0], trace[-1]
+    ok = bool(ok_end[chosen])
+    tobj = target.object
+    final = HandGrasp.from_state(hand, last.x, last.terms.contacts, last.terms.normals, last.quality,
+                                 object=tobj.name, made_by="transfer", extra={"success": ok, "source": src.object.name})
+    x_start = x0[chosen : chosen + 1]
+    s0 = path.at(0.0)
+    obj0 = objective_on(hand, s0, bounds, nearest_texels(hand, s0, x_start))
+    with torch.no_grad():
+        t_start = obj0.terms(x_start)
+    source_grasp = HandGrasp.from_state(hand, x_start, t_start.contacts, t_start.normals, obj0.quality(t_start),
+                                        object=src.object.name, made_by="plan" if planned is not None else "given")
+    settings = {"steps": steps, "method": method, "iters": iters, "final_iters": final_iters, "track": track,
+                "warm_start": warm_start, "seed": seed}
+    timings = {"plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),
+               "total_time_s": time.perf_counter() - t0}
+    return TransferResult(final, ok, source_grasp, trace, path, _true_score(hand, tobj, last.x, last.terms.contacts[0]),
+                          src.object, tobj, hand, settings, timings, cand, chosen, planned, failed_plans)

@@ -1,0 +1,488 @@
+"""The typed results of the pipeline's jobs, each with ``to_json()`` (what ``metrics.json`` holds) and
+``save(out)`` (the files the command line writes).
+
+========================  ===================================  =============================================
+result                    made by                              holds
+========================  ===================================  =============================================
+:class:`Reconstruction`   :func:`~graspmoduli.reconstruct`     the observation, the GP surface, its zero
+                                                               level set and its scores against the truth
+:class:`Deformation`      :func:`~graspmoduli.deform`          level sets of γ(t) per kernel
+:class:`PlanResult`       :func:`~graspmoduli.plan`            a :class:`~graspmoduli.hands.HandGrasp` and
+                                                               its verdicts (estimate, true mesh)
+:class:`TransferResult`   :func:`~graspmoduli.transfer`        the final grasp, the trace along γ(t), verdicts
+:class:`ValidationReport` :func:`~graspmoduli.validate`        the MuJoCo protocol's results per grasp
+:class:`ExplorationReport` :func:`~graspmoduli.explore`        Chamfer curves per touch strategy
+========================  ===================================  =============================================
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from graspmoduli.errors import InvalidArgumentError
+from graspmoduli.hands.grasp import HandGrasp
+from graspmoduli.hands.hand import Hand
+from graspmoduli.objects.model import ObjectModel
+from graspmoduli.planning.criteria import SUCCESS_RULE, TrueMeshScore
+from graspmoduli.planning.transfer import HandStep
+from graspmoduli.sensing.observation import Observation
+from graspmoduli.surfaces.gp import GPImplicitSurface
+from graspmoduli.surfaces.level_sets import LevelSet, extract_level_set
+from graspmoduli.surfaces.metrics import ShapeMetrics, shape_metrics
+from graspmoduli.surfaces.paths import ShapePath
+
+__all__ = ["Deformation", "ExplorationReport", "PlanResult", "Reconstruction", "TransferResult", "ValidationReport",
+           "odd_resolution"]
+
+
+def odd_resolution(n: int) -> int:
+    """Round a marching-cubes resolution to 4k + 1 so the narrow band's coarse grid aligns with the fine one."""
+    n = int(n)
+    if n < 8:
+        raise InvalidArgumentError(f"resolution must be >= 8; received {n}")
+    return 4 * round((n - 1) / 4) + 1
+
+
+def _out(path: str | Path) -> Path:
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidArgumentError(f"cannot create output folder {str(path)!r}: {exc.strerror}") from exc
+    return out
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    """Write ``data`` as indented JSON (to a temporary file, then renamed)."""
+    import json
+
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    tmp.replace(path)
+
+
+def _export_hand_scene(path: Path, hand: Hand, grasp: HandGrasp, surface_mesh) -> None:
+    import trimesh
+
+    scene = trimesh.Scene()
+    scene.add_geometry(surface_mesh, geom_name="surface")
+    for i, m in enumerate(hand.meshes(grasp.q[:1], grasp.T_world_palm[:1])):
+        scene.add_geometry(m, geom_name=f"hand_part_{i}")
+    scene.export(path)
+
+
+# ---------------------------------------------------------------------------------------------- shapes
+@dataclass(frozen=True, eq=False)
+class Reconstruction:
+    """One object seen once and touched: its observation and GP implicit surface.
+
+    The zero level set (``level_set``, marching cubes at ``resolution``) and its scores against the true
+    mesh (``metrics``) are computed on first use.
+    """
+
+    object: ObjectModel
+    observation: Observation
+    surface: GPImplicitSurface
+    kernel: str
+    touches: int
+    seed: int
+    strategy: str = "random"
+    hand: str | None = None
+    resolution: int = 65
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @cached_property
+    def level_set(self) -> LevelSet:
+        t0 = time.perf_counter()
+        ls = extract_level_set(self.surface, resolution=self.resolution)
+        self.timings["level_set_s"] = time.perf_counter() - t0
+        return ls
+
+    @cached_property
+    def metrics(self) -> ShapeMetrics:
+        ls = self.level_set
+        t0 = time.perf_counter()
+        m = shape_metrics(ls.mesh, self.object.mesh, seed=self.seed)
+        self.timings["metrics_s"] = time.perf_counter() - t0
+        return m
+
+    def to_json(self) -> dict[str, Any]:
+        m, ls = self.metrics, self.level_set
+        ell = getattr(self.surface.kernel, "lengthscale", None)
+        return {
+            "object": self.object.name, "source": self.object.source, "kernel": self.kernel, "touches": self.touches,
+            "strategy": self.strategy, "hand": self.hand or "none", "seed": self.seed,
+            "n_visual": self.observation.n_visual, "n_haptic": self.observation.n_haptic,
+            "chamfer": m.chamfer, "chamfer_mm": m.chamfer * 1000, "accuracy_mm": m.accuracy * 1000,
+            "completeness_mm": m.completeness * 1000, "fscore": m.fscore[0.005], "fscore_2mm": m.fscore[0.002],
+            "fscore_threshold_m": 0.005, "resolution": ls.values.shape[0], "n_vertices": len(ls.mesh.vertices),
+            "watertight": bool(ls.mesh.is_watertight),
+            "lengthscale": float(ell.detach()) if ell is not None else None,
+            "units": {"chamfer": "m", "chamfer_mm": "mm", "fscore": "F-score at 5 mm (0..1)"},
+            "timings_s": dict(self.timings),
+        }
+
+    def summary(self) -> str:
+        m = self.metrics
+        return (f"{self.object.name}: Chamfer {m.chamfer * 1000:.2f} mm, F@5mm {m.fscore[0.005]:.3f} "
+                f"({self.observation.n_visual} visual + {self.observation.n_haptic} haptic points)")
+
+    def save(self, out: str | Path) -> dict[str, str]:
+        """Write ``metrics.json``, ``surface.ply``, ``surface.glb`` and ``reconstruction.png``."""
+        from graspmoduli.figures import save_reconstruction_figure
+
+        out = _out(out)
+        mesh = self.level_set.mesh
+        mesh.export(out / "surface.ply")
+        mesh.export(out / "surface.glb")
+        fig = save_reconstruction_figure(
+            out / "reconstruction.png", visual=self.observation.visual.numpy(), haptic=self.observation.haptic.numpy(),
+            surface=mesh, truth=self.object.mesh, title=f"{self.object.name}: {self.kernel}, "
+            f"{self.observation.n_haptic} touches, Chamfer {self.metrics.chamfer * 1000:.2f} mm")
+        files = {"surface": "surface.ply", "surface_glb": "surface.glb", "figure": fig.name}
+        write_json(out / "metrics.json", {**self.to_json(), "files": files})
+        return files
+
+
+@dataclass(frozen=True, eq=False)
+class Deformation:
+    """Level sets of γ(t) for several t, per kernel, between two observed objects."""
+
+    source: ObjectModel
+    target: ObjectModel
+    observations: tuple[Observation, Observation]
+    paths: dict[str, ShapePath]
+    ts: tuple[float, ...]
+    level_sets: dict[str, list[LevelSet]]
+    end_metrics: dict[str, dict[str, ShapeMetrics]]
+    touches: int = 5
+    seed: int = 0
+    time_s: float = 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        per_t = {k: [{"t": t, "n_vertices": len(ls.mesh.vertices), "area_m2": float(ls.mesh.area),
+                      "volume_m3": float(ls.mesh.volume) if ls.mesh.is_watertight else None}
+                     for t, ls in zip(self.ts, v)] for k, v in self.level_sets.items()}
+        return {"source": self.source.name, "target": self.target.name, "t": list(self.ts),
+                "kernels": list(self.level_sets), "touches": self.touches, "seed": self.seed,
+                "n_visual": [o.n_visual for o in self.observations], "n_haptic": [o.n_haptic for o in self.observations],
+                "levels": per_t, "end_metrics": self._ends(), "total_s": self.time_s,
+                "units": {"chamfer": "m", "area_m2": "m^2", "volume_m3": "m^3", "fscore": "F-score at 5 mm"}}
+
+    def _ends(self) -> dict:
+        return {k: {which: {"chamfer": m.chamfer, "chamfer_mm": m.chamfer * 1000, "fscore": m.fscore[0.005]}
+                    for which, m in v.items()} for k, v in self.end_metrics.items()}
+
+    def summary(self) -> str:
+        ends = ", ".join(f"{k}: t=0 {v['source']['chamfer_mm']:.1f} mm / t=1 {v['target']['chamfer_mm']:.1f} mm"
+                         for k, v in self._ends().items() if "source" in v and "target" in v)
+        return f"{self.source.name} -> {self.target.name}: {len(self.ts)} shapes per kernel ({ends})"
+
+    def save(self, out: str | Path) -> dict[str, str]:
+        """Write ``{kernel}_t{t}.ply`` per t, ``deformation.png`` and ``metrics.json``."""
+        from graspmoduli.figures import save_deformation_figure
+
+        out = _out(out)
+        files = {}
+        for k, sets in self.level_sets.items():
+            for t, ls in zip(self.ts, sets):
+                name = f"{k}_t{t:.2f}.ply"
+                ls.mesh.export(out / name)
+                files[f"{k}@{t:g}"] = name
+        fig = save_deformation_figure(
+            out / "deformation.png", observations=[(o.visual.numpy(), o.haptic.numpy()) for o in self.observations],
+            rows={k: [ls.mesh for ls in v] for k, v in self.level_sets.items()}, ts=list(self.ts),
+            row_labels={"matern32": "Matérn 3/2", "thin_plate": "thin plate"},
+            title=f"γ(t) = (1-t) m_{self.source.name} + t m_{self.target.name}")
+        files["figure"] = fig.name
+        write_json(out / "metrics.json", {**self.to_json(), "files": files})
+        return files
+
+
+# ---------------------------------------------------------------------------------------------- grasps
+def _verdict(success: bool, true_mesh: TrueMeshScore | None) -> str:
+    est = "success" if success else "FAILED"
+    if true_mesh is None:
+        return f"{est} on the estimated surface"
+    return f"{est} on the estimated surface, {'success' if true_mesh.success else 'FAILED'} on the true mesh"
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """A grasp planned from scratch on a reconstructed surface.
+
+    ``success`` is the estimated surface's verdict (:data:`~graspmoduli.planning.criteria.SUCCESS_RULE` on the
+    GP surface the planner saw); ``true_mesh`` scores the same grasp against the real object.
+    """
+
+    grasp: HandGrasp
+    success: bool
+    quality: float
+    residual_m: float
+    penetration_m: float
+    true_mesh: TrueMeshScore | None
+    reconstruction: Reconstruction
+    hand: Hand
+    planner: dict[str, Any]
+    time_s: float
+    seed: int = 0
+
+    def to_json(self) -> dict[str, Any]:
+        return {"object": self.reconstruction.object.name, "hand": self.hand.name, "seed": self.seed,
+                "quality": self.quality, "residual_m": self.residual_m, "penetration_m": self.penetration_m,
+                "success": self.success, "success_on": "estimated surface", "success_rule": SUCCESS_RULE,
+                "true_mesh": None if self.true_mesh is None else self.true_mesh.to_json(),
+                "time_s": self.time_s, "planner": self.planner}
+
+    def summary(self) -> str:
+        tm = "" if self.true_mesh is None else (f" (true mesh: Q {self.true_mesh.quality:.3f}, residual "
+                                                 f"{self.true_mesh.residual_m * 1000:.1f} mm)")
+        return (f"{self.reconstruction.object.name}: planned grasp {_verdict(self.success, self.true_mesh)}: "
+                f"Q {self.quality:.3f}, residual {self.residual_m * 1000:.2f} mm, penetration "
+                f"{self.penetration_m * 1000:.2f} mm{tm} in {self.time_s:.1f} s")
+
+    def save(self, out: str | Path) -> dict[str, str]:
+        """Write ``grasp.json``, ``grasp.glb`` (the hand on the estimated surface) and ``metrics.json``."""
+        out = _out(out)
+        self.grasp.save(out / "grasp.json")
+        surf = extract_level_set(self.reconstruction.surface, resolution=49).mesh
+        _export_hand_scene(out / "grasp.glb", self.hand, self.grasp, surf)
+        files = {"grasp": "grasp.json", "glb": "grasp.glb"}
+        write_json(out / "metrics.json", {**self.to_json(), "files": files})
+        return files
+
+
+@dataclass(frozen=True, eq=False)
+class TransferResult:
+    """A grasp carried from a source shape to a target shape along γ(t).
+
+    ``success`` is the estimated target surface's verdict at t = 1 (:data:`SUCCESS_RULE` on S_1);
+    ``true_mesh`` scores the final grasp against the real target. ``trace`` has one
+    :class:`~graspmoduli.planning.HandStep` per t (the chosen candidate's); ``source_grasp`` is the grasp the
+    transfer started from (planned or given, before its settle on S_0; contacts and Q on S_0), so
+    ``transfer(..., grasp=result.source_grasp)`` repeats the transfer from the same start.
+    """
+
+    grasp: HandGrasp
+    success: bool
+    source_grasp: HandGrasp
+    trace: list[HandStep]
+    path: ShapePath
+    true_mesh: TrueMeshScore | None
+    source: ObjectModel
+    target: ObjectModel
+    hand: Hand
+    settings: dict[str, Any]
+    timings: dict[str, float]
+    candidates: list[dict[str, Any]]
+    chosen_candidate: int = 0
+    planner: dict[str, Any] | None = None
+    failed_source_plans: list[int] = field(default_factory=list)
+
+    @property
+    def quality(self) -> float:
+        return float(self.grasp.quality[0])
+
+    def to_json(self) -> dict[str, Any]:
+        last = self.trace[-1]
+        return {
+            "source": self.source.name, "target": self.target.name, "hand": self.hand.name, **self.settings,
+            "final_quality": self.quality, "final_residual_m": float(last.residual[0]),
+            "final_penetration_m": float(last.penetration[0]), "success": self.success,
+            "success_on": "estimated target surface", "success_rule": SUCCESS_RULE + " at t = 1",
+            "true_mesh": None if self.true_mesh is None else self.true_mesh.to_json(),
+            "source_quality": float(self.source_grasp.quality[0]), "source_planned": self.planner is not None,
+            "planner": self.planner, "failed_source_plans": self.failed_source_plans,
+            "candidates": self.candidates, "chosen_candidate": self.chosen_candidate, **self.timings,
+        }
+
+    def trace_json(self) -> dict[str, Any]:
+        """The per-step records of ``trace.json``."""
+        steps = []
+        for s in self.trace:
+            T, q = self.hand.split_state(s.x[:1])
+            steps.append({"t": s.t, "quality": float(s.quality[0]), "signed_quality": float(s.signed_quality[0]),
+                          "max_contact_residual_m": float(s.residual[0]), "max_penetration_m": float(s.penetration[0]),
+                          "q": q[0].tolist(), "T_world_palm": T[0].tolist(), "time_s": s.seconds})
+        return {"steps": steps, "units": {"residual": "m", "penetration": "m", "q": "rad"}}
+
+    def summary(self) -> str:
+        last = self.trace[-1]
+        tm = "" if self.true_mesh is None else (f" (true mesh: Q {self.true_mesh.quality:.3f}, residual "
+                                                 f"{self.true_mesh.residual_m * 1000:.1f} mm)")
+        return (f"{self.source.name} -> {self.target.name}: transfer {_verdict(self.success, self.true_mesh)}: "
+                f"Q {self.quality:.3f}, residual {float(last.residual[0]) * 1000:.2f} mm, penetration "
+                f"{float(last.penetration[0]) * 1000:.2f} mm{tm}, transfer {self.timings['transfer_time_s']:.1f} s")
+
+    def save(self, out: str | Path) -> dict[str, str]:
+        """Write ``trace.json``, ``grasp.json``, ``transfer.png``, ``final.glb`` and ``metrics.json``."""
+        from graspmoduli.figures import save_transfer_figure
+
+        out = _out(out)
+        tr = self.trace_json()
+        write_json(out / "trace.json", tr)
+        self.grasp.save(out / "grasp.json")
+        snaps = []
+        for i in sorted({0, len(self.trace) // 2, len(self.trace) - 1}):
+            st = self.trace[i]
+            T, q = self.hand.split_state(st.x[:1])
+            snaps.append((st.t, extract_level_set(self.path.at(st.t), resolution=41).mesh, self.hand.meshes(q, T)))
+        _export_hand_scene(out / "final.glb", self.hand, self.grasp,
+                           extract_level_set(self.path.at(1.0), resolution=49).mesh)
+        recs = tr["steps"]
+        fig = save_transfer_figure(
+            out / "transfer.png", ts=[s["t"] for s in recs], quality=[s["quality"] for s in recs],
+            residual_mm=[s["max_contact_residual_m"] * 1000 for s in recs],
+            penetration_mm=[s["max_penetration_m"] * 1000 for s in recs], snapshots=snaps,
+            title=f"{self.source.name} -> {self.target.name}: {self.hand.name.upper()} grasp transfer "
+                  f"({self.settings['method']})")
+        files = {"trace": "trace.json", "grasp": "grasp.json", "figure": fig.name, "glb": "final.glb"}
+        write_json(out / "metrics.json", {**self.to_json(), "files": files})
+        return files
+
+
+# ---------------------------------------------------------------------------------------------- checks
+@dataclass(frozen=True, eq=False)
+class ValidationReport:
+    """MuJoCo validation of one or more grasps on the true mesh (:mod:`graspmoduli.sim`).
+
+    ``passed``: every grasp passed the disturbance test (:attr:`graspmoduli.sim.ValidationResult.success`).
+    """
+
+    object: ObjectModel
+    hand: str
+    protocol: Any  # graspmoduli.sim.Protocol
+    results: list  # of graspmoduli.sim.ValidationResult
+    labels: list[str]
+    decomposition_parts: int
+    wall_s: float
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return all(r.success for r in self.results)
+
+    def to_json(self) -> dict[str, Any]:
+        per = []
+        for r, label in zip(self.results, self.labels):
+            rec = dict(r.to_json(), grasp=label)
+            rec.pop("protocol")
+            per.append(rec)
+        d: dict[str, Any] = {
+            "object": self.object.name, "hand": self.hand, "protocol": self.protocol.describe(),
+            "decomposition_parts": self.decomposition_parts, "n_grasps": len(per),
+            "n_success": sum(r.success for r in self.results), "n_hold_success": sum(r.hold_success for r in self.results),
+            "n_shake_success": sum(r.shake_success for r in self.results), "passed": self.passed,
+            "wall_s": self.wall_s, "grasps_per_s": len(per) / max(self.wall_s, 1e-9), "warnings": self.warnings,
+            "units": {"displacement": "m", "rotation": "deg", "time": "s"}}
+        if len(per) == 1:
+            d.update(per[0])
+        else:
+            d["grasps"] = per
+        return d
+
+    def summary(self) -> str:
+        lines = []
+        for r, p in zip(self.results, self.labels):
+            if r.rejected:
+                lines.append(f"{self.object.name}: {p}: REJECTED ({r.rejected})")
+                continue
+            worst = max(r.directions, key=lambda d: d["displacement_m"])
+            shake = "" if r.shake is None else f", shake {'pass' if r.shake_success else 'fail'}"
+            lines.append(f"{self.object.name}: {p}: {'PASS' if r.success else 'FAIL'} "
+                         f"({sum(d['passed'] for d in r.directions)}/6 directions, worst "
+                         f"{worst['displacement_m'] * 1000:.1f} mm / {max(d['rotation_deg'] for d in r.directions):.1f} "
+                         f"deg from the placed pose; holds once closed: {'yes' if r.hold_success else 'no'}{shake})")
+        n = len(self.results)
+        lines.append(f"{sum(r.success for r in self.results)}/{n} pass the disturbance test "
+                     f"({sum(r.hold_success for r in self.results)} hold once closed, "
+                     f"{sum(r.shake_success for r in self.results)} pass the shake) in {self.wall_s:.1f} s")
+        return "\n".join(lines)
+
+    def save(self, out: str | Path, *, frames: bool = True) -> dict[str, Any]:
+        """Write ``metrics.json`` and ``displacement.png`` (``displacement_{i}.png`` for several grasps); for one
+        simulated grasp with keyframes, ``frames.png`` where OpenGL works."""
+        from graspmoduli.figures import save_image_strip, save_validation_figure
+
+        out = _out(out)
+        files: dict[str, Any] = {}
+        P = self.protocol
+        for i, (r, label) in enumerate(zip(self.results, self.labels)):
+            name = "displacement.png" if len(self.results) == 1 else f"displacement_{i}.png"
+            if r.traces:
+                save_validation_figure(out / name, traces=r.traces, max_displacement=P.max_displacement,
+                                       max_rotation_deg=P.max_rotation_deg, directions=r.directions,
+                                       title=f"{self.object.name}: {label}")
+                files.setdefault("displacement", []).append(name)
+        if frames and len(self.results) == 1 and self.results[0].rejected is None and self.results[0].keyframes:
+            from graspmoduli.sim import RenderUnavailableError, build_scene, render_keyframes
+
+            r = self.results[0]
+            try:
+                scene = build_scene(self.object.mesh, mass=P.mass, friction=P.friction, kp=P.kp, timestep=P.timestep,
+                                    decomposition=P.decomposition)
+                picks = ["pre-grasp", "grasp", "squeezed", "force -z", "shake"]
+                imgs = render_keyframes(scene, {k: r.keyframes[k] for k in picks if k in r.keyframes})
+                files["frames"] = save_image_strip(out / "frames.png", imgs, title=f"{self.object.name}: validation").name
+            except RenderUnavailableError as exc:
+                files["frames"] = None
+                files["frames_note"] = str(exc)
+        write_json(out / "metrics.json", {**self.to_json(), "files": files})
+        return files
+
+
+@dataclass(frozen=True, eq=False)
+class ExplorationReport:
+    """Touch strategies compared on the same objects and seeds: Chamfer (mm) after each touch."""
+
+    object_set: str
+    object_set_source: str | None
+    strategies: list[str]
+    touches: int
+    episodes: int
+    seed: int
+    sensor: str
+    n_directions: int
+    objects: list[str]
+    episode_seeds: list[int]
+    chamfer_mm: dict[str, np.ndarray]  # per strategy (episodes, touches + 1)
+    summary_table: dict[str, Any]
+    env_steps_per_s: float
+    wall_s: float
+
+    def to_json(self) -> dict[str, Any]:
+        return {"object_set": self.object_set, "object_set_source": self.object_set_source,
+                "strategies": self.strategies, "touches": self.touches, "episodes": self.episodes, "seed": self.seed,
+                "sensor": self.sensor, "n_directions": self.n_directions, "objects": self.objects,
+                "episode_seeds": self.episode_seeds, "per_strategy": self.summary_table,
+                "chamfer_mm": {k: v.tolist() for k, v in self.chamfer_mm.items()},
+                "env_steps_per_s": self.env_steps_per_s, "wall_s": self.wall_s,
+                "units": {"chamfer": "mm, mean L2 both directions", "ratio": "% of the Chamfer before the first touch"}}
+
+    def summary(self) -> str:
+        at = min(5, self.touches)
+        lines = [f"{name}: Chamfer {s['mean_mm'][0]:.2f} mm -> {s[f'after_{at}_mm']:.2f} mm after {at} touches "
+                 f"(95% CI {s[f'after_{at}_ci95_mm'][0]:.2f}-{s[f'after_{at}_ci95_mm'][1]:.2f}; "
+                 f"{s[f'ratio_after_{at}']:.0f}% of no touch)" for name, s in self.summary_table.items()]
+        lines.append(f"{self.episodes} episodes on '{self.object_set}', env {self.env_steps_per_s:.0f} steps/s, "
+                     f"{self.wall_s:.0f} s")
+        return "\n".join(lines)
+
+    def save(self, out: str | Path) -> dict[str, str]:
+        """Write ``exploration.png`` and ``metrics.json``."""
+        from graspmoduli.figures import save_exploration_figure
+
+        out = _out(out)
+        fig = save_exploration_figure(out / "exploration.png", self.summary_table,
+                                      title=f"touch strategies on '{self.object_set}' ({self.episodes} episodes, "
+                                            "mean and 95 % CI")
+        files = {"figure": fig.name}
+        write_json(out / "metrics.json", {**self.to_json(), "files": files})
+        return files

@@ -1,0 +1,109 @@
+"""The pipeline's first steps: observe an object, reconstruct its surface, deform one shape into another."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from graspmoduli.errors import InvalidArgumentError
+from graspmoduli.hands.registry import load_touch_sensor
+from graspmoduli.objects.model import ObjectModel
+from graspmoduli.objects.registry import resolve_object
+from graspmoduli.pipeline.results import Deformation, Reconstruction, odd_resolution
+from graspmoduli.sensing.observation import Observation
+from graspmoduli.sensing.observation import observe as _sense
+from graspmoduli.surfaces.gp import GPImplicitSurface, KernelName
+from graspmoduli.surfaces.level_sets import extract_level_set
+from graspmoduli.surfaces.metrics import shape_metrics
+from graspmoduli.surfaces.paths import fit_shape_pair
+
+__all__ = ["as_object", "deform", "observe", "reconstruct"]
+
+Progress = Callable[[int, int, str], None]
+
+
+def as_object(obj: ObjectModel | str | Path, *, scale: float = 1.0) -> ObjectModel:
+    """An :class:`ObjectModel` from itself, a built-in name or a mesh path (``scale`` for mesh files)."""
+    return obj if isinstance(obj, ObjectModel) else resolve_object(obj, scale=scale)
+
+
+def observe(obj: ObjectModel | str | Path, *, touches: int = 5, seed: int = 0, n_visual: int = 200,
+            hand: str | None = None) -> Observation:
+    """One depth view of ``obj`` and ``touches`` random touches (a point probe, or the fingers of ``hand``)."""
+    obj = as_object(obj)
+    sensor = None if hand in (None, "none") else load_touch_sensor(hand)
+    return _sense(obj.mesh, n_visual=n_visual, touches=touches, seed=seed, sensor=sensor)
+
+
+def reconstruct(obj: ObjectModel | str | Path, *, touches: int = 5, seed: int = 0, kernel: KernelName = "thin_plate",
+                strategy: str = "random", hand: str | None = None, n_visual: int = 200, resolution: int = 64,
+                fit_hyperparameters: bool = False, observation: Observation | None = None) -> Reconstruction:
+    """See ``obj`` once, touch it ``touches`` times and fit a GP implicit surface (mean and variance everywhere).
+
+    Args:
+        obj: the object (its mesh is the ground truth the reconstruction is scored against), a built-in name or
+            a mesh path.
+        touches: haptic touches after the depth view.
+        seed: seeds the sensing (depth noise, subsampling, touch directions).
+        kernel: ``"thin_plate"`` (default) or ``"matern32"``.
+        strategy: where the touches go: ``"random"`` (random approach rays), or a strategy of
+            :func:`graspmoduli.exploration.make_strategy` (``"max_variance"``, ``"oracle"``, a policy ``.zip``)
+            choosing among the GP's candidate touches.
+        hand: ``None`` touches with a point probe; a hand name (``"sdh"``) closes that hand's fingers.
+        n_visual: depth points kept after subsampling.
+        resolution: marching-cubes grid per axis for the level set (rounded to 4k + 1).
+        fit_hyperparameters: fit the kernel's hyper-parameters by marginal likelihood first.
+        observation: use this observation instead of sensing (``touches``, ``strategy``, ``hand`` unused).
+    """
+    obj = as_object(obj)
+    res = odd_resolution(resolution)
+    t0 = time.perf_counter()
+    if observation is None and strategy != "random":
+        from graspmoduli.exploration import make_strategy
+        from graspmoduli.exploration.evaluate import explore_object
+
+        explorer = explore_object(obj, make_strategy(strategy, seed=seed), touches=touches, seed=seed,
+                                  n_visual=n_visual, kernel=kernel, sensor="probe" if hand in (None, "none") else hand)
+        observation = explorer.observation_with_touches()
+    if observation is None:
+        observation = observe(obj, touches=touches, seed=seed, n_visual=n_visual, hand=hand)
+    t1 = time.perf_counter()
+    gp = GPImplicitSurface(observation, kernel=kernel)
+    if fit_hyperparameters:
+        gp.fit_hyperparameters()
+    t2 = time.perf_counter()
+    return Reconstruction(obj, observation, gp, kernel, touches, seed, strategy, None if hand == "none" else hand, res,
+                          {"sense_s": t1 - t0, "fit_s": t2 - t1})
+
+
+def deform(source: ObjectModel | str | Path, target: ObjectModel | str | Path, *,
+           ts: Sequence[float] = (0.0, 0.06, 0.12, 0.5, 1.0), kernels: Sequence[KernelName] = ("matern32", "thin_plate"),
+           touches: int = 5, n_visual: int = 200, resolution: int = 64, seed: int = 0,
+           progress: Progress | None = None) -> Deformation:
+    """The seed's Fig. 2: observe both objects (the target with ``seed + 1``), fit GPs in one shared model frame
+    per kernel, and extract the zero level sets of γ(t) = (1 − t)·m₁ + t·m₂ at each t."""
+    source, target = as_object(source), as_object(target)
+    ts = tuple(float(t) for t in ts)
+    if not ts or any(not 0.0 <= t <= 1.0 for t in ts):
+        raise InvalidArgumentError(f"every t must lie in [0, 1]; received {list(ts)}")
+    t0 = time.perf_counter()
+    obs1 = observe(source, n_visual=n_visual, touches=touches, seed=seed)
+    obs2 = observe(target, n_visual=n_visual, touches=touches, seed=seed + 1)
+    res = odd_resolution(resolution)
+    paths, sets, ends = {}, {}, {}
+    total, done = len(kernels) * len(ts), 0
+    for k in kernels:
+        path = fit_shape_pair(obs1, obs2, kernel=k)
+        paths[k], sets[k] = path, []
+        for t in ts:
+            sets[k].append(extract_level_set(path.start, resolution=res, value_fn=lambda x, t=t, p=path: p.value(x, t)))
+            done += 1
+            if progress is not None:
+                progress(done, total, f"{k} t={t:g}")
+        ends[k] = {}
+        if 0.0 in ts:
+            ends[k]["source"] = shape_metrics(sets[k][ts.index(0.0)].mesh, source.mesh, seed=seed)
+        if 1.0 in ts:
+            ends[k]["target"] = shape_metrics(sets[k][ts.index(1.0)].mesh, target.mesh, seed=seed)
+    return Deformation(source, target, (obs1, obs2), paths, ts, sets, ends, touches, seed, time.perf_counter() - t0)
