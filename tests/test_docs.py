@@ -29,7 +29,7 @@ _MARKER = re.compile(r"<!--\s*doctest:\s*(skip|slow)\b\s*(.*?)\s*-->")
 
 
 def _blocks(path: Path) -> list[tuple[int, str, str | None, str]]:
-    """``(first line number, language, marker, marker argument)`` and the code, per fenced block."""
+    """``(first line number, language, marker, marker argument, code)`` per fenced block."""
     lines = path.read_text(encoding="utf-8").splitlines()
     out, i = [], 0
     while i < len(lines):
@@ -115,7 +115,7 @@ def test_relative_links_resolve(path):
     to one of its headings."""
     missing = []
     for n, target in _links(path):
-        if re.match(r"^[a-z][a-z0-9+.-]*:", target, re.I):
+        if re.match(r"^[a-z][a-z0-9+.-]*:", target, re.IGNORECASE):
             continue  # a URL (http:, mailto:, ...)
         file_part, _, anchor = target.partition("#")
         file_part = file_part.split("?", 1)[0]
