@@ -1,7 +1,7 @@
 """Reconstruction accuracy of the built-in objects: Chamfer (mm) and F-score@5 mm by kernel and touches.
 
 One simulated Kinect view (200 points) plus K random probe touches, K in --touches, averaged over
---seeds seeds; prints a Markdown table (the README's). Thin wrapper over
+--seeds seeds; prints a Markdown table (docs/benchmarks.md's). Thin wrapper over
 ``graspmoduli.reconstruct``.
 
 Run:  python scripts/eval_reconstruction.py            (about 2 minutes)

@@ -4,7 +4,7 @@ Senses both built-in objects (one simulated Kinect view, 200 points, plus 5 rand
 fits both GPs in one shared model frame, and extracts the zero level sets of
 γ(t) = (1 - t) m_box + t m_spray for t = 0, 0.06, 0.12, 0.5, 1. A thin wrapper over
 ``graspmoduli deform``; writes the figure, the meshes and metrics.json to --out and copies the figure
-to --figure (default docs/figures/fig2.png, the one the README shows).
+to --figure (default docs/figures/fig2.png, the one docs/design/reconstruction.md shows).
 
 Run:  python scripts/reproduce_fig2.py
 """

@@ -298,7 +298,7 @@ class TransferResult:
             "final_penetration_m": float(last.penetration[0]), "success": self.success,
             "success_on": "estimated target surface", "success_rule": SUCCESS_RULE + " at t = 1",
             "true_mesh": None if self.true_mesh is None else self.true_mesh.to_json(),
-            "source_quality": float(self.source_grasp.quality[0]), "source_planned": self.planner is not None,
+            "source_quality": float(self.trace[0].quality[0]), "source_planned": self.planner is not None,
             "planner": self.planner, "failed_source_plans": self.failed_source_plans,
             "candidates": self.candidates, "chosen_candidate": self.chosen_candidate, **self.timings,
         }
