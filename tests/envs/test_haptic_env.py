@@ -43,6 +43,22 @@ def test_same_seed_same_episode():
     assert not np.array_equal(a[1], c[1])
 
 
+def test_reset_is_start_episode_and_the_observation_is_the_explorers():
+    from graspmoduli.exploration import load_object_set, start_episode
+
+    env = HapticExplorationEnv(object_set="heldout", touches=3)
+    objects = load_object_set("heldout")
+    for seed in (0, 4):
+        obs, info = env.reset(seed=seed)
+        ex = start_episode(objects, np.random.default_rng(seed), touches=3)
+        assert info["object"] == ex.obj.name and np.array_equal(env.explorer.obj.mesh.vertices, ex.obj.mesh.vertices)
+        assert np.array_equal(obs, ex.observation_vector())
+        for a in (5, 30, 5):
+            obs, *_ = env.step(a)
+            ex.touch(a)
+            assert np.array_equal(obs, ex.observation_vector())
+
+
 def test_random_soak_2000_steps_finite():
     env = gym.make(ENV_ID, touches=10)
     env.action_space.seed(0)
@@ -106,8 +122,8 @@ def test_tiny_ppo_run_learns_and_the_policy_loads(tmp_path, monkeypatch):
     model.save(str(path))
     strat = make_strategy(path)
     obs, _ = env.reset(seed=3)
-    a = strat.choose(env, obs)
-    assert 0 <= a < 48
+    a = strat.choose(env.explorer, obs)
+    assert 0 <= a < 48 and a == strat.choose(env.explorer)  # the explorer's own observation is the env's
     # the scorer gives one logit per candidate, from the same network for all
     import torch
 

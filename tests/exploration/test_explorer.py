@@ -8,7 +8,10 @@ from graspmoduli.exploration import (
     RandomStrategy,
     TouchExplorer,
     candidate_directions,
+    load_object_set,
     make_strategy,
+    observation_size,
+    start_episode,
 )
 from graspmoduli.objects import make_object
 
@@ -83,21 +86,16 @@ def test_proxy_error_tracks_the_chamfer_distance():
 
 
 def test_strategies():
-    class FakeEnv:
-        n_directions = 48
-
-        def __init__(self, ex):
-            self.explorer = ex
-            self.unwrapped = self
-
     ex = TouchExplorer(make_object("sphere"), seed=0)
-    env = FakeEnv(ex)
     mv = MaxVarianceStrategy()
-    assert mv.choose(env, None) == int(np.argmax(ex.candidates().variance))
+    assert mv.choose(ex) == int(np.argmax(ex.candidates().variance))
     r1, r2 = RandomStrategy(0), RandomStrategy(0)
     r1.reset(4)
     r2.reset(4)
-    assert [r1.choose(env, None) for _ in range(5)] == [r2.choose(env, None) for _ in range(5)]
+    picks = [r1.choose(ex) for _ in range(5)]
+    assert picks == [r2.choose(ex, None) for _ in range(5)]
+    small = TouchExplorer(make_object("sphere"), seed=0, n_directions=3)
+    assert {RandomStrategy(1).choose(small) for _ in range(20)} <= {0, 1, 2}  # the explorer's D, not 48
     assert make_strategy("random").name == "random" and make_strategy("max_variance").name == "max_variance"
     with pytest.raises(InvalidArgumentError, match="strategy must be"):
         make_strategy("greedy")
@@ -129,13 +127,51 @@ def test_lookahead_equals_touching_each_candidate():
     assert moved > 0
 
 
-def test_the_shipped_policy_loads_by_name_and_acts():
-    from graspmoduli.envs import HapticExplorationEnv
+def test_observation_vector():
+    ex = TouchExplorer(make_object("box"), seed=2, touches=4, n_directions=12)
+    obs = ex.observation_vector()
+    assert obs.dtype == np.float32 and obs.shape == (observation_size(12),) == (50,)
+    c = ex.candidates()
+    per = obs[:48].reshape(12, 4)
+    assert np.allclose(per[:, 0], c.radius / ex.ray_length, atol=1e-6)
+    assert np.allclose(per[:, 2], np.einsum("ij,ij->i", c.normals, ex.directions), atol=1e-6)
+    assert (per[:, 3] == 0).all() and obs[48] == 1.0 and obs[49] == 0.0  # no touch yet: nothing near, all left
+    ex.touch(int(np.argmax(c.variance)))
+    obs = ex.observation_vector()
+    assert obs[48] == 0.75 and obs[49] == 0.0  # 3 of 4 touches left, no miss
+    c, (h,) = ex.candidates(), ex.haptic  # one contact (probe)
+    near = [np.exp(-np.linalg.norm(p - h) / 0.01) for p in c.points]  # proximity to the nearest contact
+    assert np.allclose(obs[3:48:4], near, atol=1e-6) and max(near) > 0.1
+    assert np.abs(obs).max() <= 5.0
+    with pytest.raises(InvalidArgumentError, match="touches"):
+        TouchExplorer(make_object("box"), touches=0)
 
+
+def test_start_episode_draws_from_the_set_with_the_generator():
+    objects = load_object_set("heldout")
+    a = start_episode(objects, np.random.default_rng(5), touches=3)
+    b = start_episode(objects, np.random.default_rng(5), touches=3)
+    assert a.obj.name == b.obj.name and np.array_equal(a.obj.mesh.vertices, b.obj.mesh.vertices)
+    assert np.array_equal(a.observation_vector(), b.observation_vector()) and a.touches == 3
+    # a given object: used as it is, with the episode seed the draw would have given
+    box = make_object("box")
+    c = start_episode(objects, np.random.default_rng(5), obj=box)
+    ref = TouchExplorer(box, seed=int(_after_draw(objects, 5).integers(2**31 - 1)))
+    assert c.obj is box and np.array_equal(c.observation.visual.numpy(), ref.observation.visual.numpy())
+
+
+def _after_draw(objects, seed):
+    rng = np.random.default_rng(seed)
+    objects.sample(rng)
+    return rng
+
+
+def test_the_shipped_policy_loads_by_name_and_acts():
     strat = make_strategy("touch_ppo")
-    env = HapticExplorationEnv(object_set="heldout", touches=2)
-    obs, _ = env.reset(seed=0)
-    a = strat.choose(env, obs)
-    assert 0 <= a < 48
-    with pytest.raises(InvalidArgumentError, match="observations of shape"):
-        strat.choose(HapticExplorationEnv(touches=2, n_directions=24), obs)
+    ex = start_episode(load_object_set("heldout"), np.random.default_rng(0), touches=2)
+    a = strat.choose(ex)
+    assert 0 <= a < 48 and a == strat.choose(ex, ex.observation_vector())
+    with pytest.raises(InvalidArgumentError, match=r"observations of shape \(194,\); the explorer gives \(98,\)"):
+        strat.choose(TouchExplorer(make_object("box"), n_directions=24))
+    with pytest.raises(InvalidArgumentError, match="received obs of shape"):
+        strat.choose(ex, ex.observation_vector()[:-1])

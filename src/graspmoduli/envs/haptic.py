@@ -7,7 +7,9 @@ once with the simulated depth camera (200 points), and fits the GP implicit surf
 the agent makes ``touches`` haptic touches, one per step; each updates the GP by a rank-k Cholesky
 update. The D candidate touches are points on the GP's current zero level set along D fixed
 equal-area directions from the visual cloud's centre, approached along the GP normal (see
-:mod:`graspmoduli.exploration.explorer` for the exact construction).
+:mod:`graspmoduli.exploration.explorer` for the exact construction). The episode's state is a
+:class:`~graspmoduli.exploration.TouchExplorer`, ``env.unwrapped.explorer``; touch strategies
+(:mod:`graspmoduli.exploration.strategies`) act on it: ``strategy.choose(env.unwrapped.explorer, obs)``.
 
 ## Action Space
 
@@ -20,7 +22,8 @@ equal-area directions from the visual cloud's centre, approached along the GP no
 ``[|p_k − c| / s_max, log10(v_k) / 2, n_k · u_k, exp(−d_k / 1 cm)]`` — the predicted surface radius
 along u_k (fraction of the ray length s_max), the log posterior variance at p_k, how squarely the GP
 normal faces the approach direction, and the proximity d_k of p_k to the nearest touch made so far;
-then ``[touches left / touches, misses / touches]``. Values are clipped to [−5, 5].
+then ``[touches left / touches, misses / touches]``. Values are clipped to [−5, 5]. The vector is
+:meth:`TouchExplorer.observation_vector() <graspmoduli.exploration.TouchExplorer.observation_vector>`.
 
 ## Rewards
 
@@ -33,8 +36,10 @@ reports the Chamfer distance, never the proxy.
 ## Starting State
 
 One depth view, no touch; the object set, the object's sizes, yaw and offset, and the depth noise are
-drawn from the ``seed`` given to ``reset`` (the same seed gives the same episode).
-``reset(options={"object": obj})`` starts on a given :class:`~graspmoduli.objects.ObjectModel` instead.
+drawn from the ``seed`` given to ``reset`` (the same seed gives the same episode) by
+:func:`~graspmoduli.exploration.explorer.start_episode`, which the evaluation
+(``graspmoduli explore``) uses too. ``reset(options={"object": obj})`` starts on a given
+:class:`~graspmoduli.objects.ObjectModel` instead, as it is (no pose drawn).
 
 ## Episode End
 
@@ -63,12 +68,10 @@ import gymnasium as gym
 import numpy as np
 
 from graspmoduli.errors import InvalidArgumentError
-from graspmoduli.exploration.explorer import TouchExplorer
+from graspmoduli.exploration.explorer import OBSERVATION_CLIP, TouchExplorer, observation_size, start_episode
 from graspmoduli.exploration.object_sets import ObjectSet, load_object_set
 
 __all__ = ["HapticExplorationEnv"]
-
-_CLIP = 5.0
 
 
 class HapticExplorationEnv(gym.Env):
@@ -93,7 +96,8 @@ class HapticExplorationEnv(gym.Env):
         self.with_chamfer = bool(chamfer)
         self.render_mode = None
         self.action_space = gym.spaces.Discrete(self.n_directions)
-        self.observation_space = gym.spaces.Box(-_CLIP, _CLIP, shape=(4 * self.n_directions + 2,), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(-OBSERVATION_CLIP, OBSERVATION_CLIP,
+                                                shape=(observation_size(self.n_directions),), dtype=np.float32)
         self.explorer: TouchExplorer | None = None
         self._steps = 0
         self._e0 = self._e = 1.0
@@ -101,15 +105,13 @@ class HapticExplorationEnv(gym.Env):
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        obj = self.objects.sample(self.np_random)
-        if options and options.get("object") is not None:
-            obj = options["object"]  # a given ObjectModel, as it is (no pose drawn)
-        ep_seed = int(self.np_random.integers(2**31 - 1))
-        self.explorer = TouchExplorer(obj, n_directions=self.n_directions, sensor=self.sensor, n_visual=self.n_visual,
-                                      kernel=self.kernel, seed=ep_seed)
+        obj = options.get("object") if options else None  # a given ObjectModel, as it is (no pose drawn)
+        self.explorer = start_episode(self.objects, self.np_random, obj=obj, touches=self.touches,
+                                      n_directions=self.n_directions, sensor=self.sensor, n_visual=self.n_visual,
+                                      kernel=self.kernel)
         self._steps = 0
         self._e0 = self._e = self._error()
-        return self._obs(), self._info(hit=None, contacts=0)
+        return self.explorer.observation_vector(), self._info(hit=None, contacts=0)
 
     def step(self, action):
         if self.explorer is None:
@@ -126,27 +128,13 @@ class HapticExplorationEnv(gym.Env):
         reward = (self._e - e) / max(self._e0, 1e-12)
         self._e = e
         terminated = self._steps >= self.touches
-        return self._obs(), float(reward), terminated, False, self._info(hit=res["hit"], contacts=len(res["contacts"]))
+        return (self.explorer.observation_vector(), float(reward), terminated, False,
+                self._info(hit=res["hit"], contacts=len(res["contacts"])))
 
     # ------------------------------------------------------------------ helpers
     def _error(self) -> float:
         ex = self.explorer
         return ex.proxy_error() if self.reward_mode == "shape" else ex.variance_error()
-
-    def _obs(self) -> np.ndarray:
-        ex = self.explorer
-        c = ex.candidates()
-        s_max = ex.ray_length
-        if ex.haptic:
-            h = np.asarray(ex.haptic)
-            d = np.linalg.norm(c.points[:, None, :] - h[None], axis=-1).min(axis=1)
-            near = np.exp(-d / 0.01)
-        else:
-            near = np.zeros(len(c.points))
-        feats = np.stack([c.radius / s_max, np.log10(np.maximum(c.variance, 1e-12)) / 2,
-                          np.einsum("ij,ij->i", c.normals, ex.directions), near], axis=1).ravel()
-        extra = [(self.touches - self._steps) / self.touches, ex.misses / self.touches]
-        return np.clip(np.concatenate([feats, extra]), -_CLIP, _CLIP).astype(np.float32)
 
     def _info(self, *, hit, contacts: int) -> dict:
         ex = self.explorer

@@ -25,6 +25,17 @@ the first term a first-order distance from the true surface to the GP's surface 
 of Chamfer), the second the fraction of space the GP puts on the wrong side (what catches surface
 blobs away from the object). :meth:`TouchExplorer.variance_error` is the label-free alternative: the
 mean posterior variance over the D candidate points.
+
+**Observation.** :meth:`TouchExplorer.observation_vector` is the ``(4·D + 2,)`` float32 vector that the
+environment (:mod:`graspmoduli.envs.haptic`) returns and a learned strategy reads: for each candidate k,
+in direction order, ``[|p_k − c| / s_max, log10(v_k) / 2, n_k · u_k, exp(−d_k / 1 cm)]`` (d_k the
+distance from p_k to the nearest contact so far; 0 before the first), then ``[touches left / touches,
+misses / touches]`` for the episode's budget of ``touches``; clipped to [−5, 5].
+
+**Episodes.** :func:`start_episode` draws an object and pose from an
+:class:`~graspmoduli.exploration.ObjectSet` with a numpy Generator, then the episode seed, and builds the
+explorer: the environment's ``reset`` and :func:`~graspmoduli.exploration.evaluate.evaluate_strategies`
+both start their episodes with it.
 """
 
 from __future__ import annotations
@@ -32,6 +43,8 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
+
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -44,7 +57,14 @@ from graspmoduli.surfaces.gp import GPImplicitSurface, fibonacci_sphere
 from graspmoduli.surfaces.level_sets import extract_level_set
 from graspmoduli.surfaces.metrics import shape_metrics
 
-__all__ = ["Candidates", "TouchExplorer", "candidate_directions"]
+if TYPE_CHECKING:
+    from graspmoduli.exploration.object_sets import ObjectSet
+
+__all__ = ["Candidates", "OBSERVATION_CLIP", "TouchExplorer", "candidate_directions", "observation_size",
+           "start_episode"]
+
+OBSERVATION_CLIP = 5.0
+"""Bound of every entry of :meth:`TouchExplorer.observation_vector`: values lie in [−5, 5]."""
 
 _RAY_SAMPLES = 48
 _PROXY_CLIP = 0.03
@@ -56,6 +76,11 @@ def candidate_directions(n: int, min_elevation_deg: float = -10.0) -> np.ndarray
     if int(n) != n or n < 1:
         raise InvalidArgumentError(f"n_directions must be a positive integer; received {n!r}")
     return fibonacci_sphere(int(n), z_min=math.sin(math.radians(min_elevation_deg))).numpy()
+
+
+def observation_size(n_directions: int) -> int:
+    """Length 4·D + 2 of :meth:`TouchExplorer.observation_vector` for D = ``n_directions`` candidates."""
+    return 4 * int(n_directions) + 2
 
 
 @dataclass(frozen=True)
@@ -80,13 +105,21 @@ class TouchExplorer:
         kernel: GP kernel name.
         seed: seeds the depth noise and subsampling, and the proxy's samples.
         chamfer_resolution: marching-cubes grid for :meth:`chamfer`.
+        touches: the episode's budget of touches, for the touches-left and misses features of
+            :meth:`observation_vector` (:meth:`touch` itself does not stop at it).
+
+    Raises:
+        InvalidArgumentError: an unknown ``sensor``, or ``touches`` not a positive integer.
     """
 
     def __init__(self, obj: ObjectModel, *, n_directions: int = 48, sensor: str = "probe", n_visual: int = 200,
-                 kernel: str = "thin_plate", seed: int = 0, chamfer_resolution: int = 40) -> None:
+                 kernel: str = "thin_plate", seed: int = 0, chamfer_resolution: int = 40, touches: int = 10) -> None:
         if sensor not in ("probe", "sdh"):
             raise InvalidArgumentError(f"sensor must be 'probe' or 'sdh'; received {sensor!r}")
+        if isinstance(touches, bool) or not isinstance(touches, (int, np.integer)) or touches < 1:
+            raise InvalidArgumentError(f"touches must be a positive integer; received {touches!r}")
         self.obj = obj
+        self.touches = int(touches)
         self.sensor = sensor
         self.chamfer_resolution = int(chamfer_resolution)
         self.observation = observe(obj.mesh, n_visual=n_visual, touches=0, seed=seed)
@@ -111,6 +144,11 @@ class TouchExplorer:
         self.touched: list[int] = []
         self.misses = 0
         self._cand: Candidates | None = None
+
+    @property
+    def n_directions(self) -> int:
+        """D, the number of candidate touches (the valid indices of :meth:`touch` are 0 … D − 1)."""
+        return len(self.directions)
 
     @property
     def ray_length(self) -> float:
@@ -144,6 +182,21 @@ class TouchExplorer:
         norm = np.linalg.norm(g, axis=1, keepdims=True)
         n = np.where(norm > 1e-12, g / np.maximum(norm, 1e-12), self.directions)
         return Candidates(points=p, normals=n, variance=r["variance"].numpy(), radius=s, hit=hit)
+
+    def observation_vector(self) -> np.ndarray:
+        """``(4·D + 2,)`` float32: the per-candidate features and the two budget features (module
+        docstring), clipped to ±:data:`OBSERVATION_CLIP`; what the environment returns as its observation."""
+        c = self.candidates()
+        if self.haptic:
+            h = np.asarray(self.haptic)  # (H, 3)
+            d = np.linalg.norm(c.points[:, None, :] - h[None], axis=-1).min(axis=1)  # (D,)
+            near = np.exp(-d / 0.01)
+        else:
+            near = np.zeros(len(c.points))
+        feats = np.stack([c.radius / self.ray_length, np.log10(np.maximum(c.variance, 1e-12)) / 2,
+                          np.einsum("ij,ij->i", c.normals, self.directions), near], axis=1).ravel()  # (4D,)
+        extra = [(self.touches - len(self.touched)) / self.touches, self.misses / self.touches]
+        return np.clip(np.concatenate([feats, extra]), -OBSERVATION_CLIP, OBSERVATION_CLIP).astype(np.float32)
 
     # ------------------------------------------------------------------ touching
     def touch(self, k: int) -> dict:
@@ -239,3 +292,21 @@ class TouchExplorer:
         except EmptyLevelSetError:
             return math.inf
         return shape_metrics(mesh, self.obj.mesh, n_samples=n_samples).chamfer
+
+
+def start_episode(objects: ObjectSet, rng: np.random.Generator, *, obj: ObjectModel | None = None,
+                  touches: int = 10, n_directions: int = 48, sensor: str = "probe", n_visual: int = 200,
+                  kernel: str = "thin_plate") -> TouchExplorer:
+    """Start one episode: draw an object and its pose (:meth:`ObjectSet.sample`) with ``rng``, then the
+    episode seed ``rng.integers(2**31 - 1)`` (depth noise, subsampling, the proxy's samples), and build
+    the :class:`TouchExplorer` on that object.
+
+    With ``obj`` given the episode is on ``obj`` as it is (its own pose); the draw from ``objects`` is
+    still made and discarded, so ``rng`` advances the same way and the episode seed does not depend on
+    whether an object was given. ``HapticExplorationEnv.reset(seed=s)`` is
+    ``start_episode(objects, np.random.default_rng(s), ...)`` (Gymnasium seeds ``np_random`` the same way).
+    """
+    drawn = objects.sample(rng)
+    ep_seed = int(rng.integers(2**31 - 1))
+    return TouchExplorer(drawn if obj is None else obj, n_directions=n_directions, sensor=sensor, n_visual=n_visual,
+                         kernel=kernel, seed=ep_seed, touches=touches)

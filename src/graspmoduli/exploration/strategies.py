@@ -1,14 +1,17 @@
-"""Touch-selection strategies behind one interface: ``choose(env) -> candidate index``.
+"""Touch-selection strategies behind one interface: ``choose(explorer, obs=None) -> candidate index``.
 
-All three pick among the same D candidates of the environment (:mod:`graspmoduli.exploration.explorer`),
-so they are compared on equal terms:
+All of them pick among the same D candidates of a :class:`~graspmoduli.exploration.TouchExplorer`
+(:mod:`graspmoduli.exploration.explorer`), so they are compared on equal terms. With the Gymnasium
+environment, pass its explorer: ``strategy.choose(env.unwrapped.explorer, obs)``.
 
 * :class:`RandomStrategy` — a candidate uniformly at random (its own generator, seeded per episode).
 * :class:`MaxVarianceStrategy` — the seed's heuristic (Björkman et al., the seed's ref. [3]): **the
   candidate whose point p_k on the current zero level set has the highest posterior variance of the
   latent f** (ties: the lowest index), touched along its GP normal −n_k. The D = 48 candidates sample
   the zero level set along 48 equal-area directions from the visual cloud's centre.
-* :class:`PolicyStrategy` — a stable-baselines3 policy loaded from a ``.zip``; deterministic actions.
+* :class:`PolicyStrategy` — a stable-baselines3 policy loaded from a ``.zip``; deterministic actions on
+  the observation vector (:meth:`~graspmoduli.exploration.TouchExplorer.observation_vector`, the
+  environment's observation).
 * :class:`GreedyOracleStrategy` — privileged reference (uses the true mesh): the best one-step touch.
 
 :func:`make_strategy` turns ``"random"``, ``"max_variance"`` or a path into one of them.
@@ -22,18 +25,22 @@ from typing import Protocol
 import numpy as np
 
 from graspmoduli.errors import InvalidArgumentError
+from graspmoduli.exploration.explorer import TouchExplorer, observation_size
 
 __all__ = ["GreedyOracleStrategy", "MaxVarianceStrategy", "PolicyStrategy", "RandomStrategy", "TouchStrategy", "make_strategy"]
 
 
 class TouchStrategy(Protocol):
-    """``name``; ``reset(seed)`` at the start of an episode; ``choose(env, obs)`` → action."""
+    """``name``; ``reset(seed)`` at the start of an episode; ``choose(explorer, obs)`` → the index of
+    the candidate to touch next, in [0, D). ``obs`` is the explorer's
+    :meth:`~graspmoduli.exploration.TouchExplorer.observation_vector` where the caller has it already
+    (the environment's observation); strategies that need it compute it when it is None."""
 
     name: str
 
     def reset(self, seed: int | None = None) -> None: ...
 
-    def choose(self, env, obs: np.ndarray) -> int: ...
+    def choose(self, explorer: TouchExplorer, obs: np.ndarray | None = None) -> int: ...
 
 
 class RandomStrategy:
@@ -48,8 +55,8 @@ class RandomStrategy:
         if seed is not None:
             self._rng = np.random.default_rng([seed, 11])
 
-    def choose(self, env, obs: np.ndarray) -> int:
-        return int(self._rng.integers(env.unwrapped.n_directions))
+    def choose(self, explorer: TouchExplorer, obs: np.ndarray | None = None) -> int:
+        return int(self._rng.integers(explorer.n_directions))
 
 
 class MaxVarianceStrategy:
@@ -60,8 +67,8 @@ class MaxVarianceStrategy:
     def reset(self, seed: int | None = None) -> None:
         pass
 
-    def choose(self, env, obs: np.ndarray) -> int:
-        return int(np.argmax(env.unwrapped.explorer.candidates().variance))
+    def choose(self, explorer: TouchExplorer, obs: np.ndarray | None = None) -> int:
+        return int(np.argmax(explorer.candidates().variance))
 
 
 class GreedyOracleStrategy:
@@ -74,8 +81,8 @@ class GreedyOracleStrategy:
     def reset(self, seed: int | None = None) -> None:
         pass
 
-    def choose(self, env, obs: np.ndarray) -> int:
-        return int(np.argmin(env.unwrapped.explorer.lookahead_errors()))
+    def choose(self, explorer: TouchExplorer, obs: np.ndarray | None = None) -> int:
+        return int(np.argmin(explorer.lookahead_errors()))
 
 
 class PolicyStrategy:
@@ -96,12 +103,24 @@ class PolicyStrategy:
     def reset(self, seed: int | None = None) -> None:
         pass
 
-    def choose(self, env, obs: np.ndarray) -> int:
-        space = env.observation_space
-        if self.model.observation_space.shape != space.shape:
+    def choose(self, explorer: TouchExplorer, obs: np.ndarray | None = None) -> int:
+        """The policy's deterministic action on ``obs`` (``explorer.observation_vector()`` when None).
+
+        Raises:
+            InvalidArgumentError: the policy was trained for another observation size than the
+                explorer's (another number of candidates), or ``obs`` has another shape.
+        """
+        expected = tuple(self.model.observation_space.shape)
+        got = (observation_size(explorer.n_directions),)
+        if expected != got:
             raise InvalidArgumentError(
-                f"policy {self.name!r} expects observations of shape {self.model.observation_space.shape}; "
-                f"the environment gives {space.shape} (different n_directions?)")
+                f"policy {self.name!r} expects observations of shape {expected}; the explorer gives {got} "
+                f"({explorer.n_directions} candidates: different n_directions?)")
+        if obs is None:
+            obs = explorer.observation_vector()
+        elif np.shape(obs) != expected:
+            raise InvalidArgumentError(
+                f"policy {self.name!r} expects observations of shape {expected}; received obs of shape {np.shape(obs)}")
         action, _ = self.model.predict(obs, deterministic=True)
         return int(action)
 
