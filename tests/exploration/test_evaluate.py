@@ -40,6 +40,8 @@ def test_evaluate_strategies_runs_start_episode_per_seed():
         evaluate_strategies({}, objects)
     with pytest.raises(InvalidArgumentError, match="episodes and touches"):
         evaluate_strategies(strategies, objects, episodes=0)
+    with pytest.raises(InvalidArgumentError, match="seed must be"):
+        evaluate_strategies(strategies, objects, seed=-1)
 
 
 def test_explore_object_touches_the_given_object():

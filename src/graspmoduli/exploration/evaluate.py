@@ -73,12 +73,14 @@ def evaluate_strategies(strategies: dict[str, TouchStrategy], objects: ObjectSet
     """Run every strategy for ``episodes`` episodes of ``touches`` touches (module docstring).
 
     Raises:
-        InvalidArgumentError: no strategies, or ``episodes``/``touches`` < 1.
+        InvalidArgumentError: no strategies, ``episodes``/``touches`` < 1, or a negative ``seed``.
     """
     if not strategies:
         raise InvalidArgumentError("evaluate_strategies needs at least one strategy")
     if episodes < 1 or touches < 1:
         raise InvalidArgumentError(f"episodes and touches must be >= 1; received {episodes} and {touches}")
+    if seed < 0:  # the seeds seed + e go to np.random.default_rng, as to Gymnasium's reset
+        raise InvalidArgumentError(f"seed must be >= 0; received {seed}")
     curves = {name: np.zeros((episodes, touches + 1)) for name in strategies}
     objs: list[str] = []
     seeds = [seed + e for e in range(episodes)]
