@@ -134,8 +134,8 @@ def test_added_touch_reduces_variance_there(sphere_obs):
 
 def test_matern_hyperparameter_fit_improves_likelihood(box_obs):
     gp = GPImplicitSurface(box_obs, kernel="matern32")
-    losses = gp.fit_hyperparameters(n_iter=30, lr=0.1)
-    assert losses[-1] < losses[0]
+    fit = gp.fit_hyperparameters()
+    assert fit.losses[-1] < fit.losses[0]
     assert float(gp.kernel.lengthscale.detach()) != pytest.approx(1.0)
     # the fast path was refactorised with the new length-scale
     x = gp.data_points[:10]

@@ -8,6 +8,7 @@ from graspmoduli.surfaces.base import (
     value_gradient_hessian,
 )
 from graspmoduli.surfaces.gp import GPImplicitSurface, fibonacci_sphere, make_kernel
+from graspmoduli.surfaces.hyperparameters import HyperparameterFit, fit_exact_mll
 from graspmoduli.surfaces.kernels import ThinPlateKernel, dprofile_over_r, matern32_kernel
 from graspmoduli.surfaces.level_sets import LevelSet, extract_level_set, grid_points
 from graspmoduli.surfaces.metrics import ShapeMetrics, chamfer_distance, fscore, shape_metrics
@@ -16,6 +17,7 @@ from graspmoduli.surfaces.paths import PathSurface, ShapePath, fit_shape_pair
 __all__ = [
     "EllipsoidSurface",
     "GPImplicitSurface",
+    "HyperparameterFit",
     "ImplicitSurface",
     "LevelSet",
     "PathSurface",
@@ -27,6 +29,7 @@ __all__ = [
     "dprofile_over_r",
     "extract_level_set",
     "fibonacci_sphere",
+    "fit_exact_mll",
     "fit_shape_pair",
     "fscore",
     "grid_points",

@@ -42,6 +42,7 @@ from graspmoduli.errors import (
 from graspmoduli.objects.frame import ModelFrame
 from graspmoduli.sensing.observation import Observation
 from graspmoduli.surfaces.base import hessian_by_differences
+from graspmoduli.surfaces.hyperparameters import HyperparameterFit, fit_exact_mll
 from graspmoduli.surfaces.kernels import (
     ThinPlateKernel,
     d2profile_weight,
@@ -398,43 +399,45 @@ class GPImplicitSurface(torch.nn.Module):
         self.n_data += k
         self.model.set_train_data(torch.cat([X, xn]), torch.cat([self.train_y, yn]), strict=False)
 
-    def fit_hyperparameters(self, n_iter: int = 100, lr: float = 0.05, learn_noise: bool = False) -> list[float]:
-        """Maximise the exact marginal log-likelihood over the kernel's hyperparameters (Adam).
+    def fit_hyperparameters(self, max_iter: int = 100, learn_noise: bool = False) -> HyperparameterFit:
+        """Maximise the exact marginal log-likelihood over the kernel's hyperparameters (L-BFGS-B).
 
-        Meant for the Matérn kernel's length-scale; the thin-plate kernel has none (only ``learn_noise``).
-        Refactorises afterwards.
+        Type-II maximum likelihood, ``θ* = argmax_θ log p(y | X, θ)`` with
+        ``log p = -½ (y - μ)ᵀ (K_θ + σ² I)⁻¹ (y - μ) - ½ log|K_θ + σ² I| - (N/2) log 2π`` over all training
+        rows (data and anchors), by :func:`~graspmoduli.surfaces.hyperparameters.fit_exact_mll`: scipy's
+        L-BFGS-B on GPyTorch's raw parameters, the likelihood and its gradient from a dense Cholesky
+        factor. Meant for the Matérn kernel's length-scale; the thin-plate kernel has none (only
+        ``learn_noise``). Refactorises afterwards.
+
+        Args:
+            max_iter: L-BFGS iterations at most (it usually stops on its tolerances well before).
+            learn_noise: also fit the noise variance σ².
 
         Returns:
-            The negative marginal log-likelihood per iteration.
+            A :class:`~graspmoduli.surfaces.hyperparameters.HyperparameterFit`: the loss -log p / N per
+            iteration, the iteration and evaluation counts, convergence and the fitted values.
 
         Raises:
-            InvalidArgumentError: nothing to fit.
+            InvalidArgumentError: nothing to fit, or ``max_iter < 1``.
         """
-        params = [p for p in self.kernel.parameters() if p.requires_grad]
+        if max_iter < 1:
+            raise InvalidArgumentError(f"max_iter must be >= 1; received {max_iter}")
+        params = [(f"covar_module.{n}", p) for n, p in self.kernel.named_parameters() if p.requires_grad]
         if learn_noise:
             self.likelihood.raw_noise.requires_grad_(True)
-            params.append(self.likelihood.raw_noise)
+            params.append(("likelihood.noise_covar.raw_noise", self.likelihood.raw_noise))
         if not params:
             raise InvalidArgumentError(
                 f"{type(self.kernel).__name__} has no hyperparameters to fit; use learn_noise=True to fit σ²"
             )
-        self.model.train()
-        self.likelihood.train()
-        mll = gpytorch.mlls.ExactMarginalLogLikelihood(self.likelihood, self.model)
-        opt = torch.optim.Adam(params, lr=lr)
-        losses = []
-        with gpytorch.settings.max_cholesky_size(100_000):
-            for _ in range(n_iter):
-                opt.zero_grad()
-                loss = -mll(self.model(self.train_x), self.train_y)
-                loss.backward()
-                opt.step()
-                losses.append(float(loss.detach()))
-        self.likelihood.raw_noise.requires_grad_(False)
-        self.model.eval()
-        self.likelihood.eval()
+        try:
+            result = fit_exact_mll(self.model, params, max_iter=max_iter)
+        finally:
+            self.likelihood.raw_noise.requires_grad_(False)
+            self.model.eval()
+            self.likelihood.eval()
         self.refit()
-        return losses
+        return result
 
     # ------------------------------------------------------------------ prediction (fast path)
     def _chunks(self, xm: torch.Tensor, chunk_size: int | None) -> Iterator[torch.Tensor]:
