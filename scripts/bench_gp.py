@@ -9,16 +9,27 @@ posterior mean and variance of the latent f on a 64^3 grid (262,144 points) are 
                  ``cholesky``, ``solve_triangular``), the hardware limit of an exact GP, in the same
                  chunks of test points as the project (~2 MiB of kernel matrix each);
 * **gpytorch** — GPyTorch's default ``ExactGP`` prediction path (``model(x).mean`` / ``.variance``, its
-                 default settings: for N > 800 it solves with conjugate gradients). It is evaluated in
-                 chunks of 4096 points (a full grid in one call does not fit in memory) and, because it
-                 is slow, on the first ``--gpytorch-points`` grid points only; its time is scaled to the
-                 full grid linearly (prediction cost is linear in the number of test points once the
-                 caches are built, which happens on the first chunk and is included).
+                 default settings: for N > 800 it solves with conjugate gradients), in chunks of 4096
+                 points, caches dropped first (their build on the first chunk is included);
+* **cholesky** — GPyTorch with ``max_cholesky_size(10**6)``: exact dense Cholesky solves, no CG;
+* **LOVE**     — GPyTorch with ``fast_pred_var()`` (LOVE: a cached rank-``max_root_decomposition_size``
+                 Lanczos root of K^{-1} for the variance; default settings, so CG for the mean at N > 800);
+* **LOVE+chol**— ``fast_pred_var()`` with ``max_cholesky_size(10**6)``: the cached root is the exact
+                 inverse Cholesky factor, the variance one dense product per chunk.
 
-The results of the three paths are compared (max |Δ|) so a fast but wrong path cannot win. Level-set
+The three tuned GPyTorch configurations run as a GPyTorch user would: ``model.eval()``,
+``torch.no_grad()``, the prediction caches built once by a warm-up call on 16 points (timed and printed
+apart: the project's factorisation is made at construction and not timed either), then the chunk size
+that is fastest for that configuration (a sweep over 256 .. 4096 points per call on 4096 grid points:
+GPyTorch 1.15's ``ExactGP`` evaluates the m x m test-test kernel block of every call densely, and without
+LOVE it refactorises K per call, so the best chunk is an interior one). The GPyTorch paths are timed on
+the first ``--gpytorch-points`` grid points and scaled to the full grid linearly (their cost is linear in
+the number of test points once the caches exist).
+
+The results of all paths are compared against the dense reference (max |Δ|) so a fast but wrong path cannot win. Level-set
 extraction (marching cubes at 65^3) is timed dense and with the narrow band.
 
-Run:  python scripts/bench_gp.py            (about 5 minutes on a 2-core CPU)
+Run:  python scripts/bench_gp.py            (about 10 minutes on a 2-core CPU)
       python scripts/bench_gp.py --sizes 300,1000 --repeats 3
 Prints medians over ``--repeats`` runs and the ratios; machines are noisy, so read the ratios.
 """
@@ -26,6 +37,8 @@ Prints medians over ``--repeats`` runs and the ratios; machines are noisy, so re
 from __future__ import annotations
 
 import argparse
+import contextlib
+import copy
 import math
 import statistics
 import time
@@ -81,6 +94,8 @@ def main() -> None:
     ap.add_argument("--grid", type=int, default=64)
     ap.add_argument("--kernel", default="thin_plate", choices=["thin_plate", "matern32"])
     ap.add_argument("--repeats", type=int, default=1, help="runs per measurement (median reported)")
+    ap.add_argument("--points", type=int, default=0,
+                    help="grid points given to the project and dense paths (0: all; else scaled to the grid)")
     ap.add_argument("--gpytorch-points", type=int, default=16384,
                     help="grid points given to the GPyTorch path (its time is scaled to the full grid)")
     args = ap.parse_args()
@@ -96,38 +111,102 @@ def main() -> None:
         N = gp.train_x.shape[0]
         grid = grid_points(gp.frame.bounds_world(), args.grid).reshape(-1, 3)
         Xs = gp.frame.to_model(grid)
-        t_proj, (m_p, v_p) = timed(lambda: gp.mean_and_variance(grid), args.repeats)
+        pts = grid[: args.points] if args.points else grid
+        scale_p = grid.shape[0] / pts.shape[0]
+        Xp = gp.frame.to_model(pts)
         chunk = max(256, gp_module._CHUNK_ELEMENTS // N)  # the project's chunking: compare formulas, not cache use
         R = math.sqrt(3.0) * gp.frame.side
-        t_dense, (m_d, v_d) = timed(
-            lambda: dense_reference(gp.train_x, gp.train_y, args.kernel, R, gp.noise, Xs, chunk), args.repeats)
-        sub = grid[: args.gpytorch_points]
+        sub = grid[: min(args.gpytorch_points, pts.shape[0])]
+        scale = grid.shape[0] / sub.shape[0]
+        xs = Xs[: sub.shape[0]]
+        # the tuned GPyTorch configurations: caches built once, chunk chosen (not timed in the rounds below)
+        tuned = {name: gpytorch_setup(gp, settings, xs) for name, settings in GPYTORCH_CONFIGS.items()}
+        # rounds: every path once per round, so a change of machine load hits all of them alike
+        times: dict[str, list[float]] = {k: [] for k in ("project", "dense", *tuned)}
+        for _ in range(args.repeats):
+            t, (m_p, v_p) = timed(lambda: gp.mean_and_variance(pts), 1)
+            times["project"].append(t * scale_p)
+            t, (m_d, v_d) = timed(lambda: dense_reference(gp.train_x, gp.train_y, args.kernel, R, gp.noise, Xp, chunk), 1)
+            times["dense"].append(t * scale_p)
+            for name, (run, c, _) in tuned.items():
+                t, _ = timed(lambda: run(xs, c), 1)
+                times[name].append(t * scale)
+        t_proj, t_dense = statistics.median(times["project"]), statistics.median(times["dense"])
+        m_ds, v_ds = m_d[: sub.shape[0]], v_d[: sub.shape[0]]
         gp.model.prediction_strategy = None  # drop caches: the first call builds them, as for a new model
         t_g, (m_g, v_g) = timed(lambda: gp.predict_gpytorch(sub), 1)
-        t_gpy = t_g * grid.shape[0] / sub.shape[0]
+        paths = {"default": (t_g * scale, float("nan"), 4096, m_g, v_g)}
+        for name, (run, c, t_warm) in tuned.items():
+            m, v = run(xs, c)
+            paths[name] = (statistics.median(times[name]), t_warm, c, m, v)
+        errors = {k: (float((m - m_ds).abs().max()), float((v - v_ds).abs().max())) for k, (_, _, _, m, v) in
+                  paths.items()}
         dm = float((m_p - m_d).abs().max())
         dv = float((v_p - v_d).abs().max())
-        dmg = float((m_p[: sub.shape[0]] - m_g).abs().max())
-        dvg = float((v_p[: sub.shape[0]] - v_g).abs().max())
         t_ls_dense, _ = timed(lambda: extract_level_set(gp, resolution=args.grid + 1, narrow_band=False), args.repeats)
         t_ls_band, ls = timed(lambda: extract_level_set(gp, resolution=args.grid + 1), args.repeats)
-        rows.append((N, t_proj, t_dense, t_gpy, dm, dv, dmg, dvg, t_ls_dense, t_ls_band, ls.n_evaluated))
-        print(f"N={N:5d}: project {t_proj:8.2f} s | dense reference {t_dense:8.2f} s | gpytorch default "
-              f"{t_gpy:9.2f} s (scaled from {sub.shape[0]} points) | max|Δmean| vs dense {dm:.1e}, "
-              f"vs gpytorch {dmg:.1e}; max|Δvar| vs dense {dv:.1e}, vs gpytorch {dvg:.1e}", flush=True)
+        rows.append((N, t_proj, t_dense, dm, dv, paths, errors, t_ls_dense, t_ls_band))
+        print(f"N={N:5d}: project {t_proj:8.2f} s | dense reference {t_dense:8.2f} s (from {pts.shape[0]} points) | "
+              f"max|Δmean| {dm:.1e}, "
+              f"max|Δvar| {dv:.1e} vs dense", flush=True)
+        for k, (t, t_warm, c, _, _) in paths.items():
+            warm = "cache build included" if math.isnan(t_warm) else f"cache build {t_warm:.3f} s apart"
+            print(f"         gpytorch {k:10s} {t:9.2f} s (scaled from {sub.shape[0]} points; chunk {c}, {warm}) "
+                  f"= {t / t_proj:5.1f}x project | max|Δmean| {errors[k][0]:.1e}, "
+                  f"max|Δvar| {errors[k][1]:.1e} vs dense", flush=True)
+    names = list(rows[0][5]) if rows else []
     print()
-    print("| N | project (s) | dense ref. (s) | project / dense | GPyTorch default (s) | GPyTorch / project "
-          "| level set dense (s) | narrow band (s) | band speed-up |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for N, tp, td, tg, _, _, _, _, tld, tlb, _ in rows:
-        print(f"| {N} | {tp:.2f} | {td:.2f} | {tp / td:.2f}x | {tg:.1f} | {tg / tp:.1f}x | {tld:.2f} | {tlb:.2f} "
-              f"| {tld / tlb:.1f}x |")
-    print("\ntargets: project / dense <= 1.3x; GPyTorch / project >= 10x at N = 1000")
-    ok = [r for r in rows if r[0] >= 1000]
-    if ok:
-        r = min(ok, key=lambda r: r[0])
-        print(f"at N = {r[0]}: project/dense = {r[1] / r[2]:.2f}x, GPyTorch/project = {r[3] / r[1]:.1f}x")
+    print("| N | project (s) | dense ref. (s) | project / dense | "
+          + " | ".join(f"GPyTorch {k} (s) | ÷ project" for k in names) + " |")
+    print("|---|---|---|---|" + "---|---|" * len(names))
+    for N, tp, td, _, _, paths, _, _, _ in rows:
+        print(f"| {N} | {tp:.2f} | {td:.2f} | {tp / td:.2f}x | "
+              + " | ".join(f"{paths[k][0]:.2f} | {paths[k][0] / tp:.1f}x" for k in names) + " |")
+    print()
+    print("| N | max abs Δ vs dense: project mean / var | " + " | ".join(f"{k} mean / var" for k in names) + " |")
+    print("|---|---|" + "---|" * len(names))
+    for N, _, _, dm, dv, _, errors, _, _ in rows:
+        print(f"| {N} | {dm:.0e} / {dv:.0e} | " + " | ".join(f"{errors[k][0]:.0e} / {errors[k][1]:.0e}" for k in names)
+              + " |")
+    print()
+    print("| N | level set dense (s) | narrow band (s) | band speed-up |")
+    print("|---|---|---|---|")
+    for N, *_, tld, tlb in rows:
+        print(f"| {N} | {tld:.2f} | {tlb:.2f} | {tld / tlb:.1f}x |")
+    print("\ntargets: project / dense <= 1.3x; GPyTorch default / project >= 10x at N = 1000")
 
+
+GPYTORCH_CONFIGS = {
+    "cholesky": (gpytorch.settings.max_cholesky_size(10**6),),
+    "LOVE": (gpytorch.settings.fast_pred_var(),),
+    "LOVE+chol": (gpytorch.settings.fast_pred_var(), gpytorch.settings.max_cholesky_size(10**6)),
+}
+
+
+def gpytorch_setup(gp: GPImplicitSurface, settings, xm: torch.Tensor, chunks=(256, 512, 1024, 2048, 4096),
+                   sweep_points: int = 4096):
+    """GPyTorch's ``model(x)`` under ``settings``, set up as a GPyTorch user would: eval mode, no_grad, the
+    caches built once by a 16-point warm-up (timed), the fastest chunk of ``chunks`` (swept on the first
+    ``sweep_points`` of ``xm``). Returns ``(run(x, chunk) -> (mean, variance), chunk, warm-up time)``; the
+    caches stay on the model for the calls of ``run``."""
+    gp.model.prediction_strategy = None
+    model = copy.deepcopy(gp.model)  # its own caches, kept between calls
+    model.eval()
+
+    def run(x: torch.Tensor, c: int) -> tuple[torch.Tensor, torch.Tensor]:
+        means, variances = [], []
+        with contextlib.ExitStack() as stack, torch.no_grad():
+            for s in settings:
+                stack.enter_context(s)
+            for i in range(0, x.shape[0], c):
+                f = model(x[i : i + c])
+                means.append(f.mean)
+                variances.append(f.variance)
+        return torch.cat(means), torch.cat(variances)
+
+    t_warm, _ = timed(lambda: run(xm[:16], 16), 1)
+    sweep = {c: timed(lambda: run(xm[:sweep_points], c), 1)[0] for c in chunks}
+    return run, min(sweep, key=sweep.get), t_warm
 
 if __name__ == "__main__":
     main()

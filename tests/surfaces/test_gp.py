@@ -124,6 +124,27 @@ def test_rank_k_update_equals_refit(kernel, sphere_obs):
     assert torch.allclose(gp.data_points[-new.shape[0]:], new, atol=1e-12)
 
 
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_rank_k_update_equals_gpytorch_fantasy_model(kernel, sphere_obs):
+    """add_observations against GPyTorch's get_fantasy_model under LOVE (fast_pred_var) with Cholesky roots,
+    whose mean and variance caches the fantasy update carries over exactly."""
+    base = type(sphere_obs)(sphere_obs.visual, sphere_obs.haptic[:2], sphere_obs.haptic_normals[:2])
+    gp = GPImplicitSurface(base, kernel=kernel)
+    x = _query_points(gp, 30, 5)
+    xm = gp.frame.to_model(x)
+    with torch.no_grad(), gpytorch.settings.fast_pred_var(), gpytorch.settings.max_cholesky_size(10**6):
+        f0 = gp.model(xm)  # builds the caches get_fantasy_model needs
+        m0, v0 = gp.mean_and_variance(x)
+        assert torch.allclose(f0.mean, m0, atol=1e-8) and torch.allclose(f0.variance, v0, atol=1e-8)
+        new = sphere_obs.haptic[2:]
+        fant = gp.model.get_fantasy_model(gp.frame.to_model(new), torch.zeros(new.shape[0], dtype=torch.float64))
+        f1 = fant(xm)
+        gp.add_observations(new)
+        m1, v1 = gp.mean_and_variance(x)
+    assert torch.allclose(f1.mean, m1, atol=1e-8)
+    assert torch.allclose(f1.variance, v1, atol=1e-8)
+
+
 def test_added_touch_reduces_variance_there(sphere_obs):
     gp = GPImplicitSurface(type(sphere_obs)(sphere_obs.visual, sphere_obs.haptic[:0], sphere_obs.haptic_normals[:0]))
     p = sphere_obs.haptic[:1]

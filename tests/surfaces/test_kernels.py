@@ -159,3 +159,11 @@ def test_profiles_follow_a_changed_output_scale():
         x = torch.tensor([[0.0, 0, 0], [0.5, 0, 0], [1.0, 0, 0]], dtype=torch.float64)
         assert torch.allclose(f(r), k(x[:1], x[1:]).to_dense()[0], atol=1e-12)
         assert torch.allclose(g(r), 2.0 * ThinPlateKernel(R=R).dprofile_over_r(r), atol=1e-12)
+
+
+def test_thin_plate_dtype_follows_R():
+    # gpytorch's Kernel.dtype looks at parameters only; this kernel has none, so it must report R's dtype
+    # (LOVE's Lanczos vectors and other gpytorch caches are made in kernel.dtype)
+    k = ThinPlateKernel()
+    assert k.dtype == torch.float64
+    assert k.float().dtype == torch.float32

@@ -51,6 +51,12 @@ class ThinPlateKernel(Kernel):
             raise InvalidArgumentError(f"ThinPlateKernel R must be a positive finite number; received {R!r}")
         self.register_buffer("R", torch.tensor(float(R), dtype=torch.float64))
 
+    @property
+    def dtype(self) -> torch.dtype:
+        """The dtype of ``R`` (gpytorch's ``Kernel.dtype`` looks at parameters only, and this kernel has none:
+        it would report the default float32, and LOVE's Lanczos vectors would be made in it)."""
+        return self.R.dtype
+
     def forward(self, x1: torch.Tensor, x2: torch.Tensor, diag: bool = False, last_dim_is_batch: bool = False,
                 **params) -> torch.Tensor:
         r = self.covar_dist(x1, x2, diag=diag, last_dim_is_batch=last_dim_is_batch, **params)
