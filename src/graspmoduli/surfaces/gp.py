@@ -18,6 +18,11 @@ Two prediction paths give the same numbers:
   ``α = K^{-1} y``, and chunked BLAS products: ``m(x) = k(x, X) α`` and
   ``v(x) = k(x, x) - |L^{-1} k(X, x)|²``. New observations extend ``L`` by a rank-k block update
   (:meth:`add_observations`) instead of a refactorisation.
+
+Hyper-parameters (the Matérn length-scale, optionally σ²) are fitted by type-II maximum likelihood with
+L-BFGS-B on GPyTorch's exact marginal likelihood (:meth:`GPImplicitSurface.fit_hyperparameters`,
+:mod:`graspmoduli.surfaces.hyperparameters`). How this is built and how each hand-written part measures
+against GPyTorch's own configurations: ``docs/design/gp.md``.
 """
 
 from __future__ import annotations
