@@ -139,6 +139,7 @@ def planned_sphere(tmp_path_factory):
     return code, out
 
 
+@pytest.mark.slow
 def test_plan_writes_grasp_and_metrics(planned_sphere):
     code, out = planned_sphere
     assert code == 0
@@ -154,6 +155,7 @@ def test_plan_writes_grasp_and_metrics(planned_sphere):
     assert len(trimesh.load(out / "grasp.glb").geometry) > 10  # the surface and the hand's parts
 
 
+@pytest.mark.slow
 def test_transfer_from_a_grasp_file(planned_sphere, tmp_path, capsys):
     _, plan_out = planned_sphere
     out = tmp_path / "t"
@@ -216,6 +218,7 @@ def _grasp_file(path, T, q, hand="sdh"):
     return path
 
 
+@pytest.mark.slow
 def test_validate_writes_metrics_frames_and_plot(small_box, three_finger_grasp, one_side_grasp, tmp_path, capsys):
     mesh = tmp_path / "small_box.stl"
     small_box.mesh.export(mesh)

@@ -9,6 +9,8 @@ from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.objects import ObjectModel, make_object
 from graspmoduli.pipeline import grasping as jobs
 
+pytestmark = pytest.mark.slow  # whole transfers: observation, GP pair, planning, the continuation
+
 
 def _far_plan(*args, **kwargs):
     """A 'plan' with the hand 1 m away (the settle's quality is patched: this tests the re-planning logic)."""

@@ -18,6 +18,7 @@ def test_sphere_reconstruction_accuracy(kernel):
     assert rec.level_set.mesh.volume == pytest.approx(vol, rel=0.3 if kernel == "thin_plate" else 0.5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kernel", ["thin_plate", "matern32"])
 def test_more_touches_do_not_make_the_average_much_worse(kernel):
     cds = {0: [], 10: []}
