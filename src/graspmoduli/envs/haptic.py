@@ -86,8 +86,11 @@ class HapticExplorationEnv(gym.Env):
             raise InvalidArgumentError(f"touches must be a positive integer; received {touches!r}")
         if reward not in ("shape", "variance"):
             raise InvalidArgumentError(f"reward must be 'shape' or 'variance'; received {reward!r}")
-        if sensor not in ("probe", "sdh"):
-            raise InvalidArgumentError(f"sensor must be 'probe' or 'sdh'; received {sensor!r}")
+        from graspmoduli.hands.registry import HANDS
+
+        if sensor != "probe" and sensor not in HANDS:
+            raise InvalidArgumentError(f"sensor must be 'probe' or a hand ({', '.join(sorted(HANDS))}); "
+                                       f"received {sensor!r}")
         if render_mode is not None:
             raise InvalidArgumentError(f"this environment does not render; received render_mode={render_mode!r}")
         self.objects = object_set if isinstance(object_set, ObjectSet) else load_object_set(object_set)

@@ -100,7 +100,8 @@ class TouchExplorer:
     Args:
         obj: the object (true mesh, world frame).
         n_directions: D, the number of candidate touches.
-        sensor: ``"probe"`` or ``"sdh"``.
+        sensor: ``"probe"`` or a hand name (``"sdh"``: that hand closes its fingers,
+            :func:`graspmoduli.hands.load_touch_sensor`).
         n_visual: depth points after subsampling.
         kernel: GP kernel name.
         seed: seeds the depth noise and subsampling, and the proxy's samples.
@@ -114,8 +115,11 @@ class TouchExplorer:
 
     def __init__(self, obj: ObjectModel, *, n_directions: int = 48, sensor: str = "probe", n_visual: int = 200,
                  kernel: str = "thin_plate", seed: int = 0, chamfer_resolution: int = 40, touches: int = 10) -> None:
-        if sensor not in ("probe", "sdh"):
-            raise InvalidArgumentError(f"sensor must be 'probe' or 'sdh'; received {sensor!r}")
+        from graspmoduli.hands.registry import HANDS
+
+        if sensor != "probe" and sensor not in HANDS:
+            raise InvalidArgumentError(f"sensor must be 'probe' or a hand ({', '.join(sorted(HANDS))}); "
+                                       f"received {sensor!r}")
         if isinstance(touches, bool) or not isinstance(touches, (int, np.integer)) or touches < 1:
             raise InvalidArgumentError(f"touches must be a positive integer; received {touches!r}")
         self.obj = obj
@@ -226,9 +230,11 @@ class TouchExplorer:
         if self.sensor == "probe":
             res = ProbeTouch().reach(self.obj.mesh, p[None], -n[None], standoff=self.standoff)
         else:
-            from graspmoduli.hands.touch import SDHTouch
+            if getattr(self, "_hand_sensor", None) is None:
+                from graspmoduli.hands.registry import load_touch_sensor
 
-            res = SDHTouch().touch(self.obj.mesh, (p + self.standoff * n)[None], -n[None])
+                self._hand_sensor = load_touch_sensor(self.sensor)
+            res = self._hand_sensor.touch(self.obj.mesh, (p + self.standoff * n)[None], -n[None])
         pts, nrm = res.contacts
         if not len(pts):
             return np.zeros((0, 3)), np.zeros((0, 3))
