@@ -30,7 +30,7 @@ import torch
 from scipy.spatial import ConvexHull, QhullError
 
 from graspmoduli.grasps import Grasp, IncrementalQuality, _hull, contact_wrenches, default_tangents, l1_quality
-from graspmoduli.grasps.quality import _facet_value
+from graspmoduli.grasps.quality import facet_value
 
 
 def loop_reference(contacts: np.ndarray, normals: np.ndarray, mu: float, l: int) -> np.ndarray:
@@ -98,7 +98,7 @@ def _scipy_scratch(Wt: torch.Tensor) -> torch.Tensor:
     k = int(np.argmin(d))
     if d[k] <= 0:
         return Wt.sum() * 0.0
-    return _facet_value(Wt, float(d[k]), hull.simplices[k], hull.equations[k, :-1])
+    return facet_value(Wt, float(d[k]), hull.simplices[k], hull.equations[k, :-1])
 
 
 def ascent(repeats: int, steps: int = 200) -> None:

@@ -76,7 +76,7 @@ def test_incremental_on_a_qhull_cache_with_flat_simplices(monkeypatch, pts):
     from graspmoduli.grasps import incremental
 
     monkeypatch.setattr(fast, "hull_facets", lambda W, **kw: (fast.FAILED, 0.0, None, None, None))
-    monkeypatch.setattr(incremental, "_hull", lambda W: ConvexHull(W))
+    monkeypatch.setattr(incremental, "qhull_of", lambda W: ConvexHull(W))
     g = sphere_grasp({"TETRA": TETRA, "OCTA": OCTA}[pts])
     inc = IncrementalQuality()
     rng = np.random.default_rng(0)

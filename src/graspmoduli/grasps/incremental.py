@@ -34,7 +34,7 @@ import torch
 from graspmoduli.errors import InvalidPointsError
 from graspmoduli.grasps.cones import contact_wrenches
 from graspmoduli.grasps.grasp import Grasp
-from graspmoduli.grasps.quality import _FC_TOL, _facet_value, _hull, _outside_value, min_norm_point
+from graspmoduli.grasps.quality import FC_TOL, facet_value, min_norm_point, outside_value, qhull_of
 
 __all__ = ["IncrementalQuality"]
 
@@ -137,26 +137,26 @@ class IncrementalQuality:
         if hit is not None:
             self.hits += 1
             q, k, normal = hit
-            return _facet_value(Wt, q, self._S[k], normal, Wn=W)
+            return facet_value(Wt, q, self._S[k], normal, Wn=W)
         self.misses += 1
         from graspmoduli.grasps import _hull as fast
 
-        st, q, simplex, normal, simplices = fast.hull_facets(W, fc_tol=_FC_TOL)
+        st, q, simplex, normal, simplices = fast.hull_facets(W, fc_tol=FC_TOL)
         if st == fast.OK:
             self._cache(W, simplices, may_be_flat=False)
-            return _facet_value(Wt, q, simplex, normal, Wn=W)
+            return facet_value(Wt, q, simplex, normal, Wn=W)
         if st == fast.FAILED:  # qhull
-            hull = _hull(W)
-            if hull is not None and float((-hull.equations[:, -1]).min()) > _FC_TOL:
+            hull = qhull_of(W)
+            if hull is not None and float((-hull.equations[:, -1]).min()) > FC_TOL:
                 d = -hull.equations[:, -1]
                 k = int(np.argmin(d))
                 self._cache(W, hull.simplices)
-                return _facet_value(Wt, float(d[k]), hull.simplices[k], hull.equations[k, :-1], Wn=W)
+                return facet_value(Wt, float(d[k]), hull.simplices[k], hull.equations[k, :-1], Wn=W)
         self._S = None
         if self.signed:
             dist, lam = min_norm_point(W)
             if dist > 1e-12:
-                return _outside_value(Wt, lam)
+                return outside_value(Wt, lam)
         return Wt.sum() * 0.0
 
     def __call__(self, grasp: Grasp) -> torch.Tensor:

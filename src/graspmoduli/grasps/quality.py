@@ -18,7 +18,7 @@ certificate fails. Both agree to rounding (tested on random and symmetric grasps
 
 Gradients: once the hull has found the minimising facet (vertices V, unit normal â), the gradient of its
 distance with respect to vertex j is ``λ_j â`` (λ: barycentric weights of the foot point d·â), which
-flows through the wrenches to contacts, normals and centre of mass (see ``_facet_value``).
+flows through the wrenches to contacts, normals and centre of mass (see ``facet_value``).
 For the outside branch the envelope theorem gives the gradient of ``-|Σ λ_j w_j|`` with the optimal λ
 held fixed. Q is piecewise smooth: the gradient is exact away from facet switches and a one-sided
 (sub)gradient at ties.
@@ -37,10 +37,10 @@ from graspmoduli.grasps.grasp import Grasp
 
 __all__ = ["active_facet", "active_facets", "l1_quality", "min_norm_point", "quality_from_wrenches"]
 
-_FC_TOL = 1e-12  # facet offsets above -tol count as "origin on or outside"
+FC_TOL = 1e-12  # facet offsets above -tol count as "origin on or outside"
 
 
-def _hull(W: np.ndarray) -> ConvexHull | None:
+def qhull_of(W: np.ndarray) -> ConvexHull | None:
     """qhull without facet merging (``Q0``, about 4x faster here), checked; the default options otherwise.
 
     Without merging qhull can fail on degenerate (symmetric) input or leave non-convex ridges; the
@@ -62,12 +62,12 @@ def _hull(W: np.ndarray) -> ConvexHull | None:
 
 def _qhull_facet(W: np.ndarray) -> tuple[float, np.ndarray | None, np.ndarray | None]:
     """:func:`active_facet` by qhull (the fallback of the compiled path, and its reference in the tests)."""
-    hull = _hull(W)
+    hull = qhull_of(W)
     if hull is None:
         return 0.0, None, None
     d = -hull.equations[:, -1]
     dmin = float(d.min())
-    if dmin <= _FC_TOL:
+    if dmin <= FC_TOL:
         return 0.0, None, None
     # symmetric grasps have many facets at the same distance, and qhull triangulates coplanar facets
     # into simplices that can be nearly flat; for the gradient pick the best-conditioned tied simplex
@@ -86,7 +86,7 @@ def active_facets(W: np.ndarray, threads: int | None = None) -> list[tuple[float
     :mod:`graspmoduli.grasps._hull` on all cores, qhull where its certificate fails (rare)."""
     from graspmoduli.grasps import _hull as fast  # numba: imported on first use
 
-    status, q, simplex, normal = fast.nearest_facets(W, fc_tol=_FC_TOL, threads=threads)
+    status, q, simplex, normal = fast.nearest_facets(W, fc_tol=FC_TOL, threads=threads)
     out: list[tuple[float, np.ndarray | None, np.ndarray | None]] = []
     for i, st in enumerate(status):
         if st == fast.OK:
@@ -126,7 +126,7 @@ def min_norm_point(W: np.ndarray) -> tuple[float, np.ndarray]:
     return float(np.linalg.norm(W.T @ lam)), lam
 
 
-def _facet_value(flat_i: torch.Tensor, q: float, simplex: np.ndarray, normal: np.ndarray,
+def facet_value(flat_i: torch.Tensor, q: float, simplex: np.ndarray, normal: np.ndarray,
                  Wn: np.ndarray | None = None) -> torch.Tensor:
     """The hull's distance ``q`` carrying the gradient of the facet through ``simplex``'s vertices.
 
@@ -144,7 +144,7 @@ def _facet_value(flat_i: torch.Tensor, q: float, simplex: np.ndarray, normal: np
     return q + (d_t - d_t.detach())  # the hull's value, the facet's gradient
 
 
-def _outside_value(flat_i: torch.Tensor, lam: np.ndarray) -> torch.Tensor:
+def outside_value(flat_i: torch.Tensor, lam: np.ndarray) -> torch.Tensor:
     """-|Σ λ_j w_j| with the optimal weights held fixed (envelope theorem gives the gradient)."""
     lam_t = torch.as_tensor(lam, dtype=flat_i.dtype, device=flat_i.device)
     return -torch.linalg.norm(lam_t @ flat_i)
@@ -196,9 +196,9 @@ def quality_from_wrenches(W: torch.Tensor, signed: bool = False, prefilter: bool
     out = []
     for i in range(n):
         if i in facets:
-            out.append(_facet_value(flat[i], *facets[i], Wn=Wn[i]))
+            out.append(facet_value(flat[i], *facets[i], Wn=Wn[i]))
         elif i in outside:
-            out.append(_outside_value(flat[i], outside[i]))
+            out.append(outside_value(flat[i], outside[i]))
         else:
             out.append(flat[i].sum() * 0.0)  # keeps the graph; gradient 0
     return torch.stack(out).reshape(W.shape[:-2])

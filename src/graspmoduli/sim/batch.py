@@ -19,8 +19,8 @@ import numpy as np
 import trimesh
 
 from graspmoduli.errors import InvalidArgumentError
-from graspmoduli.sim.protocol import Protocol, ValidationResult, _check_state, validate_grasp
-from graspmoduli.sim.scene import _mesh_key, build_scene, convex_parts
+from graspmoduli.sim.protocol import Protocol, ValidationResult, check_state, validate_grasp
+from graspmoduli.sim.scene import mesh_key, build_scene, convex_parts
 
 __all__ = ["ValidationJob", "validate_many"]
 
@@ -64,11 +64,11 @@ def validate_many(jobs: list[ValidationJob], *, protocol: Protocol | None = None
         raise InvalidArgumentError("validate_many needs at least one job; received none")
     if int(processes) < 1:
         raise InvalidArgumentError(f"processes must be >= 1; received {processes!r}")
-    checked = [_check_state(j.T_world_palm, j.q) for j in jobs]
+    checked = [check_state(j.T_world_palm, j.q) for j in jobs]
     groups: dict[str, list[int]] = {}
     meshes: dict[str, trimesh.Trimesh] = {}
     for i, j in enumerate(jobs):
-        k = _mesh_key(j.mesh)
+        k = mesh_key(j.mesh)
         groups.setdefault(k, []).append(i)
         meshes[k] = j.mesh
     tasks = []

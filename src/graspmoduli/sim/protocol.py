@@ -155,7 +155,7 @@ def _angle_deg(R0: np.ndarray, R1: np.ndarray) -> float:
     return math.degrees(math.acos(min(1.0, max(-1.0, c))))
 
 
-def _check_state(T_world_palm: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def check_state(T_world_palm: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     T = np.asarray(T_world_palm, dtype=float)
     q = np.asarray(q, dtype=float)
     if T.shape != (4, 4):
@@ -220,7 +220,7 @@ def validate_grasp(mesh: trimesh.Trimesh, T_world_palm: np.ndarray, q: np.ndarra
         InvalidArgumentError: wrong shapes, NaN, a non-rotation palm pose.
     """
     P = protocol or Protocol()
-    T, q = _check_state(T_world_palm, q)
+    T, q = check_state(T_world_palm, q)
     t0 = time.perf_counter()
     s = scene or build_scene(mesh, mass=P.mass, friction=P.friction, kp=P.kp, timestep=P.timestep, parts=parts,
                              decomposition=P.decomposition)

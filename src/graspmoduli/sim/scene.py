@@ -46,7 +46,7 @@ _HAND_SOLIMP = (0.5, 0.99, 1e-4, 0.5, 2.0)
 _HAND_SOLREF = (0.005, 1.0)
 
 
-def _mesh_key(mesh: trimesh.Trimesh) -> str:
+def mesh_key(mesh: trimesh.Trimesh) -> str:
     h = hashlib.sha1(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
     return h.hexdigest()
@@ -126,7 +126,7 @@ def convex_parts(mesh: trimesh.Trimesh, *, method: str = "auto", threshold: floa
         return [mesh.convex_hull]
     v = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
     f = np.ascontiguousarray(mesh.faces, dtype=np.int64)
-    parts = _coacd_cached(_mesh_key(mesh), v.tobytes(), f.tobytes(), len(v), float(threshold), int(max_parts),
+    parts = _coacd_cached(mesh_key(mesh), v.tobytes(), f.tobytes(), len(v), float(threshold), int(max_parts),
                           int(seed))
     return [trimesh.Trimesh(pv, pf, process=True) for pv, pf in parts]
 
