@@ -33,18 +33,26 @@ class _ArgumentParser(argparse.ArgumentParser):
 
 
 def _progress(label: str):
-    """A tqdm bar on stderr: ``(update(done, total, what), close())``."""
-    from tqdm import tqdm
-
-    bar = tqdm(total=0, desc=label, unit="step", file=sys.stderr, leave=False)
+    """A tqdm bar on stderr, made on the first report (so bad input fails before any bar is drawn):
+    ``(update(done, total, what), close())``."""
+    bar = None
 
     def update(done: int, total: int, what: str) -> None:
+        nonlocal bar
+        if bar is None:
+            from tqdm import tqdm
+
+            bar = tqdm(total=total, desc=label, unit="step", file=sys.stderr, leave=False)
         bar.total = total
         bar.set_postfix_str(what)
         bar.n = done
         bar.refresh()
 
-    return update, bar.close
+    def close() -> None:
+        if bar is not None:
+            bar.close()
+
+    return update, close
 
 
 def _run(label: str, job, **kwargs):
