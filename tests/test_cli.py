@@ -262,6 +262,7 @@ def test_validate_bad_input_one_line_nonzero(case, needle, three_finger_grasp, t
     assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
 
 
+@pytest.mark.slow
 def test_explore_writes_curves_metrics_and_plot(tmp_path, capsys):
     out = tmp_path / "ex"
     code, stdout, _ = _run(["explore", "--strategy", "random", "max_variance", "--objects", "heldout", "--touches", "2",

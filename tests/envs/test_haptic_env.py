@@ -59,6 +59,7 @@ def test_reset_is_start_episode_and_the_observation_is_the_explorers():
             assert np.array_equal(obs, ex.observation_vector())
 
 
+@pytest.mark.slow
 def test_random_soak_2000_steps_finite():
     env = gym.make(ENV_ID, touches=10)
     env.action_space.seed(0)
@@ -107,6 +108,7 @@ def test_bad_input():
         HapticExplorationEnv(object_set="nonexistent_set")
 
 
+@pytest.mark.slow
 def test_tiny_ppo_run_learns_and_the_policy_loads(tmp_path, monkeypatch):
     from stable_baselines3 import PPO
 

@@ -19,6 +19,7 @@ def test_exploration_does_not_import_the_environments():
     assert out.stdout.strip() == "[]"
 
 
+@pytest.mark.slow
 def test_evaluate_strategies_runs_start_episode_per_seed():
     objects = load_object_set("heldout")
     strategies = {"random": make_strategy("random"), "max_variance": make_strategy("max_variance")}

@@ -75,6 +75,7 @@ def test_touch_adds_data_and_lowers_variance_there():
         TouchExplorer(make_object("box"), sensor="laser")
 
 
+@pytest.mark.slow
 def test_proxy_error_tracks_the_chamfer_distance():
     ex = TouchExplorer(make_object("box"), seed=0)
     proxies, chamfers = [ex.proxy_error()], [ex.chamfer()]
@@ -103,6 +104,7 @@ def test_strategies():
         make_strategy("missing_policy.zip")
 
 
+@pytest.mark.slow
 def test_lookahead_equals_touching_each_candidate():
     """Naive-vs-fast: the batched look-ahead equals copying the explorer and touching for real."""
     import copy

@@ -42,6 +42,7 @@ def small_obs(sphere_obs):
     return type(sphere_obs)(sphere_obs.visual[::4][:40], sphere_obs.haptic, sphere_obs.haptic_normals)
 
 
+@pytest.mark.slow
 def test_lbfgs_reaches_the_grid_optimum_and_beats_adam(small_obs):
     gp = GPImplicitSurface(small_obs, kernel="matern32")
     X, y, noise = gp.train_x, gp.train_y, gp.noise
