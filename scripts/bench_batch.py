@@ -1,7 +1,7 @@
-"""Benchmark: batched hand-grasp optimisation (one L-BFGS per element, in lockstep) vs one run per element.
+"""Benchmark: batched hand-grasp optimisation (one L-BFGS run per element, evaluated together) vs one run per element.
 
-A batch ``x (B, 16)`` given to ``minimize(method="lbfgs")`` runs one ``torch.optim.LBFGS`` per element;
-every round of their evaluations is one batched call of the objective. The reference is the same
+A batch ``x (B, 16)`` given to ``minimize(method="lbfgs")`` runs one L-BFGS coroutine per element
+(:mod:`graspmoduli.planning.lbfgs`); every round of their evaluations is one batched call of the objective. The reference is the same
 optimisation looped element by element. Shown for the planner's successful source chains of one
 built-in pair (box -> cylinder, seed 0), on the target's GP surface:
 

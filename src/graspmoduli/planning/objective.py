@@ -310,14 +310,76 @@ class HandGraspObjective:
         g = Grasp(terms.contacts.detach(), terms.normals.detach(), self.z.expand(B, 3), torque_radius=self.rho)
         return l1_quality(g, mu=self.mu, n_edges=self.n_edges, torsion=self.torsion).detach().numpy()
 
-    def residuals(self, x: torch.Tensor) -> torch.Tensor:
-        """``(B, R)`` the least-squares part as a residual vector (Gauss–Newton / Levenberg–Marquardt), values only:
-        the Jacobian is taken by central differences."""
-        with torch.no_grad():
-            return self._residuals(x)
+    def residuals(self, x: torch.Tensor, *, jacobian: bool = False):
+        """The least-squares part of E as a residual vector r, ``Σ r² = E + w_q Q_signed − w_m · margin`` (Gauss–
+        Newton / Levenberg–Marquardt): contacts ``d(c_k)/σ``, opposition ``√w_n (1 + n_pad·n_S)``, penetrations
+        ``relu(−d(p))/σ`` and limits ``√w_l (relu(lower − q) + relu(q − upper))``.
 
-    def _residuals(self, x: torch.Tensor) -> torch.Tensor:
-        q, _, d_c, _, opp, pen, _, _ = self._geometry(x)
+        Default: ``(B, R)`` values, one penetration row per checked collision sample (R = 2K + P + 7).
+
+        With ``jacobian``: ``(r (B, R'), J (B, R', 16))``, only the rows that can be non-zero — the 2K contact
+        and opposition rows, each element's penetrating samples (zero-padded to the batch's largest count) and
+        the limit rows of joints past a limit in some element — and their exact Jacobian
+        ``J[b, i, j] = ∂r_{b,i} / ∂x_{b,j}`` (the other rows are 0 with a zero Jacobian, so JᵀJ and Jᵀr are
+        the full vector's). The chain rule through the surface uses :class:`SurfaceDistance`'s derivatives,
+        ``∂d/∂p = n − f H n / |g|²`` and ``∂n/∂p = (I − n nᵀ) H / |g|``; the points' derivatives ``∂p/∂x``
+        come from one forward-mode pass of the kinematics over 16 copies of each element, copy j with
+        tangent e_j."""
+        with torch.no_grad():
+            return self._residuals(x, jacobian)
+
+    def _residuals(self, x: torch.Tensor, jacobian: bool = False):
+        import torch.autograd.forward_ad as fwd
+
+        q, c, d_c, n_s, opp, pen, clear, _ = self._geometry(x)
         lim = torch.relu(self.hand.lower - q) + torch.relu(q - self.hand.upper)
-        return torch.cat([d_c / self.sigma, self.w_normal**0.5 * opp, pen / self.sigma,
-                          self.w_limits**0.5 * lim], dim=-1)
+        if not jacobian:
+            return torch.cat([d_c / self.sigma, self.w_normal**0.5 * opp, pen / self.sigma,
+                              self.w_limits**0.5 * lim], dim=-1)
+        B, n = x.shape
+        K = c.shape[1]
+        bi, pi = torch.nonzero(clear < 0, as_tuple=True)  # the penetrating samples (M), element-major
+        links, local = self._sample_table()
+        copies = torch.arange(B).repeat_interleave(n)  # element b's copy j is row b n + j
+        with fwd.dual_level():
+            xd = fwd.make_dual(x[copies], torch.eye(n, dtype=x.dtype).repeat(B, 1))
+            T_palm, qd = self.split(xd)
+            frames = self.hand.frames(qd, T_palm, limits="ignore")
+            cd, npd = self.subset(copies)._contacts(xd, frames)  # (B n, K, 3)
+            T = frames[links[pi][:, None], (bi * n)[:, None] + torch.arange(n)]  # (M, n, 4, 4)
+            pd = (T[..., :3, :3] @ local[pi].to(T)[:, None, :, None]).squeeze(-1) + T[..., :3, 3]  # (M, n, 3)
+            dc, dn, dp = (fwd.unpack_dual(v).tangent for v in (cd, npd, pd))
+            n_pad, p = fwd.unpack_dual(npd).primal[::n], fwd.unpack_dual(pd).primal[:, 0]  # (B, K, 3), (M, 3)
+        dc = dc.reshape(B, n, K, 3).permute(0, 2, 3, 1)  # (B, K, 3, n): ∂c_k/∂x
+        dn = dn.reshape(B, n, K, 3).permute(0, 2, 3, 1)
+        dp = dp.permute(0, 2, 1)  # (M, 3, n)
+
+        def slope(pts: torch.Tensor):
+            """∂d/∂p (m, 3), n (m, 3) and ∂n/∂p (m, 3, 3) at points on or near the surface."""
+            f, g, H = self.fgh(pts)
+            d, nrm, gn = _normalised(f, g)
+            Hn = (H @ nrm.unsqueeze(-1)).squeeze(-1)
+            proj = torch.eye(3, dtype=pts.dtype) - nrm.unsqueeze(-1) * nrm.unsqueeze(-2)
+            return nrm - (f / gn**2).unsqueeze(-1) * Hn, nrm, proj @ H / gn[:, None, None], d
+
+        a_c, _, N_c, _ = slope(c.reshape(-1, 3))
+        a_c, N_c = a_c.reshape(B, K, 3), N_c.reshape(B, K, 3, 3)
+        J_d = torch.einsum("bki,bkin->bkn", a_c, dc) / self.sigma
+        J_o = self.w_normal**0.5 * (torch.einsum("bki,bkin->bkn", n_s, dn)
+                                    + torch.einsum("bki,bkij,bkjn->bkn", n_pad, N_c, dc))
+        counts = torch.bincount(bi, minlength=B)
+        width = int(counts.max()) if bi.numel() else 0
+        r_p, J_p = x.new_zeros(B, width), x.new_zeros(B, width, n)
+        if bi.numel():
+            a_p, _, _, d_p = slope(p)
+            if self.table_height is not None:  # the table is the nearer obstacle there: ∂(z − h)/∂p = e_z
+                a_p = torch.where((p[:, 2] - self.table_height < d_p)[:, None], torch.tensor([0.0, 0.0, 1.0]).to(p), a_p)
+            slot = torch.arange(bi.numel()) - (torch.cumsum(counts, 0) - counts)[bi]  # position within its element
+            r_p[bi, slot] = pen[bi, pi] / self.sigma
+            J_p[bi, slot] = -torch.einsum("mi,min->mn", a_p, dp) / self.sigma  # relu(−cl) with cl < 0
+        past = (lim > 0).any(0)  # (7,) joints past a limit in some element
+        sign = (q > self.hand.upper).to(x.dtype) - (q < self.hand.lower).to(x.dtype)  # (B, 7)
+        J_l = x.new_zeros(B, 7, n)
+        J_l[:, torch.arange(7), 9 + torch.arange(7)] = self.w_limits**0.5 * sign
+        r = torch.cat([d_c / self.sigma, self.w_normal**0.5 * opp, r_p, self.w_limits**0.5 * lim[:, past]], dim=-1)
+        return r, torch.cat([J_d, J_o, J_p, J_l[:, past]], dim=1)
