@@ -67,11 +67,11 @@ def _torch_lbfgs(fn, x0: torch.Tensor, iters: int) -> torch.Tensor:
 @pytest.mark.parametrize("iters", [1, 4, 60])
 def test_batched_lbfgs_equals_torch_lbfgs_per_element(fn, iters, dtype):
     X0 = torch.randn(4, 6, generator=torch.Generator().manual_seed(0), dtype=torch.float64).to(dtype)
-    xb = lbfgs(_evaluate(fn), X0, [CurvaturePairs() for _ in range(4)], max_iter=iters)
+    xb = lbfgs(_evaluate(fn), X0, [CurvaturePairs() for _ in range(4)], max_iter=iters)[0]
     for i in range(4):
         ref = _torch_lbfgs(fn, X0[i : i + 1], iters)
         assert torch.allclose(xb[i], ref[0], rtol=0, atol=1e-10 if dtype == torch.float64 else 1e-6)
-        alone = lbfgs(_evaluate(fn), X0[i : i + 1], [CurvaturePairs()], max_iter=iters)
+        alone = lbfgs(_evaluate(fn), X0[i : i + 1], [CurvaturePairs()], max_iter=iters)[0]
         assert torch.equal(alone[0], xb[i])  # batched = looped: the elements never mix
     if iters == 60 and dtype == torch.float64:
         assert float(fn(xb).max()) < 1e-8  # and it converges
@@ -98,9 +98,9 @@ def test_stop_returns_the_first_point_where_it_holds():
         return (f < 1.0) & (rows != 2)
 
     hist: list[float] = []
-    x = lbfgs(evaluate, X0, [CurvaturePairs() for _ in range(3)], stop=stop, hist=hist, max_iter=30)
-    plain = lbfgs(_evaluate(sphere_energy), X0, [CurvaturePairs() for _ in range(3)], max_iter=30)
-    assert torch.equal(x[2], plain[2])
+    x, stopped = lbfgs(evaluate, X0, [CurvaturePairs() for _ in range(3)], stop=stop, hist=hist, max_iter=30)
+    plain, _ = lbfgs(_evaluate(sphere_energy), X0, [CurvaturePairs() for _ in range(3)], max_iter=30)
+    assert torch.equal(x[2], plain[2]) and stopped == [True, True, False]
     assert len(hist) == len(seen)
     for i in (0, 1):
         f = sphere_energy(x[i : i + 1])
@@ -133,22 +133,32 @@ def test_warm_start_direction_is_the_dense_bfgs_inverse():
     assert torch.allclose(trial - xn, -H @ g[0], rtol=1e-10, atol=1e-14)
 
 
-def test_memory_keeps_the_pairs_of_a_stopped_run(planned):
+def test_memory_after_a_tracking_stop(planned):
+    """A run ended by until: a warm one keeps the pairs it made with the γ it started with, a fresh one
+    leaves the memory as it was."""
     x, obj = planned
     start = _knocked(x)
     mem = [LBFGSMemory()]
     minimize(obj, start, method="lbfgs", iters=8, memory=mem)
-    n0 = len(mem[0].pairs.s)
-    seen = []
+    n0, gamma0 = len(mem[0].pairs.s), mem[0].pairs.H_diag
 
-    def until(terms, rows):
-        seen.append(1)
-        return torch.tensor([len(seen) >= 4])
+    def after(k):
+        seen = []
+
+        def until(terms, rows):
+            seen.append(1)
+            return torch.tensor([len(seen) >= k])
+
+        return until
 
     again = copy.deepcopy(mem)
-    minimize(obj, _knocked(x, (0.001, 0.0, 0.0)), method="lbfgs", iters=20, until=until, memory=again)
-    assert len(again[0].pairs.s) >= n0 and again[0].sigma == obj.sigma
+    minimize(obj, _knocked(x, (0.001, 0.0, 0.0)), method="lbfgs", iters=20, until=after(6), memory=again)
+    assert len(again[0].pairs.s) > n0 and again[0].sigma == obj.sigma
+    assert float(again[0].pairs.H_diag) == float(gamma0)
     assert again[0].pairs is not mem[0].pairs and len(mem[0].pairs.s) == n0  # the kept pairs are not changed
+    fresh = [LBFGSMemory()]
+    minimize(obj, start, method="lbfgs", iters=20, until=after(6), memory=fresh)
+    assert fresh[0].pairs is None
 
 
 def test_residual_jacobian_equals_central_differences(planned):

@@ -58,8 +58,11 @@ class LBFGSMemory:
     nothing. Started from the previous run's :class:`CurvaturePairs`, its first step is already
     quasi-Newton with unit length. Pairs made under another residual scale σ (a retry's 4× penalties
     change the curvature) are not used. :func:`~graspmoduli.planning.optimizers.minimize` reads and
-    rewrites it (``memory=``, one per batch element): after a run — to its end or to a tracking stop —
-    it holds the pairs that run ended with, if it made or started from any.
+    rewrites it (``memory=``, one per batch element): after a run to its end it holds the pairs that run
+    ended with (if any). A run ended by a tracking stop (``until``) updates it only if it started from
+    kept pairs, with the pairs it made but the scale γ it started with, and a fresh run ended so leaves
+    it as it was: the rule of the earlier ``torch.optim.LBFGS``-based memory, kept so that transfers are
+    unchanged (docs/design/optimizers.md).
 
     Attributes:
         sigma: the σ the pairs were made under (None: no pairs yet).
@@ -77,8 +80,14 @@ class LBFGSMemory:
             return CurvaturePairs()
         return self.pairs.copy()
 
-    def keep(self, pairs: CurvaturePairs, sigma: float) -> None:
-        """Keep a run's pairs (unless it has none: then the memory is left as it was)."""
+    def keep(self, pairs: CurvaturePairs, sigma: float, *, started: CurvaturePairs | None = None) -> None:
+        """Keep a run's pairs (unless it has none: then the memory is left as it was). For a run ended by a
+        tracking stop, ``started`` is what it started from: a fresh run's pairs are not kept, a warm run's
+        are, with the γ it started with."""
+        if started is not None:
+            if not started.s:
+                return
+            pairs = CurvaturePairs(pairs.s, pairs.y, pairs.rho, started.H_diag)
         if pairs.s:
             self.sigma, self.pairs = sigma, pairs
 
@@ -265,8 +274,9 @@ def lbfgs_iterates(x: torch.Tensor, pairs: CurvaturePairs | None = None, *, lr: 
 def lbfgs(evaluate: Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor, object]],
           x0: torch.Tensor, pairs: list[CurvaturePairs], *,
           stop: Callable[[object, torch.Tensor], torch.Tensor] | None = None, hist: list[float] | None = None,
-          **options) -> torch.Tensor:
-    """One :func:`lbfgs_iterates` run per row of ``x0 (B, n)``, evaluated together; returns ``(B, n)``.
+          **options) -> tuple[torch.Tensor, list[bool]]:
+    """One :func:`lbfgs_iterates` run per row of ``x0 (B, n)``, evaluated together; returns the final points
+    ``(B, n)`` and, per element, whether ``stop`` ended it.
 
     Args:
         evaluate: ``(X (b, n), rows (b,) LongTensor) -> (loss (b,), grad (b, n), info)``: the losses and
@@ -281,6 +291,7 @@ def lbfgs(evaluate: Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, t
     runs = [lbfgs_iterates(x0[i], pairs[i], **options) for i in range(B)]
     pending = {i: next(run) for i, run in enumerate(runs)}  # each element's next point to evaluate
     out: list[torch.Tensor | None] = [None] * B
+    stopped = [False] * B
     first = True
     while pending:
         rows = sorted(pending)
@@ -292,6 +303,7 @@ def lbfgs(evaluate: Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, t
         for j, (i, f) in enumerate(zip(rows, loss.tolist())):
             if hit[j]:
                 out[i] = pending.pop(i)
+                stopped[i] = True
                 continue
             try:
                 pending[i] = runs[i].send((f, grad[j]))
@@ -299,4 +311,4 @@ def lbfgs(evaluate: Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, t
                 out[i] = done.value
                 del pending[i]
         first = False
-    return torch.stack(out)
+    return torch.stack(out), stopped

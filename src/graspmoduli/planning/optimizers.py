@@ -93,10 +93,11 @@ def _lbfgs(obj: HandGraspObjective, x: torch.Tensor, iters: int, lr: float,
             (grad,) = torch.autograd.grad(terms.energy.sum(), X)
         return terms.energy.detach(), grad, terms
 
-    out = lbfgs(evaluate, x, pairs, stop=until, hist=hist, lr=lr, max_iter=iters)
+    starts = [p.copy() for p in pairs]
+    out, stopped = lbfgs(evaluate, x, pairs, stop=until, hist=hist, lr=lr, max_iter=iters)
     if memory is not None:
-        for m, p in zip(memory, pairs):
-            m.keep(p, obj.sigma)
+        for m, p, p0, st in zip(memory, pairs, starts, stopped):
+            m.keep(p, obj.sigma, started=p0 if st else None)
     return out
 
 
