@@ -300,15 +300,16 @@ def lbfgs(evaluate: Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, t
         hit = stop(info, idx).tolist() if (stop is not None and not first) else [False] * len(rows)
         if hist is not None:
             hist.append(float(loss.mean()))
-        for j, (i, f) in enumerate(zip(rows, loss.tolist())):
-            if hit[j]:
-                out[i] = pending.pop(i)
-                stopped[i] = True
-                continue
-            try:
-                pending[i] = runs[i].send((f, grad[j]))
-            except StopIteration as done:
-                out[i] = done.value
-                del pending[i]
+        with torch.no_grad():  # the optimiser's own arithmetic records no graph (as torch's step)
+            for j, (i, f) in enumerate(zip(rows, loss.tolist())):
+                if hit[j]:
+                    out[i] = pending.pop(i)
+                    stopped[i] = True
+                    continue
+                try:
+                    pending[i] = runs[i].send((f, grad[j]))
+                except StopIteration as done:
+                    out[i] = done.value
+                    del pending[i]
         first = False
     return torch.stack(out), stopped
