@@ -200,6 +200,11 @@ class Hand(torch.nn.Module):
                                      f"q ({self.n_act})]; received shape {tuple(x.shape)}")
         return palm_pose_to_matrix(x[..., :9]), x[..., 9:]
 
+    @property
+    def joint_columns(self) -> torch.Tensor:
+        """``(n_act,)`` the columns of the packed state that hold q (for Jacobians with respect to it)."""
+        return torch.arange(9, 9 + self.n_act)
+
     def with_joints(self, x: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
         """The packed states ``x`` with their joints replaced by ``q (B, n_act)`` (palm poses kept)."""
         return torch.cat([x[..., :9], q.to(x)], dim=-1)
