@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DOC_FILES = sorted([ROOT / "README.md", *(ROOT / "docs").rglob("*.md")])
 
 #: link targets written by other documents that are not in this tree yet (the link is kept, not checked)
-PENDING_TARGETS = {"docs/design/optimizers.md"}
+PENDING_TARGETS: set[str] = set()
 
 _FENCE = re.compile(r"^(`{3,}|~{3,})\s*([\w+-]*)")
 _MARKER = re.compile(r"<!--\s*doctest:\s*(skip|slow)\b\s*(.*?)\s*-->")
