@@ -33,8 +33,8 @@ import time
 
 import gpytorch
 import torch
-
 from bench_gp import dense_reference
+
 from graspmoduli.objects import make_object
 from graspmoduli.sensing import DepthCamera, observe
 from graspmoduli.surfaces import GPImplicitSurface, grid_points

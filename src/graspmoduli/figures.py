@@ -16,8 +16,17 @@ import numpy as np
 import trimesh
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-__all__ = ["draw_mesh", "draw_points", "save_deformation_figure", "save_hand_figure", "save_reconstruction_figure",
-           "save_exploration_figure", "save_image_strip", "save_transfer_figure", "save_validation_figure"]
+__all__ = [
+    "draw_mesh",
+    "draw_points",
+    "save_deformation_figure",
+    "save_exploration_figure",
+    "save_hand_figure",
+    "save_image_strip",
+    "save_reconstruction_figure",
+    "save_transfer_figure",
+    "save_validation_figure",
+]
 
 VISUAL_COLOR = "#d62728"
 HAPTIC_COLOR = "#1f4fd6"

@@ -67,8 +67,8 @@ def test_reads_the_unversioned_format(tmp_path):
     ('{"hand": "sdh", "q": ["a", 0, 0, 0, 0, 0, 0], "palm_pose_9d": [0, 0, 0, 1, 0, 0, 0, 1, 0]}', "numbers"),
     ('{"hand": "sdh", "q": [0, 0], "palm_pose_9d": [0, 0, 0, 1, 0, 0, 0, 1, 0]}', "shape"),
     ('{"hand": 3}', "hand"),
-    ('{"hand": "sdh", "q": [0, 0, 0, 0, 0, 0, 0], "T_world_palm": [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], '
-     '[0, 0, 0, 1]], "format_version": 1, "actuated_joints": ["a", "b", "c", "d", "e", "f", "g"]}', "rigid"),
+    (('{"hand": "sdh", "q": [0, 0, 0, 0, 0, 0, 0], "T_world_palm": [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], '
+      '[0, 0, 0, 1]], "format_version": 1, "actuated_joints": ["a", "b", "c", "d", "e", "f", "g"]}'), "rigid"),
     ('{"format_version": 7, "hand": "sdh"}', "version"),
     ("not json", "cannot read"),
 ])

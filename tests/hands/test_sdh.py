@@ -7,7 +7,7 @@ import torch
 
 from graspmoduli._resources import data_path
 from graspmoduli.errors import HandModelError, InvalidPointsError, JointLimitError, JointLimitWarning, UnknownLinkError
-from graspmoduli.hands import Hand, load_sdh, palm_pose_to_matrix, matrix_to_palm_pose
+from graspmoduli.hands import Hand, load_sdh, matrix_to_palm_pose, palm_pose_to_matrix
 from graspmoduli.hands.sdh import FINGERS, TIP
 from graspmoduli.hands.sdh_model import ACTUATED_JOINTS, mjcf_text, urdf_text
 

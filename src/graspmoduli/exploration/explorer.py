@@ -43,7 +43,6 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
-
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -60,8 +59,14 @@ from graspmoduli.surfaces.metrics import shape_metrics
 if TYPE_CHECKING:
     from graspmoduli.exploration.object_sets import ObjectSet
 
-__all__ = ["Candidates", "OBSERVATION_CLIP", "TouchExplorer", "candidate_directions", "observation_size",
-           "start_episode"]
+__all__ = [
+    "OBSERVATION_CLIP",
+    "Candidates",
+    "TouchExplorer",
+    "candidate_directions",
+    "observation_size",
+    "start_episode",
+]
 
 OBSERVATION_CLIP = 5.0
 """Bound of every entry of :meth:`TouchExplorer.observation_vector`: values lie in [−5, 5]."""

@@ -15,7 +15,7 @@ from graspmoduli.objects.model import ObjectModel
 from graspmoduli.pipeline.results import ValidationReport
 from graspmoduli.pipeline.sensing import as_object
 
-__all__ = ["GraspObjectMismatchWarning", "MISMATCH_DISTANCE", "validate"]
+__all__ = ["MISMATCH_DISTANCE", "GraspObjectMismatchWarning", "validate"]
 
 #: a grasp whose contacts are farther than this (metres) from the mesh was probably made for another object
 MISMATCH_DISTANCE = 0.02

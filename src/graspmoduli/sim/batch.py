@@ -20,7 +20,7 @@ import trimesh
 
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.sim.protocol import Protocol, ValidationResult, check_state, validate_grasp
-from graspmoduli.sim.scene import mesh_key, build_scene, convex_parts
+from graspmoduli.sim.scene import build_scene, convex_parts, mesh_key
 
 __all__ = ["ValidationJob", "validate_many"]
 
