@@ -22,6 +22,7 @@ __all__ = [
     "save_deformation_figure",
     "save_exploration_figure",
     "save_hand_figure",
+    "save_hand_pose",
     "save_image_strip",
     "save_reconstruction_figure",
     "save_transfer_figure",
