@@ -454,7 +454,7 @@ class ExplorationReport:
     episode_seeds: list[int]
     chamfer_mm: dict[str, np.ndarray]  # per strategy (episodes, touches + 1)
     summary_table: dict[str, Any]
-    env_steps_per_s: float
+    touches_per_s: float  # TouchExplorer.touch calls per second (sensing + the GP update)
     wall_s: float
 
     def to_json(self) -> dict[str, Any]:
@@ -463,7 +463,7 @@ class ExplorationReport:
                 "sensor": self.sensor, "n_directions": self.n_directions, "objects": self.objects,
                 "episode_seeds": self.episode_seeds, "per_strategy": self.summary_table,
                 "chamfer_mm": {k: v.tolist() for k, v in self.chamfer_mm.items()},
-                "env_steps_per_s": self.env_steps_per_s, "wall_s": self.wall_s,
+                "touches_per_s": self.touches_per_s, "wall_s": self.wall_s,
                 "units": {"chamfer": "mm, mean L2 both directions", "ratio": "% of the Chamfer before the first touch"}}
 
     def summary(self) -> str:
@@ -471,7 +471,7 @@ class ExplorationReport:
         lines = [f"{name}: Chamfer {s['mean_mm'][0]:.2f} mm -> {s[f'after_{at}_mm']:.2f} mm after {at} touches "
                  f"(95% CI {s[f'after_{at}_ci95_mm'][0]:.2f}-{s[f'after_{at}_ci95_mm'][1]:.2f}; "
                  f"{s[f'ratio_after_{at}']:.0f}% of no touch)" for name, s in self.summary_table.items()]
-        lines.append(f"{self.episodes} episodes on '{self.object_set}', env {self.env_steps_per_s:.0f} steps/s, "
+        lines.append(f"{self.episodes} episodes on '{self.object_set}', {self.touches_per_s:.0f} touches/s, "
                      f"{self.wall_s:.0f} s")
         return "\n".join(lines)
 
