@@ -68,7 +68,8 @@ def _python_cases():
 def test_python_block_runs(rel, line, code, monkeypatch):
     monkeypatch.chdir(ROOT)
     namespace = {"__name__": "__doc_block__"}
-    exec(compile(code, f"{rel}:{line}", "exec"), namespace)  # noqa: S102 - the documentation's own code
+    exec(compile(code + "\n__block_finished__ = True\n", f"{rel}:{line}", "exec"), namespace)  # noqa: S102
+    assert namespace.get("__block_finished__") is True, f"{rel}:{line} did not run to its end"
 
 
 _LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")

@@ -11,7 +11,7 @@
    before its first contact; the palm advances that far minus ``clearance``. No hit: the touch misses.
 3. **Close.** Each finger in ``fingers`` flexes (proximal by ``step``, distal by ``distal_ratio * step``)
    until one of its tactile texels is inside the object — a pad contact — or another sample point of the
-   finger is (blocked, no contact), or the joint limit is reached (no contact).
+   finger is (stopped, no contact), or the joint limit is reached (no contact).
 4. **Contact.** The contact point is the surface point closest to the first penetrating texels' mean,
    the normal the face normal there; the texels within ``texel_radius`` of the surface "fire".
 """
@@ -193,5 +193,5 @@ class SDHTouch:
             w_prox = hand.points(None, prox_link, body[:n_prox], frames=frames)[0].numpy()
             w_dist = hand.points(None, dist_link, body[n_prox:], frames=frames)[0].numpy()
             if mesh.contains(np.vstack([w_prox, w_dist])).any():
-                return None, q  # blocked by a part of the finger that has no tactile pad
+                return None, q  # stopped by a part of the finger that has no tactile pad
         return None, q
