@@ -20,11 +20,10 @@ from __future__ import annotations
 
 import argparse
 import math
-import statistics
-import time
 
 import gpytorch
 import torch
+from bench_gp import timed  # scripts/ is on sys.path when this runs as a script
 
 from graspmoduli.objects import make_object
 from graspmoduli.sensing import observe
@@ -59,15 +58,6 @@ def exact_nll(X: torch.Tensor, y: torch.Tensor, lengthscale: float, noise: float
     z = torch.linalg.solve_triangular(L, y.unsqueeze(-1), upper=False).squeeze(-1)
     n = X.shape[0]
     return float(0.5 * (z @ z) + torch.log(L.diagonal()).sum() + 0.5 * n * math.log(2 * math.pi)) / n
-
-
-def timed(fn, repeats: int):
-    times, out = [], None
-    for _ in range(repeats):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), out
 
 
 def main() -> None:

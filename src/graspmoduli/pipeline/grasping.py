@@ -24,9 +24,10 @@ from graspmoduli.objects.model import ObjectModel
 from graspmoduli.pipeline.results import PlanResult, Reconstruction, TransferResult
 from graspmoduli.pipeline.sensing import as_object, reconstruct
 from graspmoduli.planning.criteria import check_graspable, succeeded, true_mesh_score
-from graspmoduli.planning.objective import objective_on
+from graspmoduli.planning.objective import COM_RESOLUTION, objective_on
 from graspmoduli.planning.planner import plan_grasp
 from graspmoduli.planning.transfer import check_tracking, nearest_texels, transfer_hand
+from graspmoduli.surfaces.geometry import path_grid_values
 from graspmoduli.surfaces.paths import fit_shape_pair
 
 __all__ = ["GIVEN_GRASP_TOLERANCE", "plan", "transfer"]
@@ -85,12 +86,12 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
                       _planner_info(info), time.perf_counter() - t0, seed)
 
 
-def _settled_residual(hand: Hand, path, x0: torch.Tensor) -> float:
-    """The largest distance (m) of the grasp's contacts from S_0, with the texels nearest the surface."""
-    s0 = path.at(0.0)
-    obj0 = objective_on(hand, s0, path.frame.bounds_world(), nearest_texels(hand, s0, x0))
-    with torch.no_grad():
-        return float(obj0.terms(x0, with_quality=False).contact_residual[0])
+def _start_objective(hand: Hand, path, x0: torch.Tensor):
+    """The objective on S_0 with the texels nearest the surface at ``x0``; the centre-of-mass grid comes from
+    the path's cached end grids (the ones the transfer itself uses)."""
+    s0, bounds = path.at(0.0), path.frame.bounds_world()
+    return objective_on(hand, s0, bounds, nearest_texels(hand, s0, x0),
+                        path_grid_values(path, bounds, COM_RESOLUTION)(0.0))
 
 
 def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
@@ -153,7 +154,9 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     path = fit_shape_pair(src.observation, target.observation, kernel=src.kernel)
     bounds = path.frame.bounds_world()
     if x_given is not None:
-        res_given = _settled_residual(hand, path, x_given)
+        with torch.no_grad():
+            res_given = float(_start_objective(hand, path, x_given).terms(x_given, with_quality=False)
+                              .contact_residual[0])
         if res_given > GIVEN_GRASP_TOLERANCE:
             raise InvalidArgumentError(
                 f"the given source grasp is not force closed on the source surface: its contacts are up to "
@@ -198,8 +201,7 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     final = HandGrasp.from_state(hand, last.x, last.terms.contacts, last.terms.normals, last.quality,
                                  object=tobj.name, made_by="transfer", extra={"success": ok, "source": src.object.name})
     x_start = x0[chosen : chosen + 1]
-    s0 = path.at(0.0)
-    obj0 = objective_on(hand, s0, bounds, nearest_texels(hand, s0, x_start))
+    obj0 = _start_objective(hand, path, x_start)
     with torch.no_grad():
         t_start = obj0.terms(x_start)
     source_grasp = HandGrasp.from_state(hand, x_start, t_start.contacts, t_start.normals, obj0.quality(t_start),

@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.hands.grasp import HandGrasp
@@ -207,11 +206,17 @@ class Deformation:
 
 
 # ---------------------------------------------------------------------------------------------- grasps
-def _verdict(success: bool, true_mesh: TrueMeshScore | None) -> str:
-    est = "success" if success else "FAILED"
-    if true_mesh is None:
-        return f"{est} on the estimated surface"
-    return f"{est} on the estimated surface, {'success' if true_mesh.success else 'FAILED'} on the true mesh"
+def _grasp_line(what: str, success: bool, quality: float, residual_m: float, penetration_m: float,
+                true_mesh: TrueMeshScore | None) -> str:
+    """``"<what> success on the estimated surface, FAILED on the true mesh: Q …, residual …, penetration …
+    (true mesh: Q …, residual …)"``: both verdicts and the numbers behind them."""
+    verdict = f"{'success' if success else 'FAILED'} on the estimated surface"
+    tm = ""
+    if true_mesh is not None:
+        verdict += f", {'success' if true_mesh.success else 'FAILED'} on the true mesh"
+        tm = f" (true mesh: Q {true_mesh.quality:.3f}, residual {true_mesh.residual_m * 1000:.1f} mm)"
+    return (f"{what} {verdict}: Q {quality:.3f}, residual {residual_m * 1000:.2f} mm, penetration "
+            f"{penetration_m * 1000:.2f} mm{tm}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -242,11 +247,9 @@ class PlanResult:
                 "time_s": self.time_s, "planner": self.planner}
 
     def summary(self) -> str:
-        tm = "" if self.true_mesh is None else (f" (true mesh: Q {self.true_mesh.quality:.3f}, residual "
-                                                 f"{self.true_mesh.residual_m * 1000:.1f} mm)")
-        return (f"{self.reconstruction.object.name}: planned grasp {_verdict(self.success, self.true_mesh)}: "
-                f"Q {self.quality:.3f}, residual {self.residual_m * 1000:.2f} mm, penetration "
-                f"{self.penetration_m * 1000:.2f} mm{tm} in {self.time_s:.1f} s")
+        line = _grasp_line(f"{self.reconstruction.object.name}: planned grasp", self.success, self.quality,
+                           self.residual_m, self.penetration_m, self.true_mesh)
+        return f"{line} in {self.time_s:.1f} s"
 
     def save(self, out: str | Path) -> dict[str, str]:
         """Write ``grasp.json``, ``grasp.glb`` (the hand on the estimated surface) and ``metrics.json``."""
@@ -315,11 +318,9 @@ class TransferResult:
 
     def summary(self) -> str:
         last = self.trace[-1]
-        tm = "" if self.true_mesh is None else (f" (true mesh: Q {self.true_mesh.quality:.3f}, residual "
-                                                 f"{self.true_mesh.residual_m * 1000:.1f} mm)")
-        return (f"{self.source.name} -> {self.target.name}: transfer {_verdict(self.success, self.true_mesh)}: "
-                f"Q {self.quality:.3f}, residual {float(last.residual[0]) * 1000:.2f} mm, penetration "
-                f"{float(last.penetration[0]) * 1000:.2f} mm{tm}, transfer {self.timings['transfer_time_s']:.1f} s")
+        line = _grasp_line(f"{self.source.name} -> {self.target.name}: transfer", self.success, self.quality,
+                           float(last.residual[0]), float(last.penetration[0]), self.true_mesh)
+        return f"{line}, transfer {self.timings['transfer_time_s']:.1f} s"
 
     def save(self, out: str | Path) -> dict[str, str]:
         """Write ``trace.json``, ``grasp.json``, ``transfer.png``, ``final.glb`` and ``metrics.json``."""
