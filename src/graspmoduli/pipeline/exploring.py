@@ -40,13 +40,12 @@ def explore(strategies: Sequence[str] | str = ("random", "max_variance"), object
         sensor: ``"probe"`` or ``"sdh"``.
 
     Raises:
-        InvalidArgumentError: ``episodes`` or ``touches`` < 1, no strategy, or bad objects.
+        InvalidArgumentError: ``episodes`` or ``touches`` < 1, no strategy, or bad objects (the first two
+            from :func:`~graspmoduli.exploration.evaluate.evaluate_strategies`).
     """
     from graspmoduli.exploration import make_strategy
     from graspmoduli.exploration.evaluate import evaluate_strategies
 
-    if episodes < 1 or touches < 1:
-        raise InvalidArgumentError(f"episodes and touches must be >= 1; received {episodes} and {touches}")
     if n_directions < 1:
         raise InvalidArgumentError(f"n_directions must be >= 1; received {n_directions}")
     objs = _object_set(objects)
@@ -54,8 +53,7 @@ def explore(strategies: Sequence[str] | str = ("random", "max_variance"), object
     for spec in [strategies] if isinstance(strategies, str) else strategies:
         st = make_strategy(spec, seed=seed) if isinstance(spec, (str, Path)) else spec
         chosen[st.name] = st
-    if not chosen:
-        raise InvalidArgumentError("explore needs at least one strategy")
+    # evaluate_strategies checks the strategies, episodes and touches
     r = evaluate_strategies(chosen, objs, touches=touches, episodes=episodes, seed=seed, n_directions=n_directions,
                             sensor=sensor, progress=progress)
     return ExplorationReport(objs.name, objs.source, list(chosen), touches, episodes, seed, sensor, n_directions,
