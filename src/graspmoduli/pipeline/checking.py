@@ -66,7 +66,15 @@ def validate(grasp: HandGrasp | str | Path | Sequence[HandGrasp | str | Path], o
     Raises:
         InvalidArgumentError: unreadable grasps, a hand without a MuJoCo model, bad protocol numbers.
     """
-    from graspmoduli.sim import SIM_HANDS, Protocol, ValidationJob, convex_parts, validate_grasp, validate_many
+    from graspmoduli.sim import (
+        SIM_HANDS,
+        Protocol,
+        ValidationJob,
+        build_scene,
+        convex_parts,
+        validate_grasp,
+        validate_many,
+    )
 
     obj = as_object(obj)
     grasps, labels = _as_grasps(grasp)
@@ -86,10 +94,14 @@ def validate(grasp: HandGrasp | str | Path | Sequence[HandGrasp | str | Path], o
                 warnings.warn(notes[-1], GraspObjectMismatchWarning, stacklevel=2)
     states = [(g.T_world_palm[0].numpy(), g.q[0].numpy()) for g in grasps]
     t0 = time.perf_counter()
-    if len(states) == 1:
-        results = [validate_grasp(obj.mesh, *states[0], protocol=protocol, keyframes=keyframes)]
+    scene = None
+    if len(states) == 1:  # the scene is kept for rendering the keyframes
+        scene = build_scene(obj.mesh, mass=protocol.mass, friction=protocol.friction, kp=protocol.kp,
+                            timestep=protocol.timestep, decomposition=protocol.decomposition)
+        results = [validate_grasp(obj.mesh, *states[0], protocol=protocol, scene=scene, keyframes=keyframes)]
     else:
         results = validate_many([ValidationJob(obj.mesh, T, q, label=p) for (T, q), p in zip(states, labels)],
                                 protocol=protocol, processes=jobs, progress=progress)
     parts = len(convex_parts(obj.mesh, method=protocol.decomposition))
-    return ValidationReport(obj, grasps[0].hand, protocol, results, labels, parts, time.perf_counter() - t0, notes)
+    return ValidationReport(obj, grasps[0].hand, protocol, results, labels, parts, time.perf_counter() - t0, notes,
+                            scene)

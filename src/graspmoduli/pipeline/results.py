@@ -365,6 +365,7 @@ class ValidationReport:
     decomposition_parts: int
     wall_s: float
     warnings: list[str] = field(default_factory=list)
+    scene: Any = field(default=None, repr=False)  # the MuJoCo scene of a single grasp's run, for its frames
 
     @property
     def passed(self) -> bool:
@@ -427,8 +428,9 @@ class ValidationReport:
 
             r = self.results[0]
             try:
-                scene = build_scene(self.object.mesh, mass=P.mass, friction=P.friction, kp=P.kp, timestep=P.timestep,
-                                    decomposition=P.decomposition)
+                scene = self.scene if self.scene is not None else build_scene(
+                    self.object.mesh, mass=P.mass, friction=P.friction, kp=P.kp, timestep=P.timestep,
+                    decomposition=P.decomposition)
                 picks = ["pre-grasp", "grasp", "squeezed", "force -z", "shake"]
                 imgs = render_keyframes(scene, {k: r.keyframes[k] for k in picks if k in r.keyframes})
                 files["frames"] = save_image_strip(out / "frames.png", imgs, title=f"{self.object.name}: validation").name
