@@ -64,8 +64,8 @@ def robustness(seeds: int, pairs: int, steps: int) -> None:
         oks, qs = [], []
         for seed in range(seeds):
             try:
-                m = transfer(src, tgt, steps=steps, seed=seed).to_json()
-                oks.append(m["success"])
+                m = transfer(src, tgt, steps=steps, seed=seed, physics=False).to_json()
+                oks.append(m["estimate"]["success"])
                 qs.append(f"{m['final_quality']:.3f}")
             except Exception as exc:  # noqa: BLE001 - a failed source plan counts as a failed transfer
                 oks.append(False)
@@ -96,21 +96,21 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     for src_spec, tgt_spec in PAIRS[: a.pairs]:
         src, tgt = make_object(src_spec[0], **src_spec[1]), make_object(tgt_spec[0], **tgt_spec[1])
-        r = transfer(src, tgt, steps=a.steps)
+        r = transfer(src, tgt, steps=a.steps, physics=False)
         m = r.to_json()
         ok_plan, q_plan, t_plan = plan_on_target(r.path)
-        ms = transfer(src, tgt, steps=a.short, grasp=r.source_grasp).to_json()  # same GP pair, same source grasp
-        mc = (transfer(src, tgt, steps=a.steps, candidates=a.candidates).to_json() if a.candidates
-              else {"success": np.nan, "final_quality": np.nan, "transfer_time_s": np.nan, "candidates": []})
-        rows.append((m["success"], m["final_quality"], m["transfer_time_s"], ok_plan, q_plan, t_plan,
-                     ms["success"], ms["final_quality"], ms["transfer_time_s"],
-                     mc["success"], mc["final_quality"], mc["transfer_time_s"]))
-        print(f"| {label(src_spec)} -> {label(tgt_spec)} | {'yes' if m['success'] else 'no'}, {m['final_quality']:.3f}, "
+        ms = transfer(src, tgt, steps=a.short, grasp=r.source_grasp, physics=False).to_json()  # same GP pair, same source grasp
+        mc = (transfer(src, tgt, steps=a.steps, candidates=a.candidates, physics=False).to_json() if a.candidates
+              else {"estimate": {"success": np.nan}, "final_quality": np.nan, "transfer_time_s": np.nan, "candidates": []})
+        rows.append((m["estimate"]["success"], m["final_quality"], m["transfer_time_s"], ok_plan, q_plan, t_plan,
+                     ms["estimate"]["success"], ms["final_quality"], ms["transfer_time_s"],
+                     mc["estimate"]["success"], mc["final_quality"], mc["transfer_time_s"]))
+        print(f"| {label(src_spec)} -> {label(tgt_spec)} | {'yes' if m['estimate']['success'] else 'no'}, {m['final_quality']:.3f}, "
               f"{m['true_mesh']['quality']:.3f} / {m['true_mesh']['residual_m'] * 1000:.1f} mm | "
               f"{m['transfer_time_s']:.1f} | {'yes' if ok_plan else 'no'}, {q_plan:.3f} | {t_plan:.1f} | "
-              f"{t_plan / m['transfer_time_s']:.1f}x | {'yes' if ms['success'] else 'no'}, {ms['final_quality']:.3f}, "
+              f"{t_plan / m['transfer_time_s']:.1f}x | {'yes' if ms['estimate']['success'] else 'no'}, {ms['final_quality']:.3f}, "
               f"{ms['transfer_time_s']:.1f}, {t_plan / ms['transfer_time_s']:.1f}x | "
-              f"{'yes' if mc['success'] else 'no'}, {mc['final_quality']:.3f} (of {len(mc['candidates'])}), "
+              f"{'yes' if mc['estimate']['success'] else 'no'}, {mc['final_quality']:.3f} (of {len(mc['candidates'])}), "
               f"{mc['transfer_time_s']:.1f}, {t_plan / mc['transfer_time_s']:.1f}x |", flush=True)
     s = np.array(rows, dtype=float)
     print(f"\ntransfer ({a.steps} steps) success {s[:, 0].mean():.0%} (target >= 90 %), mean Q {s[:, 1].mean():.3f}; "
@@ -123,17 +123,17 @@ def main() -> None:
               f"median time ratio plan/transfer {np.median(s[:, 5] / s[:, 11]):.1f}x")
     src_spec, tgt_spec = PAIRS[0]
     src, tgt = make_object(src_spec[0], **src_spec[1]), make_object(tgt_spec[0], **tgt_spec[1])
-    base = transfer(src, tgt, steps=1)
+    base = transfer(src, tgt, steps=1, physics=False)
     x0 = base.source_grasp
     print(f"\noptimisers on {label(src_spec)} -> {label(tgt_spec)} ({a.steps} steps, same source grasp)")
     print("| optimiser | success | final Q | max residual (mm) | max penetration (mm) | transfer time (s) |")
     print("|---|---|---|---|---|---|")
     for method, track in (("gd", False), ("adam", False), ("lbfgs", False), ("lbfgs", True), ("lm", False)):
         iters = 8 if method == "lm" else 20
-        r = transfer(src, tgt, steps=a.steps, grasp=x0, method=method, iters=iters, track=track)
+        r = transfer(src, tgt, steps=a.steps, grasp=x0, method=method, iters=iters, track=track, physics=False)
         m = r.to_json()
         how = f"at most {iters} it/step, tracking" if track else f"{iters} it/step"
-        print(f"| {method} ({how}, {3 * iters} at t = 1) | {'yes' if m['success'] else 'no'} | {m['final_quality']:.3f} | "
+        print(f"| {method} ({how}, {3 * iters} at t = 1) | {'yes' if m['estimate']['success'] else 'no'} | {m['final_quality']:.3f} | "
               f"{m['final_residual_m'] * 1000:.2f} | {m['final_penetration_m'] * 1000:.2f} | {m['transfer_time_s']:.1f} |",
               flush=True)
 

@@ -47,7 +47,7 @@ def run(seeds: int, pairs: int) -> dict:
             for steps, fin in TRANSFERS:
                 m = (base if (steps, fin) == TRANSFERS[0] else
                      transfer(src, tgt, seed=seed, steps=steps, final_iters=fin, grasp=base.source_grasp)).to_json()
-                T[(steps, fin)].append((bool(m["success"]), float(m["final_quality"]), float(m["transfer_time_s"])))
+                T[(steps, fin)].append((bool(m["estimate"]["success"]), float(m["final_quality"]), float(m["transfer_time_s"])))
             for chains, iters, refine in PLANNERS:
                 P[(chains, iters, refine)].append(plan_on_target(base.path, chains=chains, iters=iters, refine=refine))
             cases.append(f"seed {seed}, {label(src_spec)} -> {label(tgt_spec)}")

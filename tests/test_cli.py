@@ -72,13 +72,14 @@ def test_deform_writes_each_t_and_the_figure(tmp_path, capsys):
 @pytest.mark.parametrize(
     "args,needle",
     [
-        (["reconstruct", "--object", "teapot", "--out", "{tmp}"], "neither a built-in object"),
-        (["reconstruct", "--mesh", "{tmp}/missing.obj", "--out", "{tmp}"], "not found"),
-        (["reconstruct", "--mesh", "{tmp}/nan.obj", "--out", "{tmp}"], "NaN"),
-        (["reconstruct", "--object", "box", "--touches", "-1", "--out", "{tmp}"], "touches"),
-        (["deform", "--source", "box", "--target", "mug", "--t", "0,2", "--out", "{tmp}"], "[0, 1]"),
-        (["deform", "--source", "box", "--target", "mug", "--t", "a,b", "--out", "{tmp}"], "comma-separated"),
-        (["reconstruct", "--object", "box", "--scale", "-2", "--mesh", "x", "--out", "{tmp}"], "not allowed"),
+        (["reconstruct", "--object", "teapot", "--out", "{tmp}/out"], "neither a built-in object"),
+        (["reconstruct", "--mesh", "{tmp}/missing.obj", "--out", "{tmp}/out"], "not found"),
+        (["reconstruct", "--mesh", "{tmp}/nan.obj", "--out", "{tmp}/out"], "NaN"),
+        (["reconstruct", "--object", "box", "--touches", "-1", "--out", "{tmp}/out"], "touches"),
+        (["deform", "--source", "box", "--target", "mug", "--t", "0,2", "--out", "{tmp}/out"], "[0, 1]"),
+        (["deform", "--source", "box", "--target", "mug", "--t", "a,b", "--out", "{tmp}/out"], "comma-separated"),
+        (["reconstruct", "--object", "box", "--mesh", "x", "--scale", "-2", "--out", "{tmp}/out"], "not allowed"),
+        (["reconstruct", "--mesh", "x.obj", "--scale", "-2", "--out", "{tmp}/out"], "--scale: must be > 0"),
     ],
 )
 def test_bad_input_one_line_nonzero(tmp_path, capsys, args, needle):
@@ -122,9 +123,9 @@ def test_reconstruct_with_sdh_touches(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["hand", "--q", "1,2", "--out", "{tmp}"], "7 values"),
-    (["hand", "--hand", "allegro", "--out", "{tmp}"], "unknown hand"),
-    (["hand", "--q", "0,3,0,0,0,0,0", "--out", "{tmp}"], "limits"),
+    (["hand", "--q", "1,2", "--out", "{tmp}/out"], "7 values"),
+    (["hand", "--hand", "allegro", "--out", "{tmp}/out"], "unknown hand"),
+    (["hand", "--q", "0,3,0,0,0,0,0", "--out", "{tmp}/out"], "limits"),
 ])
 def test_hand_bad_input(tmp_path, capsys, args, needle):
     code = main([a.replace("{tmp}", str(tmp_path)) for a in args])
@@ -142,16 +143,22 @@ def planned_sphere(tmp_path_factory):
 @pytest.mark.slow
 def test_plan_writes_grasp_and_metrics(planned_sphere):
     code, out = planned_sphere
-    assert code == 0
-    g = json.loads((out / "grasp.json").read_text())
+    m = json.loads((out / "metrics.json").read_text())
+    assert code == (0 if m["success"] else 1)  # the exit status is the primary verdict's
+    assert m["success_on"] == "physics on the true mesh" and m["success"] == m["physics"]["success"]
+    g = json.loads((out / m["files"]["grasp"]).read_text())
+    assert m["files"]["grasp"] == ("grasp.json" if m["success"] else "failed_grasp.json")
     assert g["hand"] == "sdh" and len(g["q"]) == 7 and len(g["T_world_palm"]) == 4 and len(g["contacts"]) == 3
     assert g["format_version"] == 1 and g["object"] == "sphere" and g["made_by"] == "plan"
-    m = json.loads((out / "metrics.json").read_text())
-    for key in ("quality", "residual_m", "penetration_m", "success", "true_mesh"):
+    assert g["command"].startswith("graspmoduli plan --object sphere") and g["success"] == m["success"]
+    for key in ("quality", "residual_m", "penetration_m", "success", "estimate", "true_mesh", "physics", "placement"):
         assert key in m
-    assert m["success"] and 0 < m["quality"] < 0.5 and m["quality"] == pytest.approx(g["quality"])
-    assert m["residual_m"] < 0.002 and m["penetration_m"] < 0.002 and m["success_on"] == "estimated surface"
+    est = m["estimate"]
+    assert est["success"] and 0 < est["quality"] < 0.5 and est["quality"] == pytest.approx(g["quality"])
+    assert est["residual_m"] < 0.002 and est["penetration_m"] < 0.002
     assert m["true_mesh"]["residual_m"] < 0.03  # a sphere is seen well: the contacts are near the real one too
+    man = json.loads((out / "manifest.json").read_text())
+    assert set(man["files"]) == {"grasp.glb", "metrics.json", m["files"]["grasp"]}
     assert len(trimesh.load(out / "grasp.glb").geometry) > 10  # the surface and the hand's parts
 
 
@@ -159,20 +166,23 @@ def test_plan_writes_grasp_and_metrics(planned_sphere):
 def test_transfer_from_a_grasp_file(planned_sphere, tmp_path, capsys):
     _, plan_out = planned_sphere
     out = tmp_path / "t"
+    grasp = json.loads((plan_out / "metrics.json").read_text())["files"]["grasp"]
     code = main(["transfer", "--source", "sphere", "--target", "cylinder", "--hand", "sdh", "--steps", "2",
-                 "--grasp", str(plan_out / "grasp.json"), "--out", str(out)])
-    assert code == 0
+                 "--grasp", str(plan_out / grasp), "--out", str(out)])
+    m = json.loads((out / "metrics.json").read_text())
+    assert code == (0 if m["success"] else 1)
     trace = json.loads((out / "trace.json").read_text())["steps"]
     assert [s["t"] for s in trace] == [0.0, 0.5, 1.0]
     for s in trace:
         for key in ("quality", "signed_quality", "max_contact_residual_m", "max_penetration_m", "q", "T_world_palm",
                     "time_s"):
             assert key in s
-    m = json.loads((out / "metrics.json").read_text())
-    assert set(m) >= {"final_quality", "success", "total_time_s", "true_mesh"}
+    assert set(m) >= {"final_quality", "success", "total_time_s", "true_mesh", "physics", "estimate"}
     assert m["track"] is True and m["iters"] == 20 and m["final_iters"] == 60  # the defaults, recorded
     assert m["warm_start"] is True
-    assert m["success"] == (m["final_quality"] > 0 and m["final_residual_m"] < 0.002 and m["final_penetration_m"] < 0.002)
+    assert m["estimate"]["success"] == (m["final_quality"] > 0 and m["final_residual_m"] < 0.002
+                                        and m["final_penetration_m"] < 0.002)
+    assert m["success"] == m["physics"]["success"] and (out / m["files"]["grasp"]).exists()
     _figure(out / "transfer.png")
     assert len(trimesh.load(out / "final.glb").geometry) > 10
 
@@ -183,13 +193,14 @@ def test_transfer_bad_grasp_files(tmp_path, capsys):
     nan = tmp_path / "nan.json"
     nan.write_text(json.dumps({"hand": "sdh", "q": [float("nan")] * 7, "palm_pose_9d": [0] * 9}).replace("NaN", "NaN"))
     for path, needle in ((other, "allegro"), (nan, "NaN"), (tmp_path / "missing.json", "cannot read")):
-        code = main(["transfer", "--source", "box", "--target", "bottle", "--grasp", str(path), "--out", str(tmp_path)])
+        code = main(["transfer", "--source", "box", "--target", "bottle", "--grasp", str(path), "--out",
+                     str(tmp_path / "out")])
         err = capsys.readouterr().err.strip().splitlines()
         assert code == 2 and needle in err[-1] and err[-1].startswith("graspmoduli: error:")
 
 
 def test_transfer_rejects_bad_iteration_settings(tmp_path, capsys):
-    for extra, needle in ((["--iters", "0"], "iters"), (["--final-iters", "-1"], "final_iters"),
+    for extra, needle in ((["--iters", "0"], "iters"), (["--final-iters", "-1"], "final-iters"),
                           (["--candidates", "0"], "candidates")):
         code = main(["transfer", "--source", "box", "--target", "bottle", *extra, "--out", str(tmp_path / "o")])
         err = capsys.readouterr().err.strip().splitlines()
@@ -237,7 +248,7 @@ def test_validate_writes_metrics_frames_and_plot(small_box, three_finger_grasp, 
     out2 = tmp_path / "val2"
     code, stdout, _ = _run(["validate", "--grasp", str(good), str(bad), "--mesh", str(mesh), "--no-shake",
                             "--out", str(out2)], capsys)
-    assert code == 0
+    assert code == 1  # one of the two fails: the verdict "every grasp passes" does not hold
     m2 = json.loads((out2 / "metrics.json").read_text())
     assert [g["success"] for g in m2["grasps"]] == [True, False] and m2["n_success"] == 1
     assert all(g["shake"] is None for g in m2["grasps"])

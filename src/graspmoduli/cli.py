@@ -1,7 +1,10 @@
 """The ``graspmoduli`` command line: argument parsing and printing over :mod:`graspmoduli.pipeline`.
 
-Every command calls one pipeline function, saves its typed result (``metrics.json``, the meshes, a figure)
-and prints one summary line; bad input gives one ``graspmoduli: error:`` line and exit code 2::
+Every command calls one pipeline function, saves its typed result (``metrics.json``, the meshes, a figure,
+``manifest.json``) into a fresh folder that replaces ``--out`` whole, and prints its summary. Exit status: 0
+when the verdict holds (or the command has none), 1 when the command ran but its verdict failed (plan,
+transfer, validate), 2 for bad input — one ``graspmoduli: error:`` line. Every warning is printed as it
+happens, as one ``graspmoduli: warning:`` line::
 
     graspmoduli objects
     graspmoduli reconstruct --object spray_bottle --touches 5 --out out/recon
@@ -15,14 +18,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import shlex
 import sys
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from graspmoduli import __version__
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
 
-__all__ = ["build_parser", "main"]
+__all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "build_parser", "main"]
+
+EXIT_OK = 0  #: the verdict holds (or the command has none)
+EXIT_FAILED = 1  #: the command ran; its verdict failed
+EXIT_BAD_INPUT = 2  #: bad input: one ``graspmoduli: error:`` line
 
 
 class _ArgumentParser(argparse.ArgumentParser):
@@ -56,16 +65,54 @@ def _progress(label: str):
 
 
 def _run(label: str, job, **kwargs):
-    """``job(progress=..., **kwargs)`` with a progress bar; the warnings it raises are printed, one line each."""
+    """``job(progress=..., **kwargs)`` with a progress bar."""
     update, close = _progress(label)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    try:
+        return job(progress=update, **kwargs)
+    finally:
+        close()
+
+
+def _warning_printer() -> Callable:
+    """A ``warnings.showwarning`` that prints each distinct warning once, as it happens, as one line."""
+    seen: set[str] = set()
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        text = " ".join(str(message).split())
+        if text in seen:
+            return
+        seen.add(text)
+        print(f"graspmoduli: warning: {text}", file=sys.stderr, flush=True)
+
+    return show
+
+
+# ---------------------------------------------------------------------------------------------- argument types
+def _number(kind: type, *, lo: float | None = None, hi: float | None = None, lo_open: bool = False) -> Callable:
+    """An argparse type: a finite ``kind`` (int or float) in [lo, hi] (``lo_open``: > lo)."""
+
+    def parse(text: str):
         try:
-            return job(progress=update, **kwargs)
-        finally:
-            close()
-            for w in caught:
-                print(f"graspmoduli: warning: {w.message}", file=sys.stderr)
+            v = kind(text)
+        except (TypeError, ValueError):
+            raise argparse.ArgumentTypeError(f"must be {'an integer' if kind is int else 'a number'}; "
+                                             f"received {text!r}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"must be finite; received {text!r}")
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            raise argparse.ArgumentTypeError(f"must be {'>' if lo_open else '>='} {lo:g}; received {text!r}")
+        if hi is not None and v > hi:
+            raise argparse.ArgumentTypeError(f"must be <= {hi:g}; received {text!r}")
+        return v
+
+    parse.__name__ = kind.__name__  # argparse names the type in its messages
+    return parse
+
+
+_POS_INT = _number(int, lo=1)
+_NONNEG_INT = _number(int, lo=0)
+_POS_FLOAT = _number(float, lo=0.0, lo_open=True)
+_NONNEG_FLOAT = _number(float, lo=0.0)
 
 
 def _parse_floats(text: str, name: str, n: int | None = None, lo: float | None = None, hi: float | None = None
@@ -81,10 +128,18 @@ def _parse_floats(text: str, name: str, n: int | None = None, lo: float | None =
     return vals
 
 
+def _placed(args: argparse.Namespace) -> dict:
+    return {"scale": args.scale, "pose": args.pose, "table": not args.no_table}
+
+
 def _object(args: argparse.Namespace):
     from graspmoduli.pipeline import as_object
 
-    return as_object(args.mesh or args.object, scale=args.scale)
+    return as_object(args.mesh or args.object, **_placed(args))
+
+
+def _verdict(ok: bool) -> int:
+    return EXIT_OK if ok else EXIT_FAILED
 
 
 # ---------------------------------------------------------------------------------------------- commands
@@ -108,8 +163,6 @@ def _cmd_objects(args: argparse.Namespace) -> int:
 def _cmd_reconstruct(args: argparse.Namespace) -> int:
     import graspmoduli as gm
 
-    if args.touches < 0:
-        raise InvalidArgumentError(f"--touches must be >= 0; received {args.touches}")
     rec = gm.reconstruct(_object(args), touches=args.touches, seed=args.seed, kernel=args.kernel,
                          strategy=args.strategy, hand=None if args.hand == "none" else args.hand,
                          n_visual=args.n_visual, resolution=args.resolution,
@@ -125,8 +178,8 @@ def _cmd_deform(args: argparse.Namespace) -> int:
 
     ts = _parse_floats(args.t, "--t", lo=0.0, hi=1.0)
     kernels = ["matern32", "thin_plate"] if args.kernel == "both" else [args.kernel]
-    d = _run("deform", gm.deform, source=as_object(args.source, scale=args.scale),
-             target=as_object(args.target, scale=args.scale), ts=ts, kernels=kernels,
+    d = _run("deform", gm.deform, source=as_object(args.source, **_placed(args)),
+             target=as_object(args.target, **_placed(args)), ts=ts, kernels=kernels,
              touches=args.touches, n_visual=args.n_visual, resolution=args.resolution, seed=args.seed)
     d.save(args.out)
     print(f"{d.summary()} -> {args.out}")
@@ -135,15 +188,17 @@ def _cmd_deform(args: argparse.Namespace) -> int:
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     import graspmoduli as gm
+    from graspmoduli.planning.criteria import check_graspable
 
-    if args.chains < 1 or args.iters < 0:
-        raise InvalidArgumentError(f"--chains must be >= 1 and --iters >= 0; received {args.chains} and {args.iters}")
     hand = gm.load_hand(args.hand)
-    rec = gm.reconstruct(_object(args), touches=args.touches, seed=args.seed)
-    r = _run("plan", gm.plan, reconstruction=rec, hand=hand, chains=args.chains, iters=args.iters, seed=args.seed)
-    r.save(args.out)
-    print(f"{r.summary()} -> {args.out}")
-    return 0
+    obj = _object(args)
+    check_graspable(obj)
+    rec = gm.reconstruct(obj, touches=args.touches, seed=args.seed)
+    r = _run("plan", gm.plan, reconstruction=rec, hand=hand, chains=args.chains, iters=args.iters, seed=args.seed,
+             physics=not args.no_physics)
+    files = r.save(args.out)
+    print(f"{r.summary()} -> {args.out}/{files['grasp']}")
+    return _verdict(r.success)
 
 
 def _cmd_transfer(args: argparse.Namespace) -> int:
@@ -152,14 +207,14 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
 
     hand = gm.load_hand(args.hand)
     grasp = gm.HandGrasp.load(args.grasp) if args.grasp else None
-    src, tgt = as_object(args.source, scale=args.scale), as_object(args.target, scale=args.scale)
+    src, tgt = as_object(args.source, **_placed(args)), as_object(args.target, **_placed(args))
     r = _run("transfer", gm.transfer, source=src, target=tgt, grasp=grasp, hand=hand, steps=args.steps,
              method=args.method, iters=args.iters, final_iters=args.final_iters,
              track=False if args.no_track else None, warm_start=not args.no_warm_start, seed=args.seed,
-             touches=args.touches, candidates=args.candidates)
-    r.save(args.out)
-    print(f"{r.summary()} -> {args.out}")
-    return 0
+             touches=args.touches, candidates=args.candidates, physics=not args.no_physics)
+    files = r.save(args.out)
+    print(f"{r.summary()} -> {args.out}/{files['grasp']}")
+    return _verdict(r.success)
 
 
 def _cmd_hand(args: argparse.Namespace) -> int:
@@ -170,7 +225,10 @@ def _cmd_hand(args: argparse.Namespace) -> int:
 
     hand = gm.load_hand(args.hand)
     q = hand.check_q(torch.tensor([_parse_floats(args.q, "--q", n=hand.n_act)], dtype=torch.float64), limits="raise")
-    info = save_hand_pose(args.out, hand, q)
+    from graspmoduli.pipeline.outputs import run_folder
+
+    with run_folder(args.out, kind="hand") as tmp:
+        info = save_hand_pose(tmp, hand, q)
     print(f"{hand.name}: fingertips at z = {', '.join(f'{t[2]:.4f}' for t in info['fingertips_m'].values())} m "
           f"-> {args.out}")
     return 0
@@ -186,7 +244,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     if files.get("frames_note"):
         print(f"graspmoduli: warning: no frames: {files['frames_note']}", file=sys.stderr)
     print(f"{report.summary()} -> {args.out}")
-    return 0
+    return _verdict(report.passed)
 
 
 def _cmd_explore(args: argparse.Namespace) -> int:
@@ -207,7 +265,12 @@ def _parents() -> dict[str, argparse.ArgumentParser]:
     g.add_argument("--object", help="built-in object name (see `graspmoduli objects`) or a mesh path")
     g.add_argument("--mesh", help="mesh file (OBJ, STL, PLY, GLB, OFF)")
     scale = argparse.ArgumentParser(add_help=False)
-    scale.add_argument("--scale", type=float, default=1.0, help="scale applied to mesh files (0.001 for mm)")
+    scale.add_argument("--scale", type=_POS_FLOAT, default=1.0, help="scale applied to mesh files (0.001 for mm)")
+    scale.add_argument("--pose", choices=["table", "stable", "as-is"], default="table",
+                       help="how a mesh file is placed: table (default: its lowest point on the table z = 0, centred "
+                            "on the z axis), stable (its most probable resting pose, then on the table), as-is "
+                            "(its own frame)")
+    scale.add_argument("--no-table", action="store_true", help="no table plane: the hand may pass below z = 0")
     seed = argparse.ArgumentParser(add_help=False)
     seed.add_argument("--seed", type=int, default=0, help="seeds the sensing and the optimisers (default 0)")
     out = argparse.ArgumentParser(add_help=False)
@@ -215,7 +278,7 @@ def _parents() -> dict[str, argparse.ArgumentParser]:
     hand = argparse.ArgumentParser(add_help=False)
     hand.add_argument("--hand", default="sdh", help="hand model (available: sdh)")
     touches = argparse.ArgumentParser(add_help=False)
-    touches.add_argument("--touches", type=int, default=5, help="haptic touches per object (default 5)")
+    touches.add_argument("--touches", type=_NONNEG_INT, default=5, help="haptic touches per object (default 5)")
     pair = argparse.ArgumentParser(add_help=False)
     pair.add_argument("--source", required=True, help="built-in name or mesh path")
     pair.add_argument("--target", required=True, help="built-in name or mesh path")
@@ -240,31 +303,35 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--strategy", default="random",
                    help="touch selection: random (random approach rays), max_variance, oracle or a policy .zip")
     s.add_argument("--hand", default="none", help="touch with a hand ('sdh': close the fingers) or 'none' (probe)")
-    s.add_argument("--n-visual", type=int, default=200, help="depth points after subsampling (default 200)")
-    s.add_argument("--resolution", type=int, default=64,
+    s.add_argument("--n-visual", type=_POS_INT, default=200, help="depth points after subsampling (default 200)")
+    s.add_argument("--resolution", type=_number(int, lo=8), default=64,
                    help="marching-cubes grid per axis (default 64, rounded to 4k+1 = 65 for the narrow band)")
     s.add_argument("--fit-hyperparameters", action="store_true", help="fit the kernel's hyper-parameters first")
     s.set_defaults(func=_cmd_reconstruct)
 
     s = sub.add_parser("plan", help="plan a grasp from scratch (simulated annealing; the baseline)",
                        parents=[P["object"], P["scale"], P["hand"], P["touches"], P["seed"], P["out"]])
-    s.add_argument("--chains", type=int, default=16, help="annealing chains (default 16)")
-    s.add_argument("--iters", type=int, default=100, help="annealing iterations (default 100)")
+    s.add_argument("--chains", type=_POS_INT, default=16, help="annealing chains (default 16)")
+    s.add_argument("--iters", type=_NONNEG_INT, default=100, help="annealing iterations (default 100)")
+    s.add_argument("--no-physics", action="store_true",
+                   help="skip the MuJoCo check on the true mesh (the verdict is then the true mesh's geometry)")
     s.set_defaults(func=_cmd_plan)
 
     s = sub.add_parser("transfer", help="carry a grasp from one shape to another along γ(t)",
                        parents=[P["pair"], P["scale"], P["hand"], P["touches"], P["seed"], P["out"]])
-    s.add_argument("--steps", type=int, default=20, help="steps in t (default 20)")
+    s.add_argument("--steps", type=_POS_INT, default=20, help="steps in t (default 20)")
     s.add_argument("--grasp", help="source grasp.json (default: plan one on the source)")
     s.add_argument("--method", choices=["lbfgs", "adam", "gd", "lm"], default="lbfgs", help="optimiser per step")
-    s.add_argument("--iters", type=int, default=20, help="optimiser iterations per step (default 20)")
-    s.add_argument("--final-iters", type=int, default=None, help="iterations at t = 1 (default 3 x --iters)")
+    s.add_argument("--iters", type=_POS_INT, default=20, help="optimiser iterations per step (default 20)")
+    s.add_argument("--final-iters", type=_POS_INT, default=None, help="iterations at t = 1 (default 3 x --iters)")
     s.add_argument("--no-track", action="store_true",
                    help="run every step's iterations in full (default with lbfgs: stop a step once the grasp is "
                         "back within half the success tolerances)")
     s.add_argument("--no-warm-start", action="store_true",
                    help="start every step's L-BFGS afresh (default: from the previous step's curvature pairs)")
-    s.add_argument("--candidates", type=int, default=1,
+    s.add_argument("--no-physics", action="store_true",
+                   help="skip the MuJoCo check on the true target (the verdict is then the true mesh's geometry)")
+    s.add_argument("--candidates", type=_POS_INT, default=1,
                    help="transfer up to this many of the planner's source grasps at once and keep the best at "
                         "t = 1 (slower, higher Q; default 1)")
     s.set_defaults(func=_cmd_transfer)
@@ -279,22 +346,22 @@ def build_parser() -> argparse.ArgumentParser:
                        parents=[P["pair"], P["scale"], P["touches"], P["seed"], P["out"]])
     s.add_argument("--t", default="0,0.06,0.12,0.5,1", help="comma-separated t values (default the seed's)")
     s.add_argument("--kernel", choices=["both", "thin_plate", "matern32"], default="both")
-    s.add_argument("--n-visual", type=int, default=200)
-    s.add_argument("--resolution", type=int, default=64)
+    s.add_argument("--n-visual", type=_POS_INT, default=200)
+    s.add_argument("--resolution", type=_number(int, lo=8), default=64)
     s.set_defaults(func=_cmd_deform)
 
     s = sub.add_parser("validate", help="check grasps in MuJoCo: approach, squeeze, disturb along +-x/y/z, shake",
                        parents=[P["object"], P["scale"], P["out"]])
     s.add_argument("--grasp", required=True, nargs="+", help="grasp.json file(s) written by plan or transfer")
-    s.add_argument("--mass", type=float, default=0.1, help="object mass in kg (default 0.1); the force is its weight")
-    s.add_argument("--friction", type=float, default=0.6, help="sliding friction (default 0.6)")
-    s.add_argument("--torsional-friction", type=float, default=0.02, help="torsional friction (default 0.02)")
-    s.add_argument("--squeeze", type=float, default=0.2,
+    s.add_argument("--mass", type=_POS_FLOAT, default=0.1, help="object mass in kg (default 0.1); the force is its weight")
+    s.add_argument("--friction", type=_POS_FLOAT, default=0.6, help="sliding friction (default 0.6)")
+    s.add_argument("--torsional-friction", type=_NONNEG_FLOAT, default=0.02, help="torsional friction (default 0.02)")
+    s.add_argument("--squeeze", type=_NONNEG_FLOAT, default=0.2,
                    help="joint targets past the grasp on the 6 flexion joints, rad (default 0.2: ~1 N·m per joint)")
     s.add_argument("--decomposition", choices=["auto", "coacd", "hull"], default="auto",
                    help="object collision shape: auto (convex as is, else CoACD parts), coacd, hull")
     s.add_argument("--no-shake", action="store_true", help="skip the harder shake tier")
-    s.add_argument("--jobs", type=int, default=2, help="processes for several grasps (default 2)")
+    s.add_argument("--jobs", type=_POS_INT, default=2, help="processes for several grasps (default 2)")
     s.set_defaults(func=_cmd_validate)
 
     s = sub.add_parser("explore", help="compare touch strategies: Chamfer after each touch, same objects and seeds",
@@ -304,26 +371,45 @@ def build_parser() -> argparse.ArgumentParser:
                    "policy .zip files (default: random max_variance)")
     s.add_argument("--objects", nargs="+", default=["heldout"],
                    help="an object set (train, heldout, or a TOML file) or mesh files (default heldout)")
-    s.add_argument("--touches", type=int, default=10)
-    s.add_argument("--episodes", type=int, default=20)
-    s.add_argument("--n-directions", type=int, default=48, help="candidate touches (must match a policy's)")
+    s.add_argument("--touches", type=_NONNEG_INT, default=10)
+    s.add_argument("--episodes", type=_POS_INT, default=20)
+    s.add_argument("--n-directions", type=_POS_INT, default=48, help="candidate touches (must match a policy's)")
     s.add_argument("--sensor", choices=["probe", "sdh"], default="probe")
     s.set_defaults(func=_cmd_explore)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code (0 success, 2 bad input)."""
+    """Run the command line; returns the exit status (:data:`EXIT_OK` 0 the verdict holds, :data:`EXIT_FAILED`
+    1 it failed, :data:`EXIT_BAD_INPUT` 2 bad input)."""
+    from graspmoduli.pipeline.outputs import check_out, run_command
+
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    args = parser.parse_args(argv)
     try:
-        return int(args.func(args))
-    except GraspModuliError as exc:
-        print(f"graspmoduli: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:  # pragma: no cover
-        print("graspmoduli: interrupted", file=sys.stderr)
-        return 130
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or one bad-argument line (printed already)
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+    token = run_command.set(shlex.join(["graspmoduli", *argv]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.showwarning = _warning_printer()
+        try:
+            if getattr(args, "out", None) is not None:
+                check_out(args.out)  # before the work: a folder holding other files is refused now, not after it
+            return int(args.func(args))
+        except GraspModuliError as exc:
+            print(f"graspmoduli: error: {' '.join(str(exc).split())}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        except OSError as exc:  # the file system refused (a full disk, a read-only folder)
+            where = f": {exc.filename}" if getattr(exc, "filename", None) else ""
+            print(f"graspmoduli: error: {exc.strerror or exc}{where}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        except KeyboardInterrupt:  # pragma: no cover
+            print("graspmoduli: interrupted; no output was written", file=sys.stderr)
+            return 130
+        finally:
+            run_command.reset(token)
 
 
 if __name__ == "__main__":  # pragma: no cover

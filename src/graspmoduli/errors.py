@@ -24,6 +24,7 @@ __all__ = [
     "JointLimitWarning",
     "MeshError",
     "MeshQualityWarning",
+    "MeshUnitsError",
     "NumericalError",
     "OutOfModelCubeError",
     "UnknownLinkError",
@@ -57,6 +58,10 @@ class FrameMismatchError(GraspModuliError, ValueError):
 
 class MeshError(GraspModuliError, ValueError):
     """A mesh could not be loaded or is unusable (empty, no faces, non-finite vertices)."""
+
+
+class MeshUnitsError(MeshError):
+    """A mesh whose size says its units are probably not metres (e.g. millimetres)."""
 
 
 class UnknownObjectError(GraspModuliError, KeyError):

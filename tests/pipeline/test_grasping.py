@@ -75,8 +75,9 @@ def test_several_candidates_transfer_at_once_and_the_best_is_kept(monkeypatch):
     assert settled and settled[0] == 3  # this pair's planner has 3 successful chains
     assert len(cands) == 2  # the one that did not settle force closed is not transferred
     chosen = cands[r.chosen_candidate]
-    assert m["final_quality"] == chosen["final_quality"] and r.success == chosen["success"]
-    assert all(chosen["final_quality"] >= c["final_quality"] for c in cands if c["success"] == chosen["success"])
+    assert m["final_quality"] == chosen["final_quality"] and r.estimate_success == chosen["estimate_success"]
+    assert all(chosen["final_quality"] >= c["final_quality"] for c in cands
+               if c["estimate_success"] == chosen["estimate_success"])
     assert all(st.x.shape == (1, 16) for st in r.trace) and len(r.source_grasp) == 1
     assert m["source_quality"] == chosen["source_quality"] > 0
     with pytest.raises(InvalidArgumentError, match="candidates"):

@@ -21,12 +21,28 @@ class ObjectModel:
             z = 0, centred on the z axis.
         params: the size parameters the object was made with (metres), for the record.
         source: ``"builtin"`` or the path of the mesh file.
+        placement: how the mesh was put in the world (:func:`~graspmoduli.objects.load_mesh`: ``pose``,
+            ``T_world_file``, ``table_height``); ``None`` for built-in objects, which are made standing on the
+            table.
     """
 
     name: str
     mesh: trimesh.Trimesh
     params: dict[str, Any] = field(default_factory=dict)
     source: str = "builtin"
+    placement: dict[str, Any] | None = None
+
+    @property
+    def table_height(self) -> float | None:
+        """z of the table plane the object stands on and the hand must stay above (``None``: no table)."""
+        return 0.0 if self.placement is None else self.placement.get("table_height", 0.0)
+
+    def placement_json(self) -> dict[str, Any]:
+        """The placement as written into ``metrics.json``."""
+        if self.placement is None:
+            return {"pose": "built-in (made standing on the table)", "table_height": 0.0,
+                    "bounds_m": np.asarray(self.mesh.bounds).round(6).tolist()}
+        return dict(self.placement)
 
     @property
     def centroid(self) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 from collections.abc import Callable
 from pathlib import Path
@@ -68,13 +69,16 @@ def make_object(name: str, **params: float) -> ObjectModel:
     return ObjectModel(name=name, mesh=mesh, params={**allowed, **{k: float(v) for k, v in params.items()}})
 
 
-def resolve_object(spec: str | Path, *, scale: float = 1.0, **params: Any) -> ObjectModel:
+def resolve_object(spec: str | Path, *, scale: float = 1.0, pose: str = "table", table: bool = True,
+                   **params: Any) -> ObjectModel:
     """Turn a built-in name or a mesh path into an :class:`ObjectModel`.
 
     Args:
         spec: a built-in name (``"box"``) or a path to an OBJ/STL/PLY/GLB/OFF file.
         scale: multiply a loaded mesh's coordinates by this (e.g. 0.001 for a mesh in millimetres).
             Ignored for built-in objects, whose sizes are set through ``params``.
+        pose, table: how a loaded mesh is placed (:func:`~graspmoduli.objects.load_mesh`); a built-in object
+            stands on the table (``table=False`` removes the table).
         **params: size parameters of a built-in family.
 
     Raises:
@@ -82,10 +86,13 @@ def resolve_object(spec: str | Path, *, scale: float = 1.0, **params: Any) -> Ob
     """
     text = str(spec)
     if text in BUILTIN_OBJECTS:
-        return make_object(text, **params)
+        obj = make_object(text, **params)
+        if not table:
+            obj = dataclasses.replace(obj, placement={**obj.placement_json(), "table_height": None})
+        return obj
     path = Path(text)
     if path.suffix.lower() in MESH_SUFFIXES or path.exists():
-        return load_mesh(path, scale=scale)
+        return load_mesh(path, scale=scale, pose=pose, table=table)
     raise UnknownObjectError(
         f"{text!r} is neither a built-in object ({', '.join(list_objects())}) nor a mesh file "
         f"({', '.join(sorted(MESH_SUFFIXES))})"

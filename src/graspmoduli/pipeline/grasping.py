@@ -1,10 +1,13 @@
 """The pipeline's grasp steps: plan a grasp from scratch, transfer a grasp to a new shape.
 
-Both report every grasp twice: against the estimated surface the optimiser saw (``success``), and — where
-the true mesh is known (built-in objects, mesh files) — against the true mesh (``true_mesh``: contact
-residual, penetration and Q with the mesh's normals, centre of mass and radius;
-:func:`~graspmoduli.planning.criteria.true_mesh_score`). Success means Q > 0, residual < 2 mm and
-penetration < 2 mm (:data:`~graspmoduli.planning.criteria.SUCCESS_RULE`).
+Both report every grasp three ways (:class:`~graspmoduli.pipeline.results.GraspVerdicts`): against the
+estimated surface the optimiser saw (``estimate_success``: Q > 0, residual < 2 mm and penetration < 2 mm,
+:data:`~graspmoduli.planning.criteria.SUCCESS_RULE`), against the true mesh's geometry (``true_mesh``: the
+same rule with the mesh's contacts, normals, centre of mass and radius;
+:func:`~graspmoduli.planning.criteria.true_mesh_score`), and in physics (``physics``: the MuJoCo protocol of
+:func:`~graspmoduli.validate` on the true mesh, ``physics=True`` by default). The primary verdict
+``success`` is the physics one — whether the grasp holds the real object — or, without physics, the true
+mesh's.
 """
 
 from __future__ import annotations
@@ -49,8 +52,24 @@ def _true_score(hand: Hand, obj: ObjectModel, x: torch.Tensor, contacts: torch.T
     return true_mesh_score(hand, obj.mesh, T, q, contacts.detach().numpy())
 
 
+def _physics(grasp: HandGrasp, obj: ObjectModel):
+    """The MuJoCo protocol (default numbers) for the grasp on the true mesh, or None for a hand without a model."""
+    from graspmoduli.sim import SIM_HANDS, validate_grasp
+
+    if grasp.hand not in SIM_HANDS:
+        return None
+    return validate_grasp(obj.mesh, grasp.T_world_palm[0].numpy(), grasp.q[0].numpy())
+
+
+def _table(*objs: ObjectModel) -> float | None:
+    """The table plane the hand must stay above: None if any object has none."""
+    heights = [o.table_height for o in objs]
+    return None if any(h is None for h in heights) else max(heights)
+
+
 def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str | Hand | None = None,
-         chains: int = 16, iters: int = 100, seed: int | None = None, progress: Progress | None = None) -> PlanResult:
+         chains: int = 16, iters: int = 100, seed: int | None = None, physics: bool = True,
+         progress: Progress | None = None) -> PlanResult:
     """Plan a grasp from scratch on a reconstructed surface (simulated annealing + L-BFGS refinement).
 
     Args:
@@ -59,46 +78,52 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
         hand: the hand (default the SDH).
         chains, iters: annealing chains and steps.
         seed: seeds the planner (default the reconstruction's seed).
+        physics: check the grasp in MuJoCo on the true mesh (the primary verdict; ≈ 1 s, more the first time a
+            non-convex mesh is decomposed).
 
     Raises:
         InvalidArgumentError: ``chains`` or ``iters`` < 1, or an unknown hand.
     """
     if int(chains) != chains or chains < 1 or int(iters) != iters or iters < 0:
         raise InvalidArgumentError(f"chains must be >= 1 and iters >= 0; received chains={chains!r}, iters={iters!r}")
-    if not isinstance(reconstruction, Reconstruction):
-        reconstruction = reconstruct(reconstruction, seed=0 if seed is None else seed)
-    seed = reconstruction.seed if seed is None else seed
     hand = load_hand(hand)
+    if not isinstance(reconstruction, Reconstruction):
+        obj = as_object(reconstruction)
+        check_graspable(obj)
+        reconstruction = reconstruct(obj, seed=0 if seed is None else seed)
+    else:
+        check_graspable(reconstruction.object)
+    seed = reconstruction.seed if seed is None else seed
     obj = reconstruction.object
-    check_graspable(obj)
     t0 = time.perf_counter()
     gp = reconstruction.surface
     x, o, info = plan_grasp(gp, gp.frame.bounds_world(), chains=chains, iters=iters, seed=seed, hand=hand,
-                            progress=progress)
+                            progress=progress, table_height=obj.table_height)
     with torch.no_grad():
         terms = o.terms(x)
     q = float(o.quality(terms)[0])
     res, pen = float(terms.contact_residual[0]), float(terms.penetration[0])
     ok = bool(succeeded(q, res, pen))
-    grasp = HandGrasp.from_state(hand, x, terms.contacts, terms.normals, [q], object=obj.name, made_by="plan",
-                                 extra={"success": ok})
-    return PlanResult(grasp, ok, q, res, pen, _true_score(hand, obj, x, terms.contacts[0]), reconstruction, hand,
-                      _planner_info(info), time.perf_counter() - t0, seed)
+    grasp = HandGrasp.from_state(hand, x, terms.contacts, terms.normals, [q], object=obj.name, made_by="plan")
+    true = _true_score(hand, obj, x, terms.contacts[0])
+    sim = _physics(grasp, obj) if physics else None
+    return PlanResult(grasp, ok, q, res, pen, true, reconstruction, hand, _planner_info(info),
+                      time.perf_counter() - t0, seed, sim)
 
 
-def _start_objective(hand: Hand, path, x0: torch.Tensor):
+def _start_objective(hand: Hand, path, x0: torch.Tensor, table_height: float | None = 0.0):
     """The objective on S_0 with the texels nearest the surface at ``x0``; the centre-of-mass grid comes from
     the path's cached end grids (the ones the transfer itself uses)."""
     s0, bounds = path.at(0.0), path.frame.bounds_world()
     return objective_on(hand, s0, bounds, nearest_texels(hand, s0, x0),
-                        path_grid_values(path, bounds, COM_RESOLUTION)(0.0))
+                        path_grid_values(path, bounds, COM_RESOLUTION)(0.0), table_height=table_height)
 
 
 def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
              target: Reconstruction | ObjectModel | str | Path, *, grasp: HandGrasp | None = None,
              hand: str | Hand | None = None, steps: int = 20, method: str = "lbfgs", iters: int = 20,
              final_iters: int | None = None, track: bool | None = None, warm_start: bool = True, seed: int = 0,
-             touches: int = 5, plan_attempts: int = 3, candidates: int = 1,
+             touches: int = 5, plan_attempts: int = 3, candidates: int = 1, physics: bool = True,
              progress: Progress | None = None) -> TransferResult:
     """Carry a grasp from the source shape to the target shape along γ(t) = (1 − t)·m_source + t·m_target.
 
@@ -117,7 +142,8 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     as one batch and the best at t = 1 (successful first, then the highest Q) is returned.
 
     Objects or names given as ``source`` / ``target`` are reconstructed with ``touches`` random touches, seeds
-    ``seed`` and ``seed + 1``.
+    ``seed`` and ``seed + 1``. ``physics`` checks the final grasp in MuJoCo on the real target (the primary
+    verdict).
 
     Raises:
         InvalidArgumentError: bad settings, a grasp for another hand, or a source grasp (given, or every planned
@@ -142,20 +168,23 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
         source.grasp.check_hand(hand)
         x_given = source.grasp.state(hand)[:1]
     src = source.reconstruction if isinstance(source, PlanResult) else source
+    src_obj = src.object if isinstance(src, Reconstruction) else as_object(src)
+    tgt_obj = target.object if isinstance(target, Reconstruction) else as_object(target)
+    for o in (src_obj, tgt_obj):
+        check_graspable(o)
     if not isinstance(src, Reconstruction):
-        src = reconstruct(as_object(src), touches=touches, seed=seed)
+        src = reconstruct(src_obj, touches=touches, seed=seed)
     if not isinstance(target, Reconstruction):
-        target = reconstruct(as_object(target), touches=touches, seed=seed + 1, kernel=src.kernel)
+        target = reconstruct(tgt_obj, touches=touches, seed=seed + 1, kernel=src.kernel)
     if src.kernel != target.kernel:
         raise InvalidArgumentError(f"source and target must share a kernel; received {src.kernel!r} and {target.kernel!r}")
-    for o in (src.object, target.object):
-        check_graspable(o)
+    table = _table(src.object, target.object)
     t0 = time.perf_counter()
     path = fit_shape_pair(src.observation, target.observation, kernel=src.kernel)
     bounds = path.frame.bounds_world()
     if x_given is not None:
         with torch.no_grad():
-            res_given = float(_start_objective(hand, path, x_given).terms(x_given, with_quality=False)
+            res_given = float(_start_objective(hand, path, x_given, table).terms(x_given, with_quality=False)
                               .contact_residual[0])
         if res_given > GIVEN_GRASP_TOLERANCE:
             raise InvalidArgumentError(
@@ -167,12 +196,14 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     x0 = x_given
     for attempt in range(1 if x_given is not None else plan_attempts):
         if x_given is None:
-            x0, _, info = plan_grasp(path.at(0.0), bounds, seed=seed + 1000 * attempt, hand=hand, progress=progress)
+            x0, _, info = plan_grasp(path.at(0.0), bounds, seed=seed + 1000 * attempt, hand=hand, progress=progress,
+                                     table_height=table)
             if candidates > 1 and info["candidates"].shape[0] > 1:
                 x0 = info["candidates"][:candidates]
             planned = _planner_info(info)
         t_plan = time.perf_counter() - t0
-        trace = transfer_hand(path, x0, ts[:1], method=method, iters=iters, hand=hand)  # settle on S_0 first
+        trace = transfer_hand(path, x0, ts[:1], method=method, iters=iters, hand=hand,  # settle on S_0 first
+                              table_height=table)
         first = trace[0]
         closed = first.quality > 0
         if bool(closed.any()):
@@ -188,20 +219,20 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
             f"the {what} source grasp is not force closed on the source surface (Q = {first.quality[0]:.3g}); "
             "plan one with `graspmoduli plan` or omit --grasp")
     trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, final_iters=final_iters, track=track,
-                           warm_start=warm_start, hand=hand, progress=progress)
+                           warm_start=warm_start, hand=hand, progress=progress, table_height=table)
     end = trace[-1]
     ok_end = succeeded(end.quality, end.residual, end.penetration)
     chosen = int(np.argmax(np.where(ok_end, end.quality, -1.0 + end.quality)))  # successful first, then Q
-    cand = [{"final_quality": float(end.quality[i]), "success": bool(ok_end[i]),
+    cand = [{"final_quality": float(end.quality[i]), "estimate_success": bool(ok_end[i]),
              "source_quality": float(first.quality[i])} for i in range(end.x.shape[0])]
     trace = [st.select(chosen) for st in trace]
     first, last = trace[0], trace[-1]
     ok = bool(ok_end[chosen])
     tobj = target.object
     final = HandGrasp.from_state(hand, last.x, last.terms.contacts, last.terms.normals, last.quality,
-                                 object=tobj.name, made_by="transfer", extra={"success": ok, "source": src.object.name})
+                                 object=tobj.name, made_by="transfer", extra={"source": src.object.name})
     x_start = x0[chosen : chosen + 1]
-    obj0 = _start_objective(hand, path, x_start)
+    obj0 = _start_objective(hand, path, x_start, table)
     with torch.no_grad():
         t_start = obj0.terms(x_start)
     source_grasp = HandGrasp.from_state(hand, x_start, t_start.contacts, t_start.normals, obj0.quality(t_start),
@@ -210,5 +241,8 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
                 "warm_start": warm_start, "seed": seed}
     timings = {"plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),
                "total_time_s": time.perf_counter() - t0}
-    return TransferResult(final, ok, source_grasp, trace, path, _true_score(hand, tobj, last.x, last.terms.contacts[0]),
-                          src.object, tobj, hand, settings, timings, cand, chosen, planned, failed_plans)
+    true = _true_score(hand, tobj, last.x, last.terms.contacts[0])
+    sim = _physics(final, tobj) if physics else None
+    timings["total_time_s"] = time.perf_counter() - t0
+    return TransferResult(final, ok, source_grasp, trace, path, true, src.object, tobj, hand, settings, timings, cand,
+                          chosen, planned, failed_plans, sim)

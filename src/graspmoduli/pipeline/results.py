@@ -29,6 +29,7 @@ from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.hands.grasp import HandGrasp
 from graspmoduli.hands.hand import Hand
 from graspmoduli.objects.model import ObjectModel
+from graspmoduli.pipeline.outputs import current_command, run_folder
 from graspmoduli.planning.criteria import SUCCESS_RULE, TrueMeshScore
 from graspmoduli.planning.transfer import HandStep
 from graspmoduli.sensing.observation import Observation
@@ -47,15 +48,6 @@ def odd_resolution(n: int) -> int:
     if n < 8:
         raise InvalidArgumentError(f"resolution must be >= 8; received {n}")
     return 4 * round((n - 1) / 4) + 1
-
-
-def _out(path: str | Path) -> Path:
-    out = Path(path)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InvalidArgumentError(f"cannot create output folder {str(path)!r}: {exc.strerror}") from exc
-    return out
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
@@ -116,7 +108,8 @@ class Reconstruction:
         m, ls = self.metrics, self.level_set
         ell = getattr(self.surface.kernel, "lengthscale", None)
         return {
-            "object": self.object.name, "source": self.object.source, "kernel": self.kernel, "touches": self.touches,
+            "object": self.object.name, "source": self.object.source, "placement": self.object.placement_json(),
+            "kernel": self.kernel, "touches": self.touches,
             "strategy": self.strategy, "hand": self.hand or "none", "seed": self.seed,
             "n_visual": self.observation.n_visual, "n_haptic": self.observation.n_haptic,
             "chamfer": m.chamfer, "chamfer_mm": m.chamfer * 1000, "accuracy_mm": m.accuracy * 1000,
@@ -135,9 +128,12 @@ class Reconstruction:
 
     def save(self, out: str | Path) -> dict[str, str]:
         """Write ``metrics.json``, ``surface.ply``, ``surface.glb`` and ``reconstruction.png``."""
+        with run_folder(out, kind="reconstruction", seeds={"seed": self.seed}) as tmp:
+            return self._write(tmp)
+
+    def _write(self, out: Path) -> dict[str, str]:
         from graspmoduli.figures import save_reconstruction_figure
 
-        out = _out(out)
         mesh = self.level_set.mesh
         mesh.export(out / "surface.ply")
         mesh.export(out / "surface.glb")
@@ -170,6 +166,7 @@ class Deformation:
                       "volume_m3": float(ls.mesh.volume) if ls.mesh.is_watertight else None}
                      for t, ls in zip(self.ts, v)] for k, v in self.level_sets.items()}
         return {"source": self.source.name, "target": self.target.name, "t": list(self.ts),
+                "placement": {"source": self.source.placement_json(), "target": self.target.placement_json()},
                 "kernels": list(self.level_sets), "touches": self.touches, "seed": self.seed,
                 "n_visual": [o.n_visual for o in self.observations], "n_haptic": [o.n_haptic for o in self.observations],
                 "levels": per_t, "end_metrics": self._ends(), "total_s": self.time_s,
@@ -186,9 +183,12 @@ class Deformation:
 
     def save(self, out: str | Path) -> dict[str, str]:
         """Write ``{kernel}_t{t}.ply`` per t, ``deformation.png`` and ``metrics.json``."""
+        with run_folder(out, kind="deformation", seeds={"seed": self.seed}) as tmp:
+            return self._write(tmp)
+
+    def _write(self, out: Path) -> dict[str, str]:
         from graspmoduli.figures import save_deformation_figure
 
-        out = _out(out)
         files = {}
         for k, sets in self.level_sets.items():
             for t, ls in zip(self.ts, sets):
@@ -206,29 +206,127 @@ class Deformation:
 
 
 # ---------------------------------------------------------------------------------------------- grasps
-def _grasp_line(what: str, success: bool, quality: float, residual_m: float, penetration_m: float,
-                true_mesh: TrueMeshScore | None) -> str:
-    """``"<what> success on the estimated surface, FAILED on the true mesh: Q …, residual …, penetration …
-    (true mesh: Q …, residual …)"``: both verdicts and the numbers behind them."""
-    verdict = f"{'success' if success else 'FAILED'} on the estimated surface"
-    tm = ""
-    if true_mesh is not None:
-        verdict += f", {'success' if true_mesh.success else 'FAILED'} on the true mesh"
-        tm = f" (true mesh: Q {true_mesh.quality:.3f}, residual {true_mesh.residual_m * 1000:.1f} mm)"
-    return (f"{what} {verdict}: Q {quality:.3f}, residual {residual_m * 1000:.2f} mm, penetration "
-            f"{penetration_m * 1000:.2f} mm{tm}")
+#: what the primary verdict of a grasp result is measured on, most trusted first
+VERDICT_SOURCES = ("physics on the true mesh", "true mesh", "estimated surface")
+
+
+def physics_line(r) -> str:
+    """One MuJoCo validation (:class:`graspmoduli.sim.ValidationResult`) in words: ``"PASS (6/6 directions, worst
+    …)"``, or why it failed."""
+    if r.rejected:
+        return f"REJECTED ({r.rejected})"
+    head = "PASS" if r.success else "FAIL"
+    not_held = getattr(r, "not_held", None)
+    if not r.directions:
+        return f"{head} ({not_held or 'not simulated'})"
+    worst = max(r.directions, key=lambda d: d["displacement_m"])
+    shake = "" if r.shake is None else f", shake {'pass' if r.shake_success else 'fail'}"
+    why = f"; {not_held}" if not_held else ""
+    return (f"{head} ({sum(d['passed'] for d in r.directions)}/6 directions, worst "
+            f"{worst['displacement_m'] * 1000:.1f} mm / {max(d['rotation_deg'] for d in r.directions):.1f} deg from "
+            f"the placed pose; holds once closed: {'yes' if r.hold_success else 'no'}{shake}{why})")
+
+
+def _physics_json(r) -> dict[str, Any] | None:
+    if r is None:
+        return None
+    rec = r.to_json()
+    rec["success_rule"] = rec.get("protocol", {}).get("success_rule")
+    return rec
+
+
+@dataclass(frozen=True)
+class GraspVerdicts:
+    """A grasp's verdicts side by side: on the estimated surface the optimiser saw, on the true mesh
+    (geometry: :class:`~graspmoduli.planning.criteria.TrueMeshScore`) and in physics on the true mesh (MuJoCo:
+    :func:`graspmoduli.validate`'s protocol).
+
+    ``success`` is the primary verdict: the physics one where it was run, else the true mesh's, else the
+    estimate's (``success_on`` says which; :data:`VERDICT_SOURCES`).
+    """
+
+    estimate_success: bool
+    quality: float
+    residual_m: float
+    penetration_m: float
+    true_mesh: TrueMeshScore | None = None
+    physics: Any = None  # graspmoduli.sim.ValidationResult
+
+    @property
+    def success_on(self) -> str:
+        return VERDICT_SOURCES[0 if self.physics is not None else 1 if self.true_mesh is not None else 2]
+
+    @property
+    def success(self) -> bool:
+        if self.physics is not None:
+            return bool(self.physics.success)
+        if self.true_mesh is not None:
+            return bool(self.true_mesh.success)
+        return bool(self.estimate_success)
+
+    def success_means(self, at: str = "") -> str:
+        on = self.success_on
+        if on == VERDICT_SOURCES[0]:
+            return ("the grasp holds the real object in MuJoCo: " + self.physics.protocol.get("success_rule", "")
+                    + "; the estimate's and the true mesh's geometric verdicts are reported beside it")
+        if on == VERDICT_SOURCES[1]:
+            return f"{SUCCESS_RULE}{at}, measured against the true mesh (physics not run)"
+        return f"{SUCCESS_RULE}{at}, on the estimated surface (no true mesh known)"
+
+    def to_json(self, at: str = "") -> dict[str, Any]:
+        return {"success": self.success, "success_on": self.success_on, "success_means": self.success_means(at),
+                "estimate": {"success": self.estimate_success, "quality": self.quality, "residual_m": self.residual_m,
+                             "penetration_m": self.penetration_m, "rule": SUCCESS_RULE + at},
+                "true_mesh": None if self.true_mesh is None else {**self.true_mesh.to_json(), "rule": SUCCESS_RULE
+                                                                  + at + " against the true mesh"},
+                "physics": _physics_json(self.physics)}
+
+    def lines(self, what: str) -> str:
+        """Two lines: the primary verdict, then the others with their numbers."""
+        if self.physics is not None:
+            head = f"{what} {'HOLDS' if self.success else 'FAILED'} in MuJoCo on the true mesh: " + \
+                physics_line(self.physics)
+        elif self.true_mesh is not None:
+            head = f"{what} {'success' if self.success else 'FAILED'} on the true mesh (physics not run)"
+        else:
+            head = f"{what} {'success' if self.success else 'FAILED'} on the estimated surface"
+        est = (f"estimate: {'success' if self.estimate_success else 'FAILED'}, Q {self.quality:.3f}, residual "
+               f"{self.residual_m * 1000:.2f} mm, penetration {self.penetration_m * 1000:.2f} mm")
+        tm = ""
+        if self.true_mesh is not None:
+            t = self.true_mesh
+            pen = getattr(t, "penetration_m", None)
+            pen_txt = "not measured" if pen is None else f"{pen * 1000:.1f} mm"
+            tm = (f"; true mesh: {'success' if t.success else 'FAILED'}, Q {t.quality:.3f}, residual "
+                  f"{t.residual_m * 1000:.1f} mm, penetration {pen_txt}")
+        return f"{head}\n  {est}{tm}"
+
+
+def _grasp_record(grasp: HandGrasp, obj: ObjectModel, verdicts: GraspVerdicts) -> dict[str, Any]:
+    """The ``grasp.json`` record: the grasp, its object, hand, verdict and the command that made it."""
+    return {**grasp.to_json(), "object": obj.name, "object_source": obj.source, "placement": obj.placement_json(),
+            "success": verdicts.success, "success_on": verdicts.success_on, "command": current_command()}
+
+
+def _save_grasp(out: Path, grasp: HandGrasp, obj: ObjectModel, verdicts: GraspVerdicts) -> str:
+    """``grasp.json`` when the primary verdict holds, else ``failed_grasp.json`` (never a file that looks usable)."""
+    name = "grasp.json" if verdicts.success else "failed_grasp.json"
+    write_json(out / name, _grasp_record(grasp, obj, verdicts))
+    return name
 
 
 @dataclass(frozen=True, eq=False)
 class PlanResult:
     """A grasp planned from scratch on a reconstructed surface.
 
-    ``success`` is the estimated surface's verdict (:data:`~graspmoduli.planning.criteria.SUCCESS_RULE` on the
-    GP surface the planner saw); ``true_mesh`` scores the same grasp against the real object.
+    ``success`` is the primary verdict (:class:`GraspVerdicts`: in MuJoCo on the true mesh where that was run);
+    ``estimate_success`` the estimated surface's (:data:`~graspmoduli.planning.criteria.SUCCESS_RULE` on the GP
+    surface the planner saw); ``true_mesh`` scores the same grasp's geometry against the real object and
+    ``physics`` holds the MuJoCo validation.
     """
 
     grasp: HandGrasp
-    success: bool
+    estimate_success: bool
     quality: float
     residual_m: float
     penetration_m: float
@@ -238,26 +336,40 @@ class PlanResult:
     planner: dict[str, Any]
     time_s: float
     seed: int = 0
+    physics: Any = None  # graspmoduli.sim.ValidationResult
+
+    @property
+    def verdicts(self) -> GraspVerdicts:
+        return GraspVerdicts(self.estimate_success, self.quality, self.residual_m, self.penetration_m,
+                             self.true_mesh, self.physics)
+
+    @property
+    def success(self) -> bool:
+        """The primary verdict (:class:`GraspVerdicts`)."""
+        return self.verdicts.success
 
     def to_json(self) -> dict[str, Any]:
-        return {"object": self.reconstruction.object.name, "hand": self.hand.name, "seed": self.seed,
+        obj = self.reconstruction.object
+        return {"object": obj.name, "object_source": obj.source, "placement": obj.placement_json(),
+                "hand": self.hand.name, "seed": self.seed, **self.verdicts.to_json(),
                 "quality": self.quality, "residual_m": self.residual_m, "penetration_m": self.penetration_m,
-                "success": self.success, "success_on": "estimated surface", "success_rule": SUCCESS_RULE,
-                "true_mesh": None if self.true_mesh is None else self.true_mesh.to_json(),
-                "time_s": self.time_s, "planner": self.planner}
+                "time_s": self.time_s, "planner": self.planner,
+                "units": {"quality": "L1 (Ferrari-Canny), unitless", "residual_m": "m", "penetration_m": "m"}}
 
     def summary(self) -> str:
-        line = _grasp_line(f"{self.reconstruction.object.name}: planned grasp", self.success, self.quality,
-                           self.residual_m, self.penetration_m, self.true_mesh)
-        return f"{line} in {self.time_s:.1f} s"
+        return f"{self.verdicts.lines(f'{self.reconstruction.object.name}: planned grasp')} ({self.time_s:.1f} s)"
 
     def save(self, out: str | Path) -> dict[str, str]:
-        """Write ``grasp.json``, ``grasp.glb`` (the hand on the estimated surface) and ``metrics.json``."""
-        out = _out(out)
-        self.grasp.save(out / "grasp.json")
+        """Write ``grasp.json`` (``failed_grasp.json`` when the verdict fails), ``grasp.glb`` (the hand on the
+        estimated surface), ``metrics.json`` and ``manifest.json``."""
+        with run_folder(out, kind="plan", seeds={"seed": self.seed}) as tmp:
+            return self._write(tmp)
+
+    def _write(self, out: Path) -> dict[str, str]:
+        grasp_file = _save_grasp(out, self.grasp, self.reconstruction.object, self.verdicts)
         surf = extract_level_set(self.reconstruction.surface, resolution=49).mesh
         _export_hand_scene(out / "grasp.glb", self.hand, self.grasp, surf)
-        files = {"grasp": "grasp.json", "glb": "grasp.glb"}
+        files = {"grasp": grasp_file, "glb": "grasp.glb"}
         write_json(out / "metrics.json", {**self.to_json(), "files": files})
         return files
 
@@ -266,15 +378,17 @@ class PlanResult:
 class TransferResult:
     """A grasp carried from a source shape to a target shape along γ(t).
 
-    ``success`` is the estimated target surface's verdict at t = 1 (:data:`SUCCESS_RULE` on S_1);
-    ``true_mesh`` scores the final grasp against the real target. ``trace`` has one
-    :class:`~graspmoduli.planning.HandStep` per t (the chosen candidate's); ``source_grasp`` is the grasp the
-    transfer started from (planned or given, before its settle on S_0; contacts and Q on S_0), so
-    ``transfer(..., grasp=result.source_grasp)`` repeats the transfer from the same start.
+    ``success`` is the primary verdict (:class:`GraspVerdicts`: in MuJoCo on the real target where that was
+    run); ``estimate_success`` the estimated target surface's at t = 1 (:data:`SUCCESS_RULE` on S_1);
+    ``true_mesh`` scores the final grasp's geometry against the real target, ``physics`` holds its MuJoCo
+    validation. ``trace`` has one :class:`~graspmoduli.planning.HandStep` per t (the chosen candidate's);
+    ``source_grasp`` is the grasp the transfer started from (planned or given, before its settle on S_0;
+    contacts and Q on S_0), so ``transfer(..., grasp=result.source_grasp)`` repeats the transfer from the same
+    start.
     """
 
     grasp: HandGrasp
-    success: bool
+    estimate_success: bool
     source_grasp: HandGrasp
     trace: list[HandStep]
     path: ShapePath
@@ -288,19 +402,32 @@ class TransferResult:
     chosen_candidate: int = 0
     planner: dict[str, Any] | None = None
     failed_source_plans: list[int] = field(default_factory=list)
+    physics: Any = None  # graspmoduli.sim.ValidationResult
 
     @property
     def quality(self) -> float:
         return float(self.grasp.quality[0])
 
+    @property
+    def verdicts(self) -> GraspVerdicts:
+        last = self.trace[-1]
+        return GraspVerdicts(self.estimate_success, self.quality, float(last.residual[0]),
+                             float(last.penetration[0]), self.true_mesh, self.physics)
+
+    @property
+    def success(self) -> bool:
+        """The primary verdict (:class:`GraspVerdicts`)."""
+        return self.verdicts.success
+
     def to_json(self) -> dict[str, Any]:
         last = self.trace[-1]
         return {
-            "source": self.source.name, "target": self.target.name, "hand": self.hand.name, **self.settings,
+            "source": self.source.name, "target": self.target.name, "source_object": self.source.source,
+            "target_object": self.target.source, "placement": {"source": self.source.placement_json(),
+                                                               "target": self.target.placement_json()},
+            "hand": self.hand.name, **self.settings, **self.verdicts.to_json(" at t = 1"),
             "final_quality": self.quality, "final_residual_m": float(last.residual[0]),
-            "final_penetration_m": float(last.penetration[0]), "success": self.success,
-            "success_on": "estimated target surface", "success_rule": SUCCESS_RULE + " at t = 1",
-            "true_mesh": None if self.true_mesh is None else self.true_mesh.to_json(),
+            "final_penetration_m": float(last.penetration[0]),
             "source_quality": float(self.trace[0].quality[0]), "source_planned": self.planner is not None,
             "planner": self.planner, "failed_source_plans": self.failed_source_plans,
             "candidates": self.candidates, "chosen_candidate": self.chosen_candidate, **self.timings,
@@ -317,19 +444,21 @@ class TransferResult:
         return {"steps": steps, "units": {"residual": "m", "penetration": "m", "q": "rad"}}
 
     def summary(self) -> str:
-        last = self.trace[-1]
-        line = _grasp_line(f"{self.source.name} -> {self.target.name}: transfer", self.success, self.quality,
-                           float(last.residual[0]), float(last.penetration[0]), self.true_mesh)
-        return f"{line}, transfer {self.timings['transfer_time_s']:.1f} s"
+        return (f"{self.verdicts.lines(f'{self.source.name} -> {self.target.name}: transferred grasp')} "
+                f"(transfer {self.timings['transfer_time_s']:.1f} s)")
 
     def save(self, out: str | Path) -> dict[str, str]:
-        """Write ``trace.json``, ``grasp.json``, ``transfer.png``, ``final.glb`` and ``metrics.json``."""
+        """Write ``trace.json``, ``grasp.json`` (``failed_grasp.json`` when the verdict fails), ``transfer.png``,
+        ``final.glb``, ``metrics.json`` and ``manifest.json``."""
+        with run_folder(out, kind="transfer", seeds={"seed": self.settings["seed"]}) as tmp:
+            return self._write(tmp)
+
+    def _write(self, out: Path) -> dict[str, str]:
         from graspmoduli.figures import save_transfer_figure
 
-        out = _out(out)
         tr = self.trace_json()
         write_json(out / "trace.json", tr)
-        self.grasp.save(out / "grasp.json")
+        grasp_file = _save_grasp(out, self.grasp, self.target, self.verdicts)
         snaps = []
         for i in sorted({0, len(self.trace) // 2, len(self.trace) - 1}):
             st = self.trace[i]
@@ -344,7 +473,7 @@ class TransferResult:
             penetration_mm=[s["max_penetration_m"] * 1000 for s in recs], snapshots=snaps,
             title=f"{self.source.name} -> {self.target.name}: {self.hand.name.upper()} grasp transfer "
                   f"({self.settings['method']})")
-        files = {"trace": "trace.json", "grasp": "grasp.json", "figure": fig.name, "glb": "final.glb"}
+        files = {"trace": "trace.json", "grasp": grasp_file, "figure": fig.name, "glb": "final.glb"}
         write_json(out / "metrics.json", {**self.to_json(), "files": files})
         return files
 
@@ -378,7 +507,11 @@ class ValidationReport:
             rec.pop("protocol")
             per.append(rec)
         d: dict[str, Any] = {
-            "object": self.object.name, "hand": self.hand, "protocol": self.protocol.describe(),
+            "object": self.object.name, "object_source": self.object.source,
+            "placement": self.object.placement_json(), "hand": self.hand, "protocol": self.protocol.describe(),
+            "success": self.passed, "success_on": VERDICT_SOURCES[0],
+            "success_means": "every grasp passes the disturbance test in MuJoCo on the true mesh: "
+                             + self.protocol.describe()["success_rule"],
             "decomposition_parts": self.decomposition_parts, "n_grasps": len(per),
             "n_success": sum(r.success for r in self.results), "n_hold_success": sum(r.hold_success for r in self.results),
             "n_shake_success": sum(r.shake_success for r in self.results), "passed": self.passed,
@@ -391,17 +524,7 @@ class ValidationReport:
         return d
 
     def summary(self) -> str:
-        lines = []
-        for r, p in zip(self.results, self.labels):
-            if r.rejected:
-                lines.append(f"{self.object.name}: {p}: REJECTED ({r.rejected})")
-                continue
-            worst = max(r.directions, key=lambda d: d["displacement_m"])
-            shake = "" if r.shake is None else f", shake {'pass' if r.shake_success else 'fail'}"
-            lines.append(f"{self.object.name}: {p}: {'PASS' if r.success else 'FAIL'} "
-                         f"({sum(d['passed'] for d in r.directions)}/6 directions, worst "
-                         f"{worst['displacement_m'] * 1000:.1f} mm / {max(d['rotation_deg'] for d in r.directions):.1f} "
-                         f"deg from the placed pose; holds once closed: {'yes' if r.hold_success else 'no'}{shake})")
+        lines = [f"{self.object.name}: {p}: {physics_line(r)}" for r, p in zip(self.results, self.labels)]
         n = len(self.results)
         lines.append(f"{sum(r.success for r in self.results)}/{n} pass the disturbance test "
                      f"({sum(r.hold_success for r in self.results)} hold once closed, "
@@ -411,9 +534,12 @@ class ValidationReport:
     def save(self, out: str | Path, *, frames: bool = True) -> dict[str, Any]:
         """Write ``metrics.json`` and ``displacement.png`` (``displacement_{i}.png`` for several grasps); for one
         simulated grasp with keyframes, ``frames.png`` where OpenGL works."""
+        with run_folder(out, kind="validation", seeds={}) as tmp:
+            return self._write(tmp, frames=frames)
+
+    def _write(self, out: Path, *, frames: bool = True) -> dict[str, Any]:
         from graspmoduli.figures import save_image_strip, save_validation_figure
 
-        out = _out(out)
         files: dict[str, Any] = {}
         P = self.protocol
         for i, (r, label) in enumerate(zip(self.results, self.labels)):
@@ -480,9 +606,13 @@ class ExplorationReport:
 
     def save(self, out: str | Path) -> dict[str, str]:
         """Write ``exploration.png`` and ``metrics.json``."""
+        with run_folder(out, kind="exploration",
+                        seeds={"seed": self.seed, "episode_seeds": self.episode_seeds}) as tmp:
+            return self._write(tmp)
+
+    def _write(self, out: Path) -> dict[str, str]:
         from graspmoduli.figures import save_exploration_figure
 
-        out = _out(out)
         fig = save_exploration_figure(out / "exploration.png", self.summary_table,
                                       title=f"touch strategies on '{self.object_set}' ({self.episodes} episodes, "
                                             "mean and 95 % CI")

@@ -23,9 +23,11 @@ __all__ = ["as_object", "deform", "observe", "reconstruct"]
 Progress = Callable[[int, int, str], None]
 
 
-def as_object(obj: ObjectModel | str | Path, *, scale: float = 1.0) -> ObjectModel:
-    """An :class:`ObjectModel` from itself, a built-in name or a mesh path (``scale`` for mesh files)."""
-    return obj if isinstance(obj, ObjectModel) else resolve_object(obj, scale=scale)
+def as_object(obj: ObjectModel | str | Path, *, scale: float = 1.0, pose: str = "table",
+              table: bool = True) -> ObjectModel:
+    """An :class:`ObjectModel` from itself, a built-in name or a mesh path (``scale``, ``pose`` and ``table``
+    place a mesh file: :func:`~graspmoduli.objects.load_mesh`)."""
+    return obj if isinstance(obj, ObjectModel) else resolve_object(obj, scale=scale, pose=pose, table=table)
 
 
 def observe(obj: ObjectModel | str | Path, *, touches: int = 5, seed: int = 0, n_visual: int = 200,

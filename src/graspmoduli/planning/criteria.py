@@ -40,12 +40,19 @@ class GraspabilityWarning(UserWarning):
 
 
 def check_graspable(obj) -> None:
-    """Warn if the object's largest extent is outside :data:`GRASPABLE_RANGE`."""
+    """Warn if the object's largest extent is outside :data:`GRASPABLE_RANGE`, naming the ``--scale`` that
+    would bring a mesh in other units (centimetres, inches) into it."""
     size = float(obj.extent.max())
-    if not GRASPABLE_RANGE[0] <= size <= GRASPABLE_RANGE[1]:
-        warnings.warn(
-            f"{obj.name} is {size:.3g} m across, outside the graspable range {GRASPABLE_RANGE} m; "
-            "is the mesh in other units? (use --scale)", GraspabilityWarning, stacklevel=2)
+    if GRASPABLE_RANGE[0] <= size <= GRASPABLE_RANGE[1]:
+        return
+    hint = ""
+    for factor, unit in ((0.01, "centimetres"), (0.0254, "inches"), (0.001, "millimetres")):
+        if GRASPABLE_RANGE[0] <= size * factor <= GRASPABLE_RANGE[1] and obj.source != "builtin":
+            hint = f"; if the mesh is in {unit}, pass --scale {factor:g}"
+            break
+    warnings.warn(
+        f"{obj.name} is {size:.3g} m across, outside the range the hand can grasp ({GRASPABLE_RANGE[0]:g}-"
+        f"{GRASPABLE_RANGE[1]:g} m){hint}", GraspabilityWarning, stacklevel=2)
 
 
 def succeeded(quality, residual, penetration) -> np.ndarray:
