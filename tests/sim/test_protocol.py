@@ -27,9 +27,11 @@ def test_centred_squeezed_three_finger_box_grasp_passes(small_box, three_finger_
     assert r.rejected is None and r.initial_penetration_m < 2e-3
     assert [d["direction"] for d in r.directions] == list(DIRECTIONS)
     assert all(d["passed"] and d["held"] for d in r.directions), r.directions
-    assert r.success and r.hold_success and r.shake_success
+    assert r.success and r.hold_success and r.shake_success and r.failure_reasons == {}
     assert r.contacts_after_squeeze >= 3
+    assert r.contact_groups_after_squeeze == ["finger_1", "finger_2", "thumb"] and r.held_after_squeeze
     assert max(d["displacement_m"] for d in r.directions) < 0.01  # it barely moves
+    assert r.shake["displacement_m"] < 0.25 * Protocol().shake_max_displacement  # it follows the palm
 
 
 def test_two_fingers_on_one_side_fail(small_box, one_side_grasp):
@@ -48,7 +50,8 @@ def test_no_squeeze_no_disturbance_leaves_a_free_object_where_it_is(small_box):
     T[:3, 3] = [0.0, 0.0, 0.6]
     r = validate_grasp(small_box.mesh, T, np.zeros(7), protocol=Protocol(shake=False))
     assert r.squeeze_displacement_m < 1e-9
-    assert not r.success
+    assert not r.success and not r.held_after_squeeze and r.contact_groups_after_squeeze == []
+    assert "not held" in r.failure_reasons["success"] and "not run" in r.failure_reasons["shake_success"]
     # early stop at the first check past 5 cm: displacement = F t^2 / 2m at a multiple of 25 steps
     P = Protocol()
     for d in r.directions:
@@ -63,6 +66,8 @@ def test_penetrating_grasp_is_rejected_without_simulating(small_box):
     r = validate_grasp(small_box.mesh, T, np.zeros(7))
     assert r.rejected is not None and "penetration" in r.rejected
     assert r.initial_penetration_m > 0.01 and not r.success and not r.directions
+    assert set(r.failure_reasons) == {"success", "hold_success", "shake_success"}
+    assert all(v.startswith("rejected") for v in r.failure_reasons.values())
 
 
 def test_deterministic_and_batch_equals_one_at_a_time(small_box, three_finger_grasp, one_side_grasp):
@@ -107,6 +112,10 @@ def test_bad_input(small_box, three_finger_grasp):
         validate_grasp(small_box.mesh, bad, q)
     with pytest.raises(InvalidArgumentError, match="mass"):
         Protocol(mass=-1.0)
+    with pytest.raises(InvalidArgumentError, match="below shake_amplitude"):
+        Protocol(shake_max_displacement=0.05)  # an object left behind would pass
+    with pytest.raises(InvalidArgumentError, match="free object"):
+        Protocol(disturb_time=0.1, max_displacement=0.05)  # g t^2 / 2 = 4.9 cm
     with pytest.raises(InvalidArgumentError, match="at least one"):
         validate_many([])
     with pytest.raises(InvalidArgumentError, match="processes"):

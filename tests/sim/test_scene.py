@@ -7,7 +7,7 @@ import trimesh
 from graspmoduli.errors import InvalidArgumentError, MeshError
 from graspmoduli.hands.sdh import load_sdh
 from graspmoduli.sim import HAND_ACTUATED, build_scene, convex_parts
-from graspmoduli.sim.scene import _coacd_cached
+from graspmoduli.sim.scene import CONTACT_GROUPS, _coacd_cached
 
 
 def test_actuated_order_is_the_hands():
@@ -49,6 +49,28 @@ def test_hand_link_poses_equal_the_kinematic_chain(small_box):
         b = s.model.body(link).id
         assert np.allclose(s.data.xpos[b], Tw[:3, 3], atol=1e-9), link
         assert np.allclose(s.data.xmat[b].reshape(3, 3), Tw[:3, :3], atol=1e-9), link
+
+
+def test_contact_groups_name_the_hand_parts_touching(small_box, three_finger_grasp, one_side_grasp):
+    s = build_scene(small_box.mesh)
+    assert set(s.hand_geom_group) == set(s.hand_geoms) and set(s.hand_geom_group.values()) == set(CONTACT_GROUPS)
+    by_name = {s.model.geom(g).name: grp for g, grp in s.hand_geom_group.items()}
+    assert by_name["sdh_finger_13_link_geom0"] == "finger_1" and by_name["sdh_finger_22_link_geom1"] == "finger_2"
+    assert by_name["sdh_thumb_3_link_geom0"] == "thumb"
+    # the palm and the knuckle housings on its face (they cannot press on an object) are one group
+    assert {by_name[n] for n in ("sdh_palm_link_geom0", "sdh_finger_11_link_geom1", "sdh_finger_21_link_geom0",
+                                  "sdh_thumb_1_link_geom1")} == {"palm"}
+    for (T, q, _, _), expected in ((three_finger_grasp, ["finger_1", "finger_2", "thumb"]),
+                                   (one_side_grasp, ["finger_1", "finger_2"])):
+        mujoco.mj_resetData(s.model, s.data)
+        s.set_hand(T, q)
+        mujoco.mj_forward(s.model, s.data)
+        assert s.hand_object_contact_groups() == expected
+    far = np.eye(4)
+    far[:3, 3] = [0.0, 0.0, 0.6]
+    s.set_hand(far, np.zeros(7))
+    mujoco.mj_forward(s.model, s.data)
+    assert s.hand_object_contact_groups() == []
 
 
 def _l_shape():

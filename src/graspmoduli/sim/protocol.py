@@ -12,19 +12,38 @@ the object's **true mesh** in the pose the grasp was planned for. Gravity is off
    the grasp angles in the closing direction over ``squeeze_steps`` steps and stay there: once a finger is
    stopped by the object its joint pushes with about ``kp × squeeze`` = 5 × 0.2 = 1 N·m. This is the
    only squeeze there is.
-4. **Disturb.** From the state after the squeeze, for each of ±x, ±y, ±z (world) in turn — each from the
+4. **Held?** After the squeeze the hand–object contacts are grouped by hand part
+   (:data:`~graspmoduli.sim.scene.CONTACT_GROUPS`: ``finger_1``, ``finger_2``, ``thumb``, ``palm``; the
+   finger bases count as palm). The object is **held** if at least two groups touch it — two fingers, or
+   a finger and the palm (the palm is one group, so a finger is always among them). A hand that touches
+   the object with one finger, with the palm only, or not at all holds nothing, and **every tier fails**
+   for it (``failure_reasons`` says so), whatever the object does afterwards: with gravity off an
+   untouched object stays where it is, and only this check tells that from a held one.
+5. **Disturb.** From the state after the squeeze, for each of ±x, ±y, ±z (world) in turn — each from the
    same post-squeeze state — a force ``mass × g`` (the object's weight, g = 9.81 m/s²) acts on the
    object's centre of mass for ``disturb_time`` (2 s); a direction passes if at its end (and at every
    sampled instant before) the object has moved less than ``max_displacement`` (5 cm) and turned less
    than ``max_rotation_deg`` (15°) **from where it was placed** (so slipping during the squeeze counts).
-5. **Shake (harder tier).** From the post-squeeze state, the palm follows ±``shake_amplitude`` (5 cm)
+   The threshold is far below what the force does to a free object, g t² / 2 = 19.6 m in 2 s (reached
+   5 cm after 0.10 s): an object nothing resists cannot pass (the protocol refuses a ``max_displacement``
+   that is not below g t² / 2).
+6. **Shake (harder tier).** From the post-squeeze state, the palm follows ±``shake_amplitude`` (5 cm)
    along world x, y and z in turn (a smooth cosine profile, ``shake_period`` per half stroke, peak
    acceleration ≈ π²/2 · A / T² ≈ 11 m/s² at the defaults); passes if the object's pose **relative to
-   the palm** changed by less than the same 5 cm / 15°.
+   the palm** stays within ``shake_max_displacement`` (2 cm) and ``max_rotation_deg`` (15°) throughout.
+   An object the hand does not carry stays put while the palm moves, so its pose relative to the palm
+   changes by the full amplitude (5 cm) — or twice it, if the palm pushes it one way and leaves it on
+   the way back. The threshold must be below the amplitude (the protocol refuses one that is not);
+   2 cm = 0.4 A leaves a carried object room to shift in the fingers (a held box moves < 1 mm against
+   the palm) while an object left behind fails at the first stroke.
 
-Success (``success``) = not rejected and all six directions pass. Reported apart: ``hold_success`` (the same
-test measured from the post-squeeze pose: the grasp holds once closed, even if closing moved the object)
-and ``shake_success``.
+Tiers, each requiring the object held after the squeeze (step 4):
+
+* ``success`` — not rejected, held, and all six directions pass from the placed pose;
+* ``hold_success`` — held, and all six directions pass measured from the post-squeeze pose instead (the
+  grasp holds once closed, even if closing moved the object);
+* ``shake_success`` — held, and the shake passes.
+
 Deterministic: MuJoCo is deterministic for a fixed model and initial state, and nothing here is random.
 """
 
@@ -40,7 +59,7 @@ import numpy as np
 import trimesh
 
 from graspmoduli.errors import InvalidArgumentError
-from graspmoduli.sim.scene import HAND_ACTUATED, SimScene, build_scene
+from graspmoduli.sim.scene import CONTACT_GROUPS, HAND_ACTUATED, SimScene, build_scene
 
 __all__ = ["DIRECTIONS", "Protocol", "ValidationResult", "validate_grasp"]
 
@@ -49,6 +68,7 @@ G = 9.81
 DIRECTIONS = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1),
               "-z": (0, 0, -1)}
 _FLEXION = np.array([0, 1, 1, 1, 1, 1, 1], dtype=float)  # q indices 1..6 close with positive angles
+_TIERS = ("success", "hold_success", "shake_success")
 
 
 @dataclass(frozen=True)
@@ -72,11 +92,12 @@ class Protocol:
     shake: bool = True
     shake_amplitude: float = 0.05
     shake_period: float = 0.15
+    shake_max_displacement: float = 0.02
     record_every: int = 5
 
     def __post_init__(self) -> None:
         positive = ("mass", "kp", "timestep", "max_penetration", "disturb_time", "max_displacement",
-                    "max_rotation_deg", "shake_amplitude", "shake_period")
+                    "max_rotation_deg", "shake_amplitude", "shake_period", "shake_max_displacement")
         for name in positive:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -88,6 +109,15 @@ class Protocol:
         for name in ("approach_steps", "squeeze_steps", "record_every"):
             if int(getattr(self, name)) < 1:
                 raise InvalidArgumentError(f"protocol {name} must be >= 1; received {getattr(self, name)!r}")
+        free = 0.5 * G * self.disturb_time**2  # how far the force moves an object nothing resists
+        if self.max_displacement >= free:
+            raise InvalidArgumentError(
+                f"protocol max_displacement ({self.max_displacement:g} m) must be below the distance the "
+                f"disturbing force moves a free object in disturb_time, g t^2 / 2 = {free:.3g} m")
+        if self.shake_max_displacement >= self.shake_amplitude:
+            raise InvalidArgumentError(
+                f"protocol shake_max_displacement ({self.shake_max_displacement:g} m) must be below "
+                f"shake_amplitude ({self.shake_amplitude:g} m): an object left behind moves by the amplitude")
 
     @property
     def force(self) -> float:
@@ -97,11 +127,19 @@ class Protocol:
     def describe(self) -> dict:
         """The protocol as a JSON-ready dict (written into every ``metrics.json``)."""
         d = asdict(self)
+        held = (f"held after the squeeze: hand-object contacts on at least two of {', '.join(CONTACT_GROUPS)} "
+                "(the finger bases count as palm)")
+        limits = f"displacement < {self.max_displacement * 100:g} cm and rotation < {self.max_rotation_deg:g} deg"
         d.update(force_N=self.force, squeeze_torque_Nm=self.kp * self.squeeze, gravity="off",
-                 directions=list(DIRECTIONS), success_rule=(
-                     f"initial penetration <= {self.max_penetration * 100:g} cm, then for each of +-x, +-y, +-z a "
-                     f"{self.force:.3g} N force for {self.disturb_time:g} s: displacement < "
-                     f"{self.max_displacement * 100:g} cm and rotation < {self.max_rotation_deg:g} deg"))
+                 free_object_displacement_m=0.5 * G * self.disturb_time**2,
+                 directions=list(DIRECTIONS), held_rule=held, success_rule=(
+                     f"initial penetration <= {self.max_penetration * 100:g} cm; {held}; then for each of +-x, "
+                     f"+-y, +-z a {self.force:.3g} N force for {self.disturb_time:g} s: {limits} from the placed "
+                     "pose"),
+                 hold_rule=f"{held}; the same six forces: {limits} from the post-squeeze pose",
+                 shake_rule=(f"{held}; the palm shaken +-{self.shake_amplitude * 100:g} cm along x, y, z: the "
+                             f"object's pose relative to the palm moves < {self.shake_max_displacement * 100:g} cm "
+                             f"and turns < {self.max_rotation_deg:g} deg"))
         return d
 
 
@@ -110,16 +148,25 @@ class ValidationResult:
     """What one validation found (all lengths m, angles degrees, times s).
 
     Attributes:
-        success: not rejected and every direction passed.
+        success: not rejected, held after the squeeze, and every direction passed.
         rejected: the reason the grasp was not simulated (``None`` if it was).
         initial_penetration_m: deepest hand–object penetration at the grasp pose.
         contacts_after_squeeze: hand–object contacts after the squeeze.
+        contact_groups_after_squeeze: the hand parts touching the object after the squeeze
+            (:data:`~graspmoduli.sim.scene.CONTACT_GROUPS` order, e.g. ``["finger_1", "thumb"]``).
+        held_after_squeeze: at least two groups touch it (module docstring, step 4); every tier needs it.
         squeeze_displacement_m / squeeze_rotation_deg: how far the approach and squeeze moved the object.
         directions: per direction ``{"direction", "displacement_m", "rotation_deg", "passed"}`` (from the
             placed pose) and ``"hold_displacement_m", "hold_rotation_deg", "held"`` (from the squeezed pose).
-        shake: ``{"displacement_m", "rotation_deg", "passed"}`` relative to the palm, or ``None``.
-        hold_success: every direction passes when measured from the post-squeeze pose instead ("holds once
-            closed": slipping or turning during the squeeze is forgiven). Reported beside ``success``.
+        shake: ``{"displacement_m", "rotation_deg", "passed"}`` relative to the palm, or ``None``
+            (``passed``: within the shake's limits, before the holding check).
+        shake_success: held and the shake passed.
+        hold_success: held and every direction passes when measured from the post-squeeze pose instead
+            ("holds once closed": slipping or turning during the squeeze is forgiven). Reported beside
+            ``success``.
+        failure_reasons: ``{tier: reason}`` for each of ``"success"``, ``"hold_success"``, ``"shake_success"``
+            that failed (absent when it passed; the shake's when it was not run).
+            The per-direction ``passed`` / ``held`` and the shake's ``passed`` are the measurements alone.
         traces: ``{phase: (times, displacements, rotations)}`` the object's displacement (m) and rotation
             (deg) from its placed pose over time (the shake: relative to the palm).
         keyframes: ``{moment: state}`` MuJoCo integration states (``keyframes=True``): pre-grasp, grasp,
@@ -131,12 +178,15 @@ class ValidationResult:
     rejected: str | None
     initial_penetration_m: float
     contacts_after_squeeze: int = 0
+    contact_groups_after_squeeze: list[str] = field(default_factory=list)
+    held_after_squeeze: bool = False
     squeeze_displacement_m: float = float("nan")
     squeeze_rotation_deg: float = float("nan")
     directions: list[dict] = field(default_factory=list)
     shake: dict | None = None
     shake_success: bool = False
     hold_success: bool = False
+    failure_reasons: dict[str, str] = field(default_factory=dict)
     traces: dict[str, tuple[list[float], list[float]]] = field(default_factory=dict)
     keyframes: dict[str, np.ndarray] = field(default_factory=dict)
     time_s: float = 0.0
@@ -233,6 +283,7 @@ def validate_grasp(mesh: trimesh.Trimesh, T_world_palm: np.ndarray, q: np.ndarra
     res = ValidationResult(success=False, rejected=None, initial_penetration_m=pen, protocol=P.describe())
     if pen > P.max_penetration:
         res.rejected = f"initial penetration {pen * 1000:.1f} mm > {P.max_penetration * 1000:.1f} mm"
+        res.failure_reasons = {tier: f"rejected: {res.rejected}" for tier in _TIERS}
         res.time_s = time.perf_counter() - t0
         return res
 
@@ -266,6 +317,12 @@ def validate_grasp(mesh: trimesh.Trimesh, T_world_palm: np.ndarray, q: np.ndarra
         run.steps(n_sub, approach)
     res.traces["approach+squeeze"] = approach
     res.contacts_after_squeeze = s.hand_object_contacts()
+    res.contact_groups_after_squeeze = s.hand_object_contact_groups()
+    res.held_after_squeeze = len(res.contact_groups_after_squeeze) >= 2
+    not_held = None if res.held_after_squeeze else (
+        "not held after the squeeze: hand-object contacts on "
+        f"{', '.join(res.contact_groups_after_squeeze) or 'no part of the hand'} (needs two of "
+        f"{', '.join(CONTACT_GROUPS)})")
     res.squeeze_displacement_m, res.squeeze_rotation_deg = run.deviation()
     keep("squeezed")
     saved = np.empty(size)
@@ -299,13 +356,33 @@ def validate_grasp(mesh: trimesh.Trimesh, T_world_palm: np.ndarray, q: np.ndarra
         res.traces[name] = trace
         keep(f"force {name}")
     d.xfrc_applied[:] = 0.0
-    res.success = bool(ok_all)
-    res.hold_success = bool(held_all)
+    res.success = bool(ok_all) and not_held is None
+    res.hold_success = bool(held_all) and not_held is None
+    for tier, key, disp, rot, frm in (("success", "passed", "displacement_m", "rotation_deg", "placed"),
+                                      ("hold_success", "held", "hold_displacement_m", "hold_rotation_deg",
+                                       "post-squeeze")):
+        failed = [r for r in res.directions if not r[key]]
+        if not_held is not None:
+            res.failure_reasons[tier] = not_held
+        elif failed:
+            res.failure_reasons[tier] = (
+                f"{', '.join(r['direction'] for r in failed)}: up to {max(r[disp] for r in failed) * 1000:.1f} mm "
+                f"and {max(r[rot] for r in failed):.1f} deg from the {frm} pose (limits "
+                f"{P.max_displacement * 1000:g} mm, {P.max_rotation_deg:g} deg)")
 
     if P.shake:
         res.shake = _shake(s, run, saved, T, q_sq, P, res.traces)
-        res.shake_success = bool(res.shake["passed"])
+        res.shake_success = bool(res.shake["passed"]) and not_held is None
+        if not_held is not None:
+            res.failure_reasons["shake_success"] = not_held
+        elif not res.shake["passed"]:
+            res.failure_reasons["shake_success"] = (
+                f"relative to the palm up to {res.shake['displacement_m'] * 1000:.1f} mm and "
+                f"{res.shake['rotation_deg']:.1f} deg (limits {P.shake_max_displacement * 1000:g} mm, "
+                f"{P.max_rotation_deg:g} deg)")
         keep("shake")
+    else:
+        res.failure_reasons["shake_success"] = "the shake was not run (shake=False)"
     res.time_s = time.perf_counter() - t0
     return res
 
@@ -345,4 +422,4 @@ def _shake(s: SimScene, run: _Runner, saved: np.ndarray, T: np.ndarray, ctrl: np
                 trace[2].append(rr)
     traces["shake (relative to palm)"] = trace
     return {"displacement_m": worst_d, "rotation_deg": worst_r,
-            "passed": bool(worst_d < P.max_displacement and worst_r < P.max_rotation_deg)}
+            "passed": bool(worst_d < P.shake_max_displacement and worst_r < P.max_rotation_deg)}

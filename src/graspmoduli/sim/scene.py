@@ -16,6 +16,13 @@ URDF, so the simulated hand is the kinematic hand the planner optimised):
   (sliding + torsional), elliptic cones.
 * **Options.** timestep 4 ms, ``implicitfast``, ``impratio`` 10, 2 noslip iterations, gravity off
   (the protocol applies forces instead), MuJoCo's native convex collision (the default).
+
+**Contact groups.** Each hand geom belongs to one of :data:`CONTACT_GROUPS`, by its body: the proximal
+and distal links of finger 1 (``sdh_finger_12/13_link``) → ``"finger_1"``, of finger 2
+(``sdh_finger_22/23_link``) → ``"finger_2"``, of the thumb (``sdh_thumb_2/3_link``) → ``"thumb"``; the
+palm and the three finger bases (``sdh_finger_11/21_link``, ``sdh_thumb_1_link``: the knuckle housings on
+the palm's face, which turn about the palm normal and cannot press on an object) → ``"palm"``. The
+protocol's holding check (:mod:`graspmoduli.sim.protocol`) counts the groups in contact.
 """
 
 from __future__ import annotations
@@ -34,7 +41,7 @@ import trimesh
 from graspmoduli._resources import data_path
 from graspmoduli.errors import InvalidArgumentError, MeshError
 
-__all__ = ["HAND_ACTUATED", "SIM_HANDS", "SimScene", "build_scene", "convex_parts"]
+__all__ = ["CONTACT_GROUPS", "HAND_ACTUATED", "SIM_HANDS", "SimScene", "build_scene", "convex_parts"]
 
 #: the hands this module has a MuJoCo model for
 SIM_HANDS = ("sdh",)
@@ -42,6 +49,12 @@ SIM_HANDS = ("sdh",)
 HAND_ACTUATED = ("sdh_knuckle_joint", "sdh_finger_22_joint", "sdh_finger_23_joint", "sdh_thumb_2_joint",
                  "sdh_thumb_3_joint", "sdh_finger_12_joint", "sdh_finger_13_joint")
 _MIMIC = {"sdh_finger_21_joint": "sdh_knuckle_joint"}
+#: the hand's contact groups (module docstring), in report order
+CONTACT_GROUPS = ("finger_1", "finger_2", "thumb", "palm")
+_GROUP_OF_BODY = {"sdh_palm_link": "palm", "sdh_finger_11_link": "palm", "sdh_finger_21_link": "palm",
+                  "sdh_thumb_1_link": "palm", "sdh_finger_12_link": "finger_1", "sdh_finger_13_link": "finger_1",
+                  "sdh_finger_22_link": "finger_2", "sdh_finger_23_link": "finger_2",
+                  "sdh_thumb_2_link": "thumb", "sdh_thumb_3_link": "thumb"}
 _HAND_SOLIMP = (0.5, 0.99, 1e-4, 0.5, 2.0)
 _HAND_SOLREF = (0.005, 1.0)
 
@@ -142,6 +155,7 @@ class SimScene:
         joint_qpos: qpos address of each joint in :data:`HAND_ACTUATED` (+ the mimic joint last).
         actuators: actuator id per :data:`HAND_ACTUATED` entry.
         hand_geoms / object_geoms: geom id sets.
+        hand_geom_group: the contact group (:data:`CONTACT_GROUPS`) of each hand geom id.
         mass: object mass, kg. ``n_parts``: convex parts of the object.
     """
 
@@ -159,6 +173,7 @@ class SimScene:
     object_geoms: frozenset[int]
     mass: float
     n_parts: int
+    hand_geom_group: dict[int, str]
 
     def set_hand(self, T_world_palm: np.ndarray, q: np.ndarray, *, ctrl: np.ndarray | None = None) -> None:
         """Place the hand (qpos and mocap) at a palm pose with joint angles ``q`` (7, q order)."""
@@ -205,6 +220,15 @@ class SimScene:
     def hand_object_contacts(self) -> int:
         """Number of hand–object contacts in the current state."""
         return len(self._hand_object())
+
+    def hand_object_contact_groups(self) -> list[str]:
+        """The contact groups (:data:`CONTACT_GROUPS` order) with at least one hand–object contact now."""
+        seen = set()
+        for c in self._hand_object():
+            for g in (int(c.geom1), int(c.geom2)):
+                if g in self.hand_geom_group:
+                    seen.add(self.hand_geom_group[g])
+        return [g for g in CONTACT_GROUPS if g in seen]
 
 
 def _pose(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -290,6 +314,7 @@ def build_scene(mesh: trimesh.Trimesh, *, mass: float = 0.1, friction: tuple[flo
 
     hand_bodies = {b for b in range(model.nbody) if model.body(b).name.startswith("sdh_")}
     hand_geoms = frozenset(g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in hand_bodies)
+    groups = {g: _GROUP_OF_BODY[model.body(int(model.geom_bodyid[g])).name] for g in hand_geoms}
     obj_id = model.body("object").id
     object_geoms = frozenset(g for g in range(model.ngeom) if int(model.geom_bodyid[g]) == obj_id)
     jq = np.array([model.jnt_qposadr[model.joint(n).id] for n in HAND_ACTUATED])
@@ -300,4 +325,5 @@ def build_scene(mesh: trimesh.Trimesh, *, mass: float = 0.1, friction: tuple[flo
                     hand_qpos=int(model.jnt_qposadr[model.joint("hand_free").id]),
                     mocap=int(model.body_mocapid[model.body("hand_mocap").id]), joint_qpos=jq,
                     mimic_qpos=int(model.jnt_qposadr[model.joint("sdh_finger_21_joint").id]), actuators=act,
-                    hand_geoms=hand_geoms, object_geoms=object_geoms, mass=float(mass), n_parts=len(parts))
+                    hand_geoms=hand_geoms, object_geoms=object_geoms, mass=float(mass), n_parts=len(parts),
+                    hand_geom_group=groups)
