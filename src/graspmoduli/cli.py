@@ -390,6 +390,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, or one bad-argument line (printed already)
         return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
+    for key, value in vars(args).items():
+        if isinstance(value, list) and not value:  # argparse's reading of `--option=--`
+            print(f"graspmoduli: error: argument --{key.replace('_', '-')}: expected a value", file=sys.stderr)
+            return EXIT_BAD_INPUT
     token = run_command.set(shlex.join(["graspmoduli", *argv]))
     with warnings.catch_warnings():
         warnings.simplefilter("always")

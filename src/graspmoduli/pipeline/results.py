@@ -216,7 +216,7 @@ def physics_line(r) -> str:
     if r.rejected:
         return f"REJECTED ({r.rejected})"
     head = "PASS" if r.success else "FAIL"
-    not_held = getattr(r, "not_held", None)
+    not_held = None if r.held_after_squeeze else r.failure_reasons.get("success", "the object is not held")
     if not r.directions:
         return f"{head} ({not_held or 'not simulated'})"
     worst = max(r.directions, key=lambda d: d["displacement_m"])
