@@ -34,8 +34,9 @@ the object's **true mesh** in the pose the grasp was planned for. Gravity is off
    An object the hand does not carry stays put while the palm moves, so its pose relative to the palm
    changes by the full amplitude (5 cm) — or twice it, if the palm pushes it one way and leaves it on
    the way back. The threshold must be below the amplitude (the protocol refuses one that is not);
-   2 cm = 0.4 A leaves a carried object room to shift in the fingers (a held box moves < 1 mm against
-   the palm) while an object left behind fails at the first stroke.
+   2 cm = 0.4 A leaves a carried object room to shift in the fingers (a three-finger grasp on a box
+   moves 2 mm against the palm, the benchmark's transferred grasps 7–14 mm) while an object left behind
+   fails at the first stroke.
 
 Tiers, each requiring the object held after the squeeze (step 4):
 
