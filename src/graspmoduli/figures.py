@@ -199,9 +199,10 @@ def save_transfer_figure(path: str | Path, *, ts: Sequence[float], quality: Sequ
 
 def save_validation_figure(path: str | Path, *, traces: dict[str, tuple[Sequence[float], ...]],
                            max_displacement: float, max_rotation_deg: float, directions: Sequence[dict],
-                           title: str = "") -> Path:
+                           title: str = "", shake_max_displacement: float | None = None) -> Path:
     """Object displacement (mm) and rotation (deg) against time for each protocol phase, thresholds
-    dashed, and the worst values per disturbance direction (green: passed)."""
+    dashed (the shake's, relative to the palm, dotted over its own trace), and the worst values per
+    disturbance direction (green: passed)."""
     path = Path(path)
     fig, axes = plt.subplots(2, 2, figsize=(10, 5.4), gridspec_kw={"width_ratios": [3, 1.3]}, sharex="col")
     offset = 0.0
@@ -211,6 +212,8 @@ def save_validation_figure(path: str | Path, *, traces: dict[str, tuple[Sequence
             continue
         ts = ts - ts[0] + offset
         axes[0, 0].plot(ts, np.asarray(tr[1]) * 1000, lw=1.2, label=name)
+        if shake_max_displacement is not None and name.startswith("shake"):
+            axes[0, 0].hlines(shake_max_displacement * 1000, ts[0], ts[-1], color="k", ls=":", lw=0.8)
         if len(tr) > 2:
             axes[1, 0].plot(ts, np.asarray(tr[2]), lw=1.2)
         offset = float(ts[-1]) + 0.1

@@ -547,7 +547,8 @@ class ValidationReport:
             if r.traces:
                 save_validation_figure(out / name, traces=r.traces, max_displacement=P.max_displacement,
                                        max_rotation_deg=P.max_rotation_deg, directions=r.directions,
-                                       title=f"{self.object.name}: {label}")
+                                       title=f"{self.object.name}: {label}",
+                                       shake_max_displacement=P.shake_max_displacement)
                 files.setdefault("displacement", []).append(name)
         if frames and len(self.results) == 1 and self.results[0].rejected is None and self.results[0].keyframes:
             from graspmoduli.sim import RenderUnavailableError, build_scene, render_keyframes

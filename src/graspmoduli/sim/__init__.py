@@ -10,9 +10,10 @@
 from graspmoduli.sim.batch import ValidationJob, validate_many
 from graspmoduli.sim.protocol import DIRECTIONS, Protocol, ValidationResult, validate_grasp
 from graspmoduli.sim.render import RenderUnavailableError, render_keyframes
-from graspmoduli.sim.scene import HAND_ACTUATED, SIM_HANDS, SimScene, build_scene, convex_parts
+from graspmoduli.sim.scene import CONTACT_GROUPS, HAND_ACTUATED, SIM_HANDS, SimScene, build_scene, convex_parts
 
 __all__ = [
+           "CONTACT_GROUPS",
            "DIRECTIONS",
            "HAND_ACTUATED",
            "SIM_HANDS",
