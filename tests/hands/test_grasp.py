@@ -12,6 +12,7 @@ def _grasp(B=2, seed=0):
     g = torch.Generator().manual_seed(seed)
     hand = load_sdh()
     x = torch.randn(B, hand.state_dim, generator=g, dtype=torch.float64)
+    x[:, 9:] = hand.lower + (hand.upper - hand.lower) * torch.rand(B, hand.n_act, generator=g, dtype=torch.float64)
     c = torch.randn(B, 3, 3, generator=g, dtype=torch.float64)
     n = torch.nn.functional.normalize(torch.randn(B, 3, 3, generator=g, dtype=torch.float64), dim=-1)
     return hand, x, HandGrasp.from_state(hand, x, c, n, np.linspace(0.01, 0.02, B), object="box", made_by="test")

@@ -7,6 +7,12 @@ and that surface's L1 quality Q. It is batch-aware — every tensor has a leadin
 grasp has B = 1) — and it saves to and loads from ``grasp.json`` (:data:`GRASP_FORMAT`, version
 :data:`GRASP_FORMAT_VERSION`).
 
+Joint limits: a grasp for a hand of :data:`~graspmoduli.hands.registry.HANDS` must have every joint within
+that hand's limits (to :data:`LIMIT_TOLERANCE`; values within it outside are put onto the limit). A grasp
+outside them is refused where it enters — constructing a :class:`HandGrasp` (``from_state`` included) or
+reading a ``grasp.json`` — with :class:`~graspmoduli.errors.JointLimitError`, naming the joint, its value
+and the limits. The limits are read once per hand name (:func:`joint_limits`).
+
 The optimisers work on a packed state; only the hand knows its layout
 (:meth:`~graspmoduli.hands.Hand.pack_state`, :meth:`~graspmoduli.hands.Hand.split_state`):
 :meth:`HandGrasp.from_state` and :meth:`HandGrasp.state` convert.
@@ -17,20 +23,23 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from graspmoduli.errors import InvalidArgumentError
+from graspmoduli.errors import InvalidArgumentError, JointLimitError
 
-__all__ = ["GRASP_FORMAT", "GRASP_FORMAT_VERSION", "HandGrasp"]
+__all__ = ["GRASP_FORMAT", "GRASP_FORMAT_VERSION", "LIMIT_TOLERANCE", "HandGrasp", "joint_limits"]
 
 #: the ``format`` field of a grasp.json file
 GRASP_FORMAT = "graspmoduli.hand_grasp"
 #: the version written; version 1 files and the earlier unversioned files (``palm_pose_9d`` + ``q``) are read
 GRASP_FORMAT_VERSION = 1
+#: radians: how far past a joint limit a grasp's q may be (round-off) before it is refused
+LIMIT_TOLERANCE = 1e-6
 
 
 def _as(x, name: str, shape: tuple[int | None, ...]) -> torch.Tensor:
@@ -41,6 +50,58 @@ def _as(x, name: str, shape: tuple[int | None, ...]) -> torch.Tensor:
     if not bool(torch.isfinite(t).all()):
         raise InvalidArgumentError(f"{name} contains NaN or inf")
     return t
+
+
+@lru_cache(maxsize=None)
+def joint_limits(hand: str) -> dict[str, tuple[float, float]] | None:
+    """``{joint: (lower, upper)}`` radians of the actuated joints of the hand called ``hand`` in
+    :data:`~graspmoduli.hands.registry.HANDS` (None for a hand not there); read once per name."""
+    from graspmoduli.hands.registry import HANDS
+
+    if hand not in HANDS:
+        return None
+    h = HANDS[hand]()
+    return {j: (float(lo), float(hi)) for j, lo, hi in zip(h.actuated, h.lower.tolist(), h.upper.tolist())}
+
+
+@lru_cache(maxsize=None)
+def _limit_table(hand: str, joint_names: tuple[str, ...]) -> tuple[list[int], torch.Tensor, torch.Tensor] | None:
+    """The columns of ``joint_names`` the hand has and their ``(lower, upper)`` as ``(n,)`` tensors."""
+    limits = joint_limits(hand)
+    if limits is None:
+        return None
+    cols = [i for i, j in enumerate(joint_names) if j in limits]
+    lo = torch.tensor([limits[joint_names[i]][0] for i in cols], dtype=torch.float64)
+    hi = torch.tensor([limits[joint_names[i]][1] for i in cols], dtype=torch.float64)
+    return cols, lo, hi
+
+
+def _within_limits(hand: str, joint_names: tuple[str, ...], q: torch.Tensor) -> torch.Tensor:
+    """``q (B, n)`` float64 with values within :data:`LIMIT_TOLERANCE` past a limit put onto it; raises
+    :class:`JointLimitError` for the first joint further out (joints the hand does not have are not checked)."""
+    table = _limit_table(hand, joint_names)
+    if table is None:
+        return q
+    cols, lo, hi = table
+    qc = q if len(cols) == q.shape[1] else q[:, cols]
+    if not bool(((qc < lo) | (qc > hi)).any()):  # the usual case: four small tensor operations
+        return q
+    out = (qc < lo - LIMIT_TOLERANCE) | (qc > hi + LIMIT_TOLERANCE)
+    if bool(out.any()):
+        b, k = (int(v) for v in torch.nonzero(out)[0])
+        which = f"grasp {b} of {q.shape[0]}: " if q.shape[0] > 1 else ""
+        raise JointLimitError(f"{which}joint {joint_names[cols[k]]} = {float(qc[b, k]):.4f} rad is outside the "
+                              f"{hand}'s limits [{float(lo[k]):.4f}, {float(hi[k]):.4f}] rad")
+    q = q.clone()
+    q[:, cols] = torch.clamp(qc, lo, hi)
+    return q
+
+
+def _all_numbers(v: Any) -> bool:
+    """Whether ``v`` is a JSON number or (nested) lists of them: not strings, not booleans, not null."""
+    if isinstance(v, list):
+        return all(_all_numbers(u) for u in v)
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
 def _joint_names(hand: str, q) -> list[str]:
@@ -65,6 +126,11 @@ class HandGrasp:
         quality: ``(B,)`` L1 (Ferrari–Canny) quality of the contacts on that surface (0: not force closed).
         object: the object the grasp was made for (a name or a mesh path), if known.
         made_by: what made it (e.g. ``"plan"``, ``"transfer"``), if known.
+
+    Raises:
+        InvalidArgumentError: tensors of the wrong shape, or NaN / inf.
+        JointLimitError: a joint more than :data:`LIMIT_TOLERANCE` outside its limits (a hand of
+            :data:`~graspmoduli.hands.registry.HANDS`; the message names the joint, its value and the limits).
     """
 
     hand: str
@@ -88,6 +154,7 @@ class HandGrasp:
         c = _as(self.contacts, "contacts", (B, None, 3))
         n = _as(self.normals, "normals", (B, c.shape[1], 3))
         Q = _as(self.quality, "quality", (B,))
+        q = _within_limits(self.hand, tuple(self.joint_names), q)
         for name, v in (("T_world_palm", T), ("q", q), ("contacts", c), ("normals", n), ("quality", Q)):
             object.__setattr__(self, name, v)
         object.__setattr__(self, "joint_names", tuple(self.joint_names))
@@ -159,7 +226,12 @@ class HandGrasp:
 
     @classmethod
     def from_json(cls, rec: Any, *, where: str = "grasp record") -> HandGrasp:
-        """Parse a ``grasp.json`` record (this format, or the earlier unversioned one)."""
+        """Parse a ``grasp.json`` record (this format, or the earlier unversioned one).
+
+        Raises:
+            InvalidArgumentError: not a JSON object, values that are not JSON numbers, wrong sizes, NaN / inf.
+            JointLimitError: a joint outside its hand's limits (the message starts with ``where``).
+        """
         if not isinstance(rec, dict):
             raise InvalidArgumentError(f"{where} must be a JSON object; received a JSON {type(rec).__name__}")
         version = rec.get("format_version", 0)
@@ -175,10 +247,13 @@ class HandGrasp:
             raise InvalidArgumentError(f"{where}: 'actuated_joints' must be a list of joint names")
 
         def arr(key: str, shape: tuple[int, ...]) -> np.ndarray:
+            v = rec.get(key, [])
+            if not _all_numbers(v):  # "1.5" or true would pass np.asarray(dtype=float)
+                raise InvalidArgumentError(f"{where}: {key!r} must be numbers; received {v!r:.60}")
             try:
-                a = np.asarray(rec.get(key, []), dtype=float)
-            except (TypeError, ValueError) as exc:
-                raise InvalidArgumentError(f"{where}: {key!r} must be numbers; received {rec.get(key)!r:.60}") from exc
+                a = np.asarray(v, dtype=float)
+            except (TypeError, ValueError) as exc:  # ragged lists
+                raise InvalidArgumentError(f"{where}: {key!r} must be numbers; received {v!r:.60}") from exc
             if a.shape != shape and not (key in ("contacts", "normals") and a.size == 0):
                 raise InvalidArgumentError(f"{where}: {key!r} must have shape {shape}; received {a.shape}")
             if not np.isfinite(a).all():
@@ -195,25 +270,33 @@ class HandGrasp:
         R = T[:3, :3]
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1]):
             raise InvalidArgumentError(f"{where}: 'T_world_palm' is not a rigid transform (rotation part not orthonormal)")
-        c = np.asarray(rec.get("contacts") or np.zeros((0, 3)), dtype=float).reshape(-1, 3)
-        n = np.asarray(rec.get("normals") or np.zeros((0, 3)), dtype=float).reshape(-1, 3)
-        if c.shape != n.shape or not (np.isfinite(c).all() and np.isfinite(n).all()):
-            raise InvalidArgumentError(f"{where}: 'contacts' and 'normals' must be finite and of equal shape")
+        c, n = (np.asarray(rec.get(k) or [], dtype=float) if _all_numbers(rec.get(k) or []) else None
+                for k in ("contacts", "normals"))
+        if (c is None or n is None or c.shape != n.shape or (c.size and (c.ndim != 2 or c.shape[1] != 3))
+                or not (np.isfinite(c).all() and np.isfinite(n).all())):
+            raise InvalidArgumentError(f"{where}: 'contacts' and 'normals' must be lists of finite [x, y, z] points, "
+                                       "of equal length")
+        c, n = c.reshape(-1, 3), n.reshape(-1, 3)
         quality = rec.get("quality", 0.0)
-        if not isinstance(quality, (int, float)) or not math.isfinite(quality):
+        if not _all_numbers(quality) or isinstance(quality, list) or not math.isfinite(quality):
             raise InvalidArgumentError(f"{where}: 'quality' must be a number; received {quality!r}")
         known = {"format", "format_version", "hand", "actuated_joints", "q", "T_world_palm", "palm_pose_9d", "contacts",
                  "normals", "quality", "object", "made_by", "units"}
-        return cls(hand, tuple(joints), torch.from_numpy(T)[None], torch.from_numpy(q)[None], torch.from_numpy(c)[None],
-                   torch.from_numpy(n)[None], torch.tensor([float(quality)]), rec.get("object"), rec.get("made_by"),
-                   {k: v for k, v in rec.items() if k not in known})
+        try:
+            return cls(hand, tuple(joints), torch.from_numpy(T)[None], torch.from_numpy(q)[None],
+                       torch.from_numpy(c)[None], torch.from_numpy(n)[None], torch.tensor([float(quality)]),
+                       rec.get("object"), rec.get("made_by"), {k: v for k, v in rec.items() if k not in known})
+        except JointLimitError as exc:
+            raise JointLimitError(f"{where}: {exc}") from None
 
     @classmethod
     def load(cls, path: str | Path) -> HandGrasp:
         """Read a ``grasp.json`` written by :meth:`save` (or by an earlier graspmoduli).
 
         Raises:
-            InvalidArgumentError: an unreadable file, not a grasp record, wrong sizes or non-finite values.
+            InvalidArgumentError: an unreadable file, not a grasp record (e.g. a JSON list), values that are not
+                numbers (strings included), wrong sizes or non-finite values.
+            JointLimitError: a joint outside its hand's limits.
         """
         try:
             rec = json.loads(Path(path).read_text())

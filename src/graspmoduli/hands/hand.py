@@ -11,8 +11,10 @@ Shapes: ``q (B, n_act)`` (or ``(n_act,)``), link poses ``T_world_link (B, 4, 4)`
 
 Joint limits: ``limits="clamp"`` (default) clamps out-of-limit targets to the URDF limits and warns
 (:class:`~graspmoduli.errors.JointLimitWarning`); ``limits="raise"`` raises
-:class:`~graspmoduli.errors.JointLimitError`; ``limits="ignore"`` passes them through (for optimisers
-that handle limits with :meth:`Hand.limit_penalty`).
+:class:`~graspmoduli.errors.JointLimitError`; ``limits="ignore"`` passes them through (for the grasp
+objective, which clamps them itself with :meth:`Hand.clamp_q` and penalises the excess with
+:meth:`Hand.limit_penalty`). :meth:`Hand.project_state` puts a packed state's joints onto the limits:
+every grasp optimiser's result goes through it.
 """
 
 from __future__ import annotations
@@ -208,6 +210,19 @@ class Hand(torch.nn.Module):
     def with_joints(self, x: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
         """The packed states ``x`` with their joints replaced by ``q (B, n_act)`` (palm poses kept)."""
         return torch.cat([x[..., :9], q.to(x)], dim=-1)
+
+    def clamp_q(self, q: torch.Tensor) -> torch.Tensor:
+        """``(B, n_act)`` joints clamped onto ``[lower, upper]`` (differentiable: gradient 1 inside the limits and
+        on them, 0 beyond them)."""
+        return torch.clamp(q, self.lower.to(q), self.upper.to(q))
+
+    def project_state(self, x: torch.Tensor) -> torch.Tensor:
+        """The packed states ``x (B, state_dim)`` with their joints projected (clamped) onto the limits, the palm
+        poses kept: the nearest state within the limits. A state within them is returned unchanged, bit for bit."""
+        if x.shape[-1] != self.state_dim:
+            raise InvalidPointsError(f"a packed {self.name} state has {self.state_dim} values [palm pose (9), "
+                                     f"q ({self.n_act})]; received shape {tuple(x.shape)}")
+        return self.with_joints(x, self.clamp_q(x[..., 9:]))
 
     def extra_repr(self) -> str:
         return f"name={self.name!r}, actuated={len(self.actuated)}, links={len(self.link_names)}"

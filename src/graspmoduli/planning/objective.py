@@ -8,7 +8,9 @@ S = {f = 0} (f < 0 inside) and the first-order distance ``d(p) = f(p) / |∇f(p)
 * **normal opposition** ``1 + n_pad,k · n_S(c_k)`` (0 when the pad faces the surface);
 * **penetration** ``relu(-d(p))`` of every hand collision sample p, into the object and below the
   table plane z = ``table_height`` (built-in objects stand on it; None: no table);
-* **joint limits** (the hand's smooth penalty);
+* **joint limits**: the kinematics (contacts, pad normals, collision samples) see the joints clamped onto
+  the hand's limits (:meth:`~graspmoduli.hands.Hand.clamp_q`), and the hand's smooth penalty of the
+  unclamped joints pulls a joint past a limit back to it;
 * **quality**: the signed L1 quality of the contacts c_k with the surface normals n_S(c_k), the centre of
   mass and torque radius of the shape.
 
@@ -16,6 +18,12 @@ S = {f = 0} (f < 0 inside) and the first-order distance ``d(p) = f(p) / |∇f(p)
         − w_q · Q_signed + w_m · relu(Q_margin − Q_signed)²
 
 (the last term keeps the grasp away from losing force closure while the shape deforms)
+
+Within the limits E is the plain energy (the penalty is 0 and the clamp the identity). Beyond them E(x) =
+E_kin(clamp(q)) + w_l · penalty(q): continuous, with a gradient that points back onto the limits in each
+joint past one, so a box-constrained minimum of the plain energy is a local minimum of E and the
+optimisers (:func:`~graspmoduli.planning.minimize`) need no bounds of their own; they return
+:meth:`~graspmoduli.hands.Hand.project_state` of where they stop, which has the same kinematics and no penalty.
 
 with σ = 2 mm by default. :class:`~graspmoduli.surfaces.geometry.SurfaceDistance` makes d and n_S differentiable in the points through the
 surface's own gradient and Hessian, so ∂E/∂x is exact: the quality and the opposition terms see how the
@@ -131,7 +139,7 @@ class HandGraspObjective:
         Returns the number of samples kept."""
         T_palm, q = self.split(x)
         with torch.no_grad():
-            samples = self.hand.collision_samples(q, T_palm, limits="ignore")
+            samples = self.hand.collision_samples(self.hand.clamp_q(q), T_palm, limits="ignore")
             d = normalised_distance(*self.fgh(samples, hessian=False))[0]
             if self.table_height is not None:  # the table is an obstacle too
                 d = torch.minimum(d, samples[..., 2] - self.table_height)
@@ -196,8 +204,8 @@ class HandGraspObjective:
         (reports); ``pen_sq (B,)`` = Σ_p pen², differentiable in x. With gradients on, the graph holds the
         contacts and only the penetrating samples — relu(−clearance)² has zero gradient at every other sample,
         so building it for all of them (hundreds per element) would only cost time — with the same value."""
-        T_palm, q = self.split(x)
-        frames = self.hand.frames(q, T_palm, limits="ignore")
+        T_palm, q = self.split(x)  # q unclamped: the limit penalty's
+        frames = self.hand.frames(self.hand.clamp_q(q), T_palm, limits="ignore")
         c, n_pad = self._contacts(x, frames)  # (B, K, 3)
         B, K = c.shape[:2]
         grad = torch.is_grad_enabled() and x.requires_grad
@@ -290,7 +298,7 @@ class HandGraspObjective:
         with fwd.dual_level():
             xd = fwd.make_dual(x[copies], torch.eye(n, dtype=x.dtype).repeat(B, 1))
             T_palm, qd = self.split(xd)
-            frames = self.hand.frames(qd, T_palm, limits="ignore")
+            frames = self.hand.frames(self.hand.clamp_q(qd), T_palm, limits="ignore")  # tangent 0 past a limit
             cd, npd = self.subset(copies)._contacts(xd, frames)  # (B n, K, 3)
             T = frames[links[pi][:, None], (bi * n)[:, None] + torch.arange(n)]  # (M, n, 4, 4)
             pd = (T[..., :3, :3] @ local[pi].to(T)[:, None, :, None]).squeeze(-1) + T[..., :3, 3]  # (M, n, 3)

@@ -14,6 +14,14 @@ batch ``x (B, state_dim)`` (independent problems) and returns the final x and th
   its exact Jacobian (:func:`residual_jacobian`), and the quality as secondary objective: a step along ∇Q
   projected onto the residual Jacobian's approximate null space, kept only if E does not increase.
 
+Joint limits: every method returns states within the hand's limits. The start is projected onto them
+(:meth:`~graspmoduli.hands.Hand.project_state`: the joints clamped, the palm pose kept) and so is the result;
+gradient descent and Adam project after every step (projected gradient), LM projects each trial point
+before evaluating it. L-BFGS's points are not projected — its line search needs a straight line — but the
+objective it minimises is the clamped-kinematics energy (:mod:`~graspmoduli.planning.objective`), whose
+gradient beyond a limit points back onto it; its result is projected (the same kinematics, no penalty).
+Within the limits each projection is the identity, so a run that never leaves them is unchanged.
+
 docs/design/optimizers.md compares them.
 """
 
@@ -59,7 +67,8 @@ def minimize(obj: HandGraspObjective, x0: torch.Tensor, *, method: str = "adam",
     if memory is not None and (method != "lbfgs" or len(memory) != x0.shape[0]):
         raise InvalidArgumentError(f"memory needs method='lbfgs' and one LBFGSMemory per batch element ({x0.shape[0]}); "
                                    f"received method={method!r} and {len(memory)}")
-    x = x0.detach().clone()
+    project = obj.hand.project_state
+    x = project(x0.detach()).clone()
     hist: list[float] = []
     if method in ("gd", "adam"):
         x.requires_grad_(True)
@@ -69,10 +78,12 @@ def minimize(obj: HandGraspObjective, x0: torch.Tensor, *, method: str = "adam",
             e = _energy(obj, x)
             e.sum().backward()
             opt.step()
+            with torch.no_grad():  # projected gradient: back onto the joint limits
+                x.copy_(project(x))
             hist.append(float(e.detach().mean()))
         return x.detach(), hist
     if method == "lbfgs":
-        return _lbfgs(obj, x, iters, lr or 1.0, until, memory, hist), hist
+        return project(_lbfgs(obj, x, iters, lr or 1.0, until, memory, hist)), hist
     return _levenberg_marquardt(obj, x, iters, hist)
 
 
@@ -126,13 +137,13 @@ def _levenberg_marquardt(obj: HandGraspObjective, x: torch.Tensor, iters: int, h
         nq = torch.linalg.norm(step_q, dim=-1, keepdim=True).clamp_min(1e-12)
         step_q = 1e-3 * step_q / nq
         with torch.no_grad():
-            x_try = x + delta
+            x_try = obj.hand.project_state(x + delta)
             e_try = _energy(obj, x_try)
             better = e_try < e
             x = torch.where(better[:, None], x_try, x)
             e = torch.where(better, e_try, e)
             lam = torch.where(better, lam / 3, lam * 4).clamp(1e-9, 1e9)
-            x_q = x + step_q
+            x_q = obj.hand.project_state(x + step_q)
             e_q = _energy(obj, x_q)
             keep = e_q <= e
             x = torch.where(keep[:, None], x_q, x)

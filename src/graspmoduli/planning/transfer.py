@@ -147,6 +147,9 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     is restarted from where it stopped, at most ``retries`` more times, each time with the residual
     scale σ halved (contact and penetration penalties 4× stronger) and the samples re-selected: a penalty
     method trades a violation ∝ σ² against quality, and the restart also drops L-BFGS's stale curvature.
+
+    Joint limits: a start past a limit is projected onto it (:meth:`~graspmoduli.hands.Hand.project_state`),
+    and every step's states are within the limits (the optimisers keep them).
     """
     hand = load_hand(hand)
     texels = texels or hand.default_contact_texels
@@ -155,7 +158,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         raise InvalidArgumentError(f"ts must increase within [0, 1]; received {ts}")
     check_tracking(track, method)
     t_setup = time.perf_counter()  # the set-up counts in the first step's time
-    x = x0.reshape(-1, hand.state_dim).detach().clone().to(torch.float64)
+    x = hand.project_state(x0.reshape(-1, hand.state_dim).detach().to(torch.float64)).clone()
     sigma = objective_kw.pop("sigma", 0.002)
     bounds = path.frame.bounds_world()
     grid_value = path_grid_values(path, bounds, COM_RESOLUTION)
