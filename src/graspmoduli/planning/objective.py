@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from graspmoduli._threads import reproducible
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.grasps import Grasp, l1_quality
 from graspmoduli.hands.hand import Hand
@@ -133,6 +134,7 @@ class HandGraspObjective:
             sub._pts_b = [(li[rows], p[rows], n[rows]) for li, p, n in self._pts_b]
         return sub
 
+    @reproducible
     def restrict_to_near(self, x: torch.Tensor, margin: float = 0.01) -> int:
         """Check penetration only on collision samples within ``margin`` (metres) of the surface or the
         table at ``x`` (any batch element) from now on — a local optimisation moves the hand far less.
@@ -244,6 +246,7 @@ class HandGraspObjective:
             pen_sq = pen_sq.index_add(0, bi, torch.relu(-cl) ** 2)
         return q, c, d_c, n_s, opp, pen, clear, pen_sq
 
+    @reproducible
     def terms(self, x: torch.Tensor, *, with_quality: bool = True) -> GraspTerms:
         """Every term of the objective for ``x (B, state_dim)``."""
         q, c, d_c, n_s, opp, pen, clear, pen_sq = self._geometry(x)
@@ -258,12 +261,14 @@ class HandGraspObjective:
             qs = torch.zeros(c.shape[0], dtype=c.dtype)
         return GraspTerms(energy, d_c.abs().amax(-1), pen.amax(-1), opp.amax(-1), qs, c, n_s, clear)
 
+    @reproducible
     def quality(self, terms: GraspTerms) -> np.ndarray:
         """``(B,)`` the (unsigned) L1 quality of the terms' contacts under this objective's friction model."""
         B = terms.contacts.shape[0]
         g = Grasp(terms.contacts.detach(), terms.normals.detach(), self.z.expand(B, 3), torque_radius=self.rho)
         return l1_quality(g, mu=self.mu, n_edges=self.n_edges, torsion=self.torsion).detach().numpy()
 
+    @reproducible
     def residuals(self, x: torch.Tensor, *, jacobian: bool = False):
         """The least-squares part of E as a residual vector r, ``Σ r² = E + w_q Q_signed − w_m · margin`` (Gauss–
         Newton / Levenberg–Marquardt): contacts ``d(c_k)/σ``, opposition ``√w_n (1 + n_pad·n_S)``, penetrations
@@ -340,6 +345,7 @@ class HandGraspObjective:
         return r, torch.cat([J_d, J_o, J_p, J_l[:, past]], dim=1)
 
 
+@reproducible
 def objective_on(hand: Hand, surface, bounds: np.ndarray, texels, grid_values: torch.Tensor | None = None,
                  **kw) -> HandGraspObjective:
     """The objective on ``surface`` with the centre of mass and torque radius of its volume {f < 0} on a

@@ -31,6 +31,7 @@ from collections.abc import Callable
 
 import torch
 
+from graspmoduli._threads import reproducible
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.planning.lbfgs import CurvaturePairs, LBFGSMemory, lbfgs
 from graspmoduli.planning.objective import GraspTerms, HandGraspObjective
@@ -44,6 +45,7 @@ def _energy(obj: HandGraspObjective, x: torch.Tensor) -> torch.Tensor:
     return obj.terms(x).energy
 
 
+@reproducible
 def minimize(obj: HandGraspObjective, x0: torch.Tensor, *, method: str = "adam", iters: int = 30,
              lr: float | None = None, until: Callable[[GraspTerms, torch.Tensor], torch.Tensor] | None = None,
              memory: list[LBFGSMemory] | None = None) -> tuple[torch.Tensor, list[float]]:
@@ -112,6 +114,7 @@ def _lbfgs(obj: HandGraspObjective, x: torch.Tensor, iters: int, lr: float,
     return out
 
 
+@reproducible
 def residual_jacobian(obj: HandGraspObjective, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """``(r (B, R'), J (B, R', state_dim))``: the objective's residual rows that can be non-zero at ``x (B, state_dim)`` and
     their exact Jacobian (``obj.residuals(x, jacobian=True)``: contacts, opposition, penetrating samples,

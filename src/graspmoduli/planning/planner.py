@@ -16,6 +16,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from graspmoduli._threads import reproducible
 from graspmoduli.hands.hand import Hand
 from graspmoduli.hands.registry import load_hand
 from graspmoduli.hands.touch import palm_frame_along
@@ -41,6 +42,7 @@ def preshape_states(hand: Hand, center: np.ndarray, params: torch.Tensor) -> tor
     return hand.pack_state(torch.stack(xs), hand.from_eigengrasps(params[:, 4:]))
 
 
+@reproducible
 def plan_grasp(surface, bounds: np.ndarray, *, chains: int = 16, iters: int = 100, refine: int = 150,
                seed: int = 0, texels: dict[str, tuple[str, int]] | None = None, hand: Hand | str | None = None,
                method: str = "lbfgs", progress: Callable[[int, int, str], None] | None = None,
@@ -52,7 +54,8 @@ def plan_grasp(surface, bounds: np.ndarray, *, chains: int = 16, iters: int = 10
         bounds: ``(2, 3)`` world box for the centre of mass grid (the model cube).
         chains: parallel annealing chains; iters: annealing steps; refine: optimiser iterations for each of
             the best 4 chains after.
-        seed: seeds the proposals.
+        seed: seeds the proposals. The result depends on it alone, not on ``torch.set_num_threads``: the
+            planner runs with one thread (:func:`~graspmoduli._threads.reproducible`).
 
     Returns:
         ``(x (1, state_dim) best grasp's packed state, its objective, info)`` with the energies and timings in ``info``, and

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from graspmoduli._threads import reproducible
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.hands.hand import Hand
 from graspmoduli.hands.registry import load_hand
@@ -68,6 +69,7 @@ class HandStep:
                         self.penetration[r], self.seconds, self.terms.select(rows))
 
 
+@reproducible
 def nearest_texels(hand: Hand, surface, x: torch.Tensor, current: dict[str, tuple[str, int]] | None = None,
                    hysteresis: float = 0.0) -> dict[str, tuple[str, int]]:
     """Per finger, the texel (on either of its pads) closest to the surface with its normal facing it, at
@@ -109,6 +111,7 @@ def check_tracking(track: bool, method: str) -> None:
         raise InvalidArgumentError(f"track needs method='lbfgs'; received method={method!r}")
 
 
+@reproducible
 def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = "lbfgs", iters: int = 20,
                   final_iters: int | None = None, track: bool = False, retries: int = 2,
                   texels: dict[str, tuple[str, int]] | None = None, hand: Hand | str | None = None,
@@ -149,7 +152,8 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     method trades a violation ∝ σ² against quality, and the restart also drops L-BFGS's stale curvature.
 
     Joint limits: a start past a limit is projected onto it (:meth:`~graspmoduli.hands.Hand.project_state`),
-    and every step's states are within the limits (the optimisers keep them).
+    and every step's states are within the limits (the optimisers keep them). The result does not depend on
+    ``torch.set_num_threads``: the transfer runs with one thread (:func:`~graspmoduli._threads.reproducible`).
     """
     hand = load_hand(hand)
     texels = texels or hand.default_contact_texels

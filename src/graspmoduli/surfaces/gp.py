@@ -36,6 +36,7 @@ import gpytorch
 import torch
 from gpytorch.kernels import Kernel
 
+from graspmoduli._threads import fixed_threads, reproducible
 from graspmoduli._validation import as_points, check_spread
 from graspmoduli.errors import (
     DegenerateInputError,
@@ -133,6 +134,7 @@ def radial_expansion(c: torch.Tensor, X: torch.Tensor, alpha: torch.Tensor, prof
     return Ks, G, H
 
 
+@reproducible  # Xᵀα sums over the training points: MKL splits that among threads
 def thin_plate_moments(X: torch.Tensor, alpha: torch.Tensor) -> tuple[torch.Tensor, ...]:
     """The training-side constants of :func:`thin_plate_mean_expansion`: ``(Σα, Xᵀα, |X_i|², [α, α X], Σ α|X|²)``."""
     xx = (X * X).sum(-1)
@@ -352,16 +354,21 @@ class GPImplicitSurface(torch.nn.Module):
 
     @staticmethod
     def _cholesky(A: torch.Tensor) -> torch.Tensor:
-        L, info = torch.linalg.cholesky_ex(A)
-        if int(info) == 0:
-            return L
-        scale = float(A.diagonal().abs().mean())
-        for rel in (1e-10, 1e-8, 1e-6):
-            L, info = torch.linalg.cholesky_ex(A + rel * scale * torch.eye(A.shape[0], dtype=A.dtype, device=A.device))
+        """The lower Cholesky factor of ``A`` (with jitter if needed), computed with one thread
+        (:func:`~graspmoduli._threads.fixed_threads`): MKL's factor depends on the thread count in the last
+        bits, and the planner amplifies that into another grasp."""
+        with fixed_threads():
+            L, info = torch.linalg.cholesky_ex(A)
             if int(info) == 0:
-                warnings.warn(f"kernel matrix needed jitter {rel * scale:.2e} to factorise", InputDataWarning,
-                              stacklevel=3)
                 return L
+            scale = float(A.diagonal().abs().mean())
+            for rel in (1e-10, 1e-8, 1e-6):
+                L, info = torch.linalg.cholesky_ex(A + rel * scale * torch.eye(A.shape[0], dtype=A.dtype,
+                                                                                device=A.device))
+                if int(info) == 0:
+                    warnings.warn(f"kernel matrix needed jitter {rel * scale:.2e} to factorise", InputDataWarning,
+                                  stacklevel=3)
+                    return L
         raise NumericalError(
             f"the {A.shape[0]}x{A.shape[0]} kernel matrix is not positive definite (Cholesky failed at minor "
             f"{int(info)}); for the thin-plate kernel every point must lie within R of every other"
@@ -436,7 +443,8 @@ class GPImplicitSurface(torch.nn.Module):
                 f"{type(self.kernel).__name__} has no hyperparameters to fit; use learn_noise=True to fit σ²"
             )
         try:
-            result = fit_exact_mll(self.model, params, max_iter=max_iter)
+            with fixed_threads():  # its Cholesky factors: one result whatever the thread count
+                result = fit_exact_mll(self.model, params, max_iter=max_iter)
         finally:
             self.likelihood.raw_noise.requires_grad_(False)
             self.model.eval()
@@ -601,7 +609,7 @@ class GPImplicitSurface(torch.nn.Module):
         self.model.eval()
         self.likelihood.eval()
         means, variances = [], []
-        with torch.no_grad():
+        with torch.no_grad(), fixed_threads():  # GPyTorch factorises the training covariance here
             for i in range(0, xm.shape[0], chunk_size):
                 f = self.model(xm[i : i + chunk_size])
                 means.append(f.mean)
