@@ -23,6 +23,7 @@ import shlex
 import sys
 import warnings
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from graspmoduli import __version__
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
@@ -197,7 +198,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     r = _run("plan", gm.plan, reconstruction=rec, hand=hand, chains=args.chains, iters=args.iters, seed=args.seed,
              physics=not args.no_physics)
     files = r.save(args.out)
-    print(f"{r.summary()} -> {args.out}/{files['grasp']}")
+    print(f"{r.summary()} -> {Path(args.out) / files['grasp']}")
     return _verdict(r.success)
 
 
@@ -213,7 +214,7 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
              track=False if args.no_track else None, warm_start=not args.no_warm_start, seed=args.seed,
              touches=args.touches, candidates=args.candidates, physics=not args.no_physics)
     files = r.save(args.out)
-    print(f"{r.summary()} -> {args.out}/{files['grasp']}")
+    print(f"{r.summary()} -> {Path(args.out) / files['grasp']}")
     return _verdict(r.success)
 
 
