@@ -348,6 +348,11 @@ class PlanResult:
         """The primary verdict (:class:`GraspVerdicts`)."""
         return self.verdicts.success
 
+    @property
+    def success_on(self) -> str:
+        """What :attr:`success` is measured on (one of :data:`VERDICT_SOURCES`)."""
+        return self.verdicts.success_on
+
     def to_json(self) -> dict[str, Any]:
         obj = self.reconstruction.object
         return {"object": obj.name, "object_source": obj.source, "placement": obj.placement_json(),
@@ -418,6 +423,11 @@ class TransferResult:
     def success(self) -> bool:
         """The primary verdict (:class:`GraspVerdicts`)."""
         return self.verdicts.success
+
+    @property
+    def success_on(self) -> str:
+        """What :attr:`success` is measured on (one of :data:`VERDICT_SOURCES`)."""
+        return self.verdicts.success_on
 
     def to_json(self) -> dict[str, Any]:
         last = self.trace[-1]
