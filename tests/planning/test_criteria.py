@@ -10,8 +10,8 @@ from graspmoduli.planning.criteria import GraspabilityWarning, check_graspable, 
 
 def test_graspability_warning_for_objects_in_wrong_units():
     big = trimesh.creation.box(extents=(70.0, 50.0, 160.0))  # a box in millimetres read as metres
-    with pytest.warns(GraspabilityWarning, match="units"):
-        check_graspable(ObjectModel("mm_box", big))
+    with pytest.warns(GraspabilityWarning, match=r"in millimetres, pass --scale 0\.001"):
+        check_graspable(ObjectModel("mm_box", big, source="mm_box.stl"))
     check_graspable(make_object("box"))  # a built-in object is in range: no warning
 
 
