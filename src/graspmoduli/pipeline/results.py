@@ -315,8 +315,24 @@ def _save_grasp(out: Path, grasp: HandGrasp, obj: ObjectModel, verdicts: GraspVe
     return name
 
 
+class _Verdicts:
+    """``success`` and ``success_on`` of a grasp result, from its ``verdicts``."""
+
+    verdicts: GraspVerdicts
+
+    @property
+    def success(self) -> bool:
+        """The primary verdict (:class:`GraspVerdicts`)."""
+        return self.verdicts.success
+
+    @property
+    def success_on(self) -> str:
+        """What :attr:`success` is measured on (one of :data:`VERDICT_SOURCES`)."""
+        return self.verdicts.success_on
+
+
 @dataclass(frozen=True, eq=False)
-class PlanResult:
+class PlanResult(_Verdicts):
     """A grasp planned from scratch on a reconstructed surface.
 
     ``success`` is the primary verdict (:class:`GraspVerdicts`: in MuJoCo on the true mesh where that was run);
@@ -342,16 +358,6 @@ class PlanResult:
     def verdicts(self) -> GraspVerdicts:
         return GraspVerdicts(self.estimate_success, self.quality, self.residual_m, self.penetration_m,
                              self.true_mesh, self.physics)
-
-    @property
-    def success(self) -> bool:
-        """The primary verdict (:class:`GraspVerdicts`)."""
-        return self.verdicts.success
-
-    @property
-    def success_on(self) -> str:
-        """What :attr:`success` is measured on (one of :data:`VERDICT_SOURCES`)."""
-        return self.verdicts.success_on
 
     def to_json(self) -> dict[str, Any]:
         obj = self.reconstruction.object
@@ -380,7 +386,7 @@ class PlanResult:
 
 
 @dataclass(frozen=True, eq=False)
-class TransferResult:
+class TransferResult(_Verdicts):
     """A grasp carried from a source shape to a target shape along γ(t).
 
     ``success`` is the primary verdict (:class:`GraspVerdicts`: in MuJoCo on the real target where that was
@@ -418,16 +424,6 @@ class TransferResult:
         last = self.trace[-1]
         return GraspVerdicts(self.estimate_success, self.quality, float(last.residual[0]),
                              float(last.penetration[0]), self.true_mesh, self.physics)
-
-    @property
-    def success(self) -> bool:
-        """The primary verdict (:class:`GraspVerdicts`)."""
-        return self.verdicts.success
-
-    @property
-    def success_on(self) -> str:
-        """What :attr:`success` is measured on (one of :data:`VERDICT_SOURCES`)."""
-        return self.verdicts.success_on
 
     def to_json(self) -> dict[str, Any]:
         last = self.trace[-1]
