@@ -275,7 +275,8 @@ def _parents() -> dict[str, argparse.ArgumentParser]:
     seed = argparse.ArgumentParser(add_help=False)
     seed.add_argument("--seed", type=int, default=0, help="seeds the sensing and the optimisers (default 0)")
     out = argparse.ArgumentParser(add_help=False)
-    out.add_argument("--out", required=True, help="output folder")
+    out.add_argument("--out", required=True,
+                     help="output folder: new, empty, or an earlier run's (replaced whole); other files are refused")
     hand = argparse.ArgumentParser(add_help=False)
     hand.add_argument("--hand", default="sdh", help="hand model (available: sdh)")
     touches = argparse.ArgumentParser(add_help=False)
@@ -290,7 +291,9 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for documentation and tests)."""
     P = _parents()
     p = _ArgumentParser(prog="graspmoduli", description="Learning-augmented grasp transfer: GP shapes from "
-                        "vision and touch, deformed through the Grasp Moduli Space.")
+                        "vision and touch, deformed through the Grasp Moduli Space.",
+                        epilog="exit status: 0 the verdict holds (or the command has none), 1 the command ran but its "
+                        "verdict failed, 2 bad input")
     p.add_argument("--version", action="version", version=f"graspmoduli {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_ArgumentParser)
 
