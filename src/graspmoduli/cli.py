@@ -189,14 +189,9 @@ def _cmd_deform(args: argparse.Namespace) -> int:
 
 def _cmd_plan(args: argparse.Namespace) -> int:
     import graspmoduli as gm
-    from graspmoduli.planning.criteria import check_graspable
-
     hand = gm.load_hand(args.hand)
-    obj = _object(args)
-    check_graspable(obj)
-    rec = gm.reconstruct(obj, touches=args.touches, seed=args.seed)
-    r = _run("plan", gm.plan, reconstruction=rec, hand=hand, chains=args.chains, iters=args.iters, seed=args.seed,
-             physics=not args.no_physics)
+    r = _run("plan", gm.plan, reconstruction=_object(args), hand=hand, chains=args.chains, iters=args.iters,
+             seed=args.seed, touches=args.touches, physics=not args.no_physics)
     files = r.save(args.out)
     print(f"{r.summary()} -> {Path(args.out) / files['grasp']}")
     return _verdict(r.success)

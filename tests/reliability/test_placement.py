@@ -96,7 +96,7 @@ def test_a_unit_error_is_one_line_before_any_work(tmp_path, capsys):
 
 
 def test_an_object_the_hand_cannot_span_is_warned_about_before_planning(tmp_path, capsys, monkeypatch):
-    import graspmoduli as gm
+    from graspmoduli.pipeline import grasping
 
     big = trimesh.creation.box(extents=(0.5, 0.5, 0.4))
     big.export(tmp_path / "big.stl")
@@ -108,7 +108,7 @@ def test_an_object_the_hand_cannot_span_is_warned_about_before_planning(tmp_path
         calls.append(capsys.readouterr().err)
         raise MeshError("stop here")
 
-    monkeypatch.setattr(gm, "reconstruct", reconstruct)
+    monkeypatch.setattr(grasping, "reconstruct", reconstruct)
     code = main(["plan", "--mesh", str(tmp_path / "big.stl"), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert code == 2 and calls and "graspmoduli: warning:" in calls[0] and "range the hand can grasp" in calls[0]

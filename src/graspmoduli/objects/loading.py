@@ -111,8 +111,6 @@ def load_mesh(path: str | Path, *, scale: float = 1.0, name: str | None = None, 
     """
     path = Path(path)
     scale = as_positive_float(scale, "scale")
-    if pose not in PLACEMENTS:
-        raise InvalidArgumentError(f"pose must be one of {', '.join(PLACEMENTS)}; received {pose!r}")
     if not path.is_file():
         raise MeshError(f"mesh file not found: {str(path)!r}")
     if path.suffix.lower() not in MESH_SUFFIXES:

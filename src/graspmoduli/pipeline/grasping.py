@@ -68,13 +68,13 @@ def _table(*objs: ObjectModel) -> float | None:
 
 
 def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str | Hand | None = None,
-         chains: int = 16, iters: int = 100, seed: int | None = None, physics: bool = True,
+         chains: int = 16, iters: int = 100, seed: int | None = None, touches: int = 5, physics: bool = True,
          progress: Progress | None = None) -> PlanResult:
     """Plan a grasp from scratch on a reconstructed surface (simulated annealing + L-BFGS refinement).
 
     Args:
-        reconstruction: from :func:`~graspmoduli.reconstruct` (an object or name is reconstructed with the
-            defaults: 5 random touches, ``seed``).
+        reconstruction: from :func:`~graspmoduli.reconstruct` (an object or name is reconstructed with
+            ``touches`` random touches and ``seed``, after the graspability check).
         hand: the hand (default the SDH).
         chains, iters: annealing chains and steps.
         seed: seeds the planner (default the reconstruction's seed).
@@ -87,12 +87,10 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
     if int(chains) != chains or chains < 1 or int(iters) != iters or iters < 0:
         raise InvalidArgumentError(f"chains must be >= 1 and iters >= 0; received chains={chains!r}, iters={iters!r}")
     hand = load_hand(hand)
+    obj = reconstruction.object if isinstance(reconstruction, Reconstruction) else as_object(reconstruction)
+    check_graspable(obj)  # before any work: a mesh in other units is named now, not after the planning
     if not isinstance(reconstruction, Reconstruction):
-        obj = as_object(reconstruction)
-        check_graspable(obj)
-        reconstruction = reconstruct(obj, seed=0 if seed is None else seed)
-    else:
-        check_graspable(reconstruction.object)
+        reconstruction = reconstruct(obj, touches=touches, seed=0 if seed is None else seed)
     seed = reconstruction.seed if seed is None else seed
     obj = reconstruction.object
     t0 = time.perf_counter()
@@ -239,10 +237,9 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
                                         object=src.object.name, made_by="plan" if planned is not None else "given")
     settings = {"steps": steps, "method": method, "iters": iters, "final_iters": final_iters, "track": track,
                 "warm_start": warm_start, "seed": seed}
-    timings = {"plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),
-               "total_time_s": time.perf_counter() - t0}
     true = _true_score(hand, tobj, last.x, last.terms.contacts[0])
     sim = _physics(final, tobj) if physics else None
-    timings["total_time_s"] = time.perf_counter() - t0
+    timings = {"plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),
+               "total_time_s": time.perf_counter() - t0}
     return TransferResult(final, ok, source_grasp, trace, path, true, src.object, tobj, hand, settings, timings, cand,
                           chosen, planned, failed_plans, sim)

@@ -295,8 +295,7 @@ class GraspVerdicts:
         tm = ""
         if self.true_mesh is not None:
             t = self.true_mesh
-            pen = getattr(t, "penetration_m", None)
-            pen_txt = "not measured" if pen is None else f"{pen * 1000:.1f} mm"
+            pen_txt = "not measured" if t.penetration_m is None else f"{t.penetration_m * 1000:.1f} mm"
             tm = (f"; true mesh: {'success' if t.success else 'FAILED'}, Q {t.quality:.3f}, residual "
                   f"{t.residual_m * 1000:.1f} mm, penetration {pen_txt}")
         return f"{head}\n  {est}{tm}"
@@ -304,7 +303,7 @@ class GraspVerdicts:
 
 def _grasp_record(grasp: HandGrasp, obj: ObjectModel, verdicts: GraspVerdicts) -> dict[str, Any]:
     """The ``grasp.json`` record: the grasp, its object, hand, verdict and the command that made it."""
-    return {**grasp.to_json(), "object": obj.name, "object_source": obj.source, "placement": obj.placement_json(),
+    return {**grasp.to_json(), "object_source": obj.source, "placement": obj.placement_json(),
             "success": verdicts.success, "success_on": verdicts.success_on, "command": current_command()}
 
 
