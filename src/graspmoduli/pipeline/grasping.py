@@ -218,28 +218,40 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
             "plan one with `graspmoduli plan` or omit --grasp")
     trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, final_iters=final_iters, track=track,
                            warm_start=warm_start, hand=hand, progress=progress, table_height=table)
+    settings = {"steps": steps, "method": method, "iters": iters, "final_iters": final_iters, "track": track,
+                "warm_start": warm_start, "seed": seed}
+    return transfer_result(hand, path, trace, x0, src.object, target.object, table, settings, t0, t_plan,
+                           planned=planned, failed_plans=failed_plans, physics=physics)
+
+
+def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectModel, target: ObjectModel,
+                    table: float | None, settings: dict, t0: float, t_plan: float, *, planned: dict | None = None,
+                    failed_plans: list[int] | None = None, physics: bool = True, made_by: str = "transfer",
+                    source_made_by: str | None = None, extra: dict | None = None) -> TransferResult:
+    """The :class:`TransferResult` of a batch of transfers ``trace`` (from starts ``x0``) along ``path``: the best
+    candidate at t = 1 (successful on the estimate first, then the highest Q), scored on the true target mesh and,
+    with ``physics``, checked in MuJoCo on it."""
     end = trace[-1]
     ok_end = succeeded(end.quality, end.residual, end.penetration)
     chosen = int(np.argmax(np.where(ok_end, end.quality, -1.0 + end.quality)))  # successful first, then Q
+    first = trace[0]
     cand = [{"final_quality": float(end.quality[i]), "estimate_success": bool(ok_end[i]),
              "source_quality": float(first.quality[i])} for i in range(end.x.shape[0])]
     trace = [st.select(chosen) for st in trace]
-    first, last = trace[0], trace[-1]
+    last = trace[-1]
     ok = bool(ok_end[chosen])
-    tobj = target.object
     final = HandGrasp.from_state(hand, last.x, last.terms.contacts, last.terms.normals, last.quality,
-                                 object=tobj.name, made_by="transfer", extra={"source": src.object.name})
+                                 object=target.name, made_by=made_by, extra={"source": source.name, **(extra or {})})
     x_start = x0[chosen : chosen + 1]
     obj0 = _start_objective(hand, path, x_start, table)
     with torch.no_grad():
         t_start = obj0.terms(x_start)
     source_grasp = HandGrasp.from_state(hand, x_start, t_start.contacts, t_start.normals, obj0.quality(t_start),
-                                        object=src.object.name, made_by="plan" if planned is not None else "given")
-    settings = {"steps": steps, "method": method, "iters": iters, "final_iters": final_iters, "track": track,
-                "warm_start": warm_start, "seed": seed}
-    true = _true_score(hand, tobj, last.x, last.terms.contacts[0])
-    sim = _physics(final, tobj) if physics else None
+                                        object=source.name, made_by=source_made_by or
+                                        ("plan" if planned is not None else "given"))
+    true = _true_score(hand, target, last.x, last.terms.contacts[0])
+    sim = _physics(final, target) if physics else None
     timings = {"plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),
                "total_time_s": time.perf_counter() - t0}
-    return TransferResult(final, ok, source_grasp, trace, path, true, src.object, tobj, hand, settings, timings, cand,
-                          chosen, planned, failed_plans, sim)
+    return TransferResult(final, ok, source_grasp, trace, path, true, source, target, hand, settings, timings, cand,
+                          chosen, planned, failed_plans or [], sim)

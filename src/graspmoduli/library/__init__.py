@@ -1,0 +1,14 @@
+"""Grasp libraries: prototype shapes with grasps that held in MuJoCo, found automatically from an object set.
+
+:func:`build_library` builds one on Ray (or serially); :class:`GraspLibrary` loads it (the shipped
+``models/grasp_library`` by default) and ranks its prototypes for a new object's estimate;
+:func:`graspmoduli.grasp` carries the nearest prototypes' grasps to the new object.
+"""
+
+from graspmoduli.library.build import BuildSettings, build_library, coverage_curve
+from graspmoduli.library.embedding import Embedding, distances, embed
+from graspmoduli.library.matching import TRANSFER_SETTINGS, Carried, carry
+from graspmoduli.library.store import FORMAT_VERSION, GraspLibrary, LibraryError, Prototype
+
+__all__ = ["FORMAT_VERSION", "TRANSFER_SETTINGS", "BuildSettings", "Carried", "Embedding", "GraspLibrary",
+           "LibraryError", "Prototype", "build_library", "carry", "coverage_curve", "distances", "embed"]
