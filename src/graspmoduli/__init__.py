@@ -9,7 +9,7 @@ The top level holds the pipeline's verbs and the values that cross it::
     report = gm.validate(res.grasp, bottle)
 
 Subpackages follow the data flow: ``objects`` → ``sensing`` → ``surfaces`` → ``grasps`` / ``hands`` →
-``planning`` → ``sim`` (MuJoCo validation), ``exploration`` and ``envs`` (touch exploration), and
+``planning`` → ``library`` (prototype grasps) → ``sim`` (MuJoCo validation), ``exploration`` and ``envs`` (touch exploration), and
 ``pipeline`` (one function per job, re-exported here). The names below are imported on first use, so
 ``import graspmoduli`` stays cheap for the command line.
 
@@ -38,7 +38,9 @@ __version__ = "0.1.0"
 _EXPORTS = {
     "Deformation": "graspmoduli.pipeline",
     "ExplorationReport": "graspmoduli.pipeline",
+    "GraspLibrary": "graspmoduli.library",
     "HandGrasp": "graspmoduli.hands",
+    "LibraryGraspResult": "graspmoduli.pipeline",
     "ObjectModel": "graspmoduli.objects",
     "PlanResult": "graspmoduli.pipeline",
     "Reconstruction": "graspmoduli.pipeline",
@@ -46,6 +48,7 @@ _EXPORTS = {
     "ValidationReport": "graspmoduli.pipeline",
     "deform": "graspmoduli.pipeline",
     "explore": "graspmoduli.pipeline",
+    "grasp": "graspmoduli.pipeline",
     "list_objects": "graspmoduli.objects",
     "load_hand": "graspmoduli.hands",
     "load_mesh": "graspmoduli.objects",
@@ -60,7 +63,9 @@ _EXPORTS = {
 __all__ = [
     "Deformation",
     "ExplorationReport",
+    "GraspLibrary",
     "HandGrasp",
+    "LibraryGraspResult",
     "ObjectModel",
     "PlanResult",
     "Reconstruction",
@@ -69,6 +74,7 @@ __all__ = [
     "__version__",
     "deform",
     "explore",
+    "grasp",
     "list_objects",
     "load_hand",
     "load_mesh",

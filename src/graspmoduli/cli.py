@@ -3,11 +3,12 @@
 Every command calls one pipeline function, saves its typed result (``metrics.json``, the meshes, a figure,
 ``manifest.json``) into a fresh folder that replaces ``--out`` whole, and prints its summary. Exit status: 0
 when the verdict holds (or the command has none), 1 when the command ran but its verdict failed (plan,
-transfer, validate), 2 for bad input — one ``graspmoduli: error:`` line. Every warning is printed as it
+transfer, grasp, validate), 2 for bad input — one ``graspmoduli: error:`` line. Every warning is printed as it
 happens, as one ``graspmoduli: warning:`` line::
 
     graspmoduli objects
     graspmoduli reconstruct --object spray_bottle --touches 5 --out out/recon
+    graspmoduli grasp --object bottle --out out/grasp
     graspmoduli plan --object box --out out/plan
     graspmoduli transfer --source box --target spray_bottle --out out/transfer
     graspmoduli validate --grasp out/transfer/grasp.json --object spray_bottle --out out/validate
@@ -213,6 +214,61 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
     return _verdict(r.success)
 
 
+def _cmd_grasp(args: argparse.Namespace) -> int:
+    import graspmoduli as gm
+    from graspmoduli.pipeline import NoLibraryGraspError
+    from graspmoduli.pipeline.outputs import run_folder
+    from graspmoduli.pipeline.results import write_json
+
+    lib = gm.GraspLibrary.load(args.library)
+    try:
+        r = _run("grasp", gm.grasp, obj=_object(args), library=lib, hand=args.hand, touches=args.touches,
+                 seed=args.seed, tries=args.tries, physics=not args.no_physics)
+    except NoLibraryGraspError as exc:
+        with run_folder(args.out, kind="grasp", seeds={"seed": args.seed}) as tmp:
+            write_json(tmp / "metrics.json", {"success": False, "reason": str(exc), "candidates": exc.candidates})
+        print(f"graspmoduli: {' '.join(str(exc).split())} -> {Path(args.out) / 'metrics.json'}")
+        return EXIT_FAILED
+    files = r.save(args.out)
+    print(f"{r.summary()} -> {Path(args.out) / files['grasp']}")
+    return _verdict(r.success)
+
+
+def _cmd_library_build(args: argparse.Namespace) -> int:
+    from graspmoduli.library import BuildSettings, build_library
+    from graspmoduli.pipeline.outputs import current_command
+
+    settings = BuildSettings(shapes=args.shapes, candidates=args.candidates, neighbours=args.neighbours,
+                             grasps=args.grasps, prototypes=args.prototypes, tries=args.tries, touches=args.touches,
+                             chains=args.chains, iters=args.iters, refine=args.refine, seed=args.seed)
+    lib = build_library(args.set, args.out, settings, address=args.address, workers=args.workers, serial=args.serial,
+                        name=args.name, version=args.version, command=current_command())
+    print(lib.info())
+    return 0
+
+
+def _cmd_library_info(args: argparse.Namespace) -> int:
+    from graspmoduli.library import GraspLibrary
+
+    lib = GraspLibrary.load(args.library)
+    print(json.dumps(lib.meta, indent=1, sort_keys=True) if args.json else lib.info())
+    return 0
+
+
+def _cmd_library_add(args: argparse.Namespace) -> int:
+    from graspmoduli.library import GraspLibrary
+    from graspmoduli.library.build import add_prototype
+
+    lib = GraspLibrary.load(args.library)
+    p = add_prototype(lib, _object(args), touches=args.touches, seed=args.seed, chains=args.chains,
+                      iters=args.iters)
+    if p is None:
+        print(f"graspmoduli: no grasp planned on {args.mesh or args.object} held in MuJoCo; nothing added to {lib.path}")
+        return EXIT_FAILED
+    print(f"{p.name}: {len(p.grasps)} grasp(s) that hold in MuJoCo added -> {lib.path} ({len(lib)} prototypes)")
+    return 0
+
+
 def _cmd_hand(args: argparse.Namespace) -> int:
     import torch
 
@@ -334,6 +390,53 @@ def build_parser() -> argparse.ArgumentParser:
                    help="transfer up to this many of the planner's source grasps at once and keep the best at "
                         "t = 1 (slower, higher Q; default 1)")
     s.set_defaults(func=_cmd_transfer)
+
+    s = sub.add_parser("grasp", help="a grasp for a new object from the grasp library's nearest prototypes (seconds)",
+                       parents=[P["object"], P["scale"], P["hand"], P["touches"], P["seed"], P["out"]])
+    s.add_argument("--library", help="grasp library folder (default: the shipped models/grasp_library)")
+    s.add_argument("--tries", type=_POS_INT, default=2,
+                   help="prototypes tried, nearest first, until one's grasp is force closed on the estimate (default 2)")
+    phys = s.add_mutually_exclusive_group()
+    phys.add_argument("--validate", action="store_true",
+                      help="check the grasp in MuJoCo on the true mesh (the default; the primary verdict)")
+    phys.add_argument("--no-physics", action="store_true",
+                      help="skip the MuJoCo check (the verdict is then the true mesh's geometry)")
+    s.set_defaults(func=_cmd_grasp)
+
+    s = sub.add_parser("library", help="build, inspect or extend a grasp library (prototype shapes with grasps)")
+    lsub = s.add_subparsers(dest="library_command", required=True, parser_class=_ArgumentParser)
+    b = lsub.add_parser("build", help="build (or resume) a library from an object set, on Ray")
+    b.add_argument("--set", required=True, help="object set: library, train, or a TOML file (see envs/)")
+    b.add_argument("--out", required=True, dest="library_out",
+                   help="library folder; its build/ keeps every finished task, so a killed build resumes")
+    b.add_argument("--address", help="an existing Ray cluster (default: a local one on this machine's cores)")
+    b.add_argument("--workers", type=_POS_INT, help="CPUs of the local Ray cluster (default: all)")
+    b.add_argument("--serial", action="store_true", help="run in this process without Ray (the same library)")
+    b.add_argument("--shapes", type=_POS_INT, default=200, help="training shapes drawn from the set (default 200)")
+    b.add_argument("--candidates", type=_POS_INT, default=24, help="candidate prototypes by k-medoids (default 24)")
+    b.add_argument("--neighbours", type=_POS_INT, default=3,
+                   help="nearest candidates each shape's grasp is carried from (default 3)")
+    b.add_argument("--grasps", type=_POS_INT, default=4, help="diverse grasps planned per candidate (default 4)")
+    b.add_argument("--prototypes", type=_POS_INT, default=12, help="prototypes kept, greedy order (default 12)")
+    b.add_argument("--tries", type=_POS_INT, default=2, help="prototypes `grasp` tries, for the coverage (default 2)")
+    b.add_argument("--touches", type=_NONNEG_INT, default=5, help="touches per training shape (default 5)")
+    b.add_argument("--chains", type=_POS_INT, default=16, help="planner chains per candidate (default 16)")
+    b.add_argument("--iters", type=_NONNEG_INT, default=100, help="planner annealing steps (default 100)")
+    b.add_argument("--refine", type=_POS_INT, default=150, help="planner refinement iterations (default 150)")
+    b.add_argument("--seed", type=_NONNEG_INT, default=0, help="seeds the shapes, sensing and planner (default 0)")
+    b.add_argument("--name", help="library name (default SET-SHAPES)")
+    b.add_argument("--version", default="1", help="library version recorded in library.json (default 1)")
+    b.set_defaults(func=_cmd_library_build)
+    i = lsub.add_parser("info", help="what a library holds, how it was built and its coverage")
+    i.add_argument("library", nargs="?", help="library folder (default: the shipped one)")
+    i.add_argument("--json", action="store_true", help="print library.json's metadata")
+    i.set_defaults(func=_cmd_library_info)
+    a = lsub.add_parser("add", help="add an object of one's own as a prototype: plan grasps, keep those that hold",
+                        parents=[P["object"], P["scale"], P["touches"], P["seed"]])
+    a.add_argument("library", help="library folder to extend (written in place)")
+    a.add_argument("--chains", type=_POS_INT, default=16, help="planner chains (default 16)")
+    a.add_argument("--iters", type=_NONNEG_INT, default=100, help="planner annealing steps (default 100)")
+    a.set_defaults(func=_cmd_library_add)
 
     s = sub.add_parser("hand", help="pose a hand and write its figure (PNG), GLB and fingertip positions",
                        parents=[P["hand"], P["out"]])

@@ -577,3 +577,32 @@ failure, which favours the embedding's own ranking over the other two curves.
   non-convex) get a distant prototype and a long, less reliable transfer.
 - Every verdict above is in simulation (MuJoCo, the project's protocol), not on a robot.
 """
+
+
+def add_prototype(lib: GraspLibrary, obj, *, touches: int = 5, seed: int = 0, chains: int = 16, iters: int = 100,
+                  refine: int = 150, grasps: int = 4) -> Prototype | None:
+    """Add one's own object to ``lib`` as a prototype (see and touch it, plan up to ``grasps`` diverse grasps, keep
+    those that hold in MuJoCo on its mesh) and save the library in place; None (nothing written) if none holds."""
+    from graspmoduli.pipeline.sensing import reconstruct
+    from graspmoduli.planning.criteria import check_graspable
+
+    check_graspable(obj)
+    rec = reconstruct(obj, touches=touches, seed=seed)
+    o = rec.observation
+    e = embed(rec.surface, o.points.numpy(), obj.table_height)
+    index = 10_000 + len(lib)
+    shape = {"index": index, "name": obj.name, "params": obj.params, "vertices": np.asarray(obj.mesh.vertices),
+             "faces": np.asarray(obj.mesh.faces), "visual": o.visual.numpy(), "haptic": o.haptic.numpy(),
+             "haptic_normals": o.haptic_normals.numpy(), "T_world_camera": np.asarray(o.T_world_camera),
+             "origin": e.origin, "bits": e.bits, "extent": e.extent}
+    settings = BuildSettings(chains=chains, iters=iters, refine=refine, grasps=grasps, seed=seed)
+    plan = plan_prototype(shape, settings)
+    p = _as_prototype(shape, plan)
+    if p is None:
+        return None
+    p = Prototype(f"added:{obj.name}", obj, p.observation, p.embedding, p.grasps, p.grasp_info)
+    lib.prototypes.append(p)
+    lib.meta.setdefault("added", []).append({"name": p.name, "object_source": obj.source, "seed": seed,
+                                             "grasps": len(p.grasps)})
+    lib.save(lib.path)
+    return p

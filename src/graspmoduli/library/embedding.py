@@ -89,10 +89,11 @@ def embed(surface, observed: np.ndarray, table_height: float | None = None, *, y
     occ = _inside(surface, g + origin)
     if occ.any():
         origin = origin + np.array([*g[occ, :2].mean(axis=0), 0.0])
-    n = int(math.ceil(CELLS * math.sqrt(2))) + 2  # the wide grid's cells across
-    xy = (np.arange(n) - n / 2 + 0.5) * h
-    wide = np.stack(np.meshgrid(xy, xy, (np.arange(CELLS) + 0.5) * h, indexing="ij"), axis=-1).reshape(-1, 3)
-    occ_wide = _inside(surface, wide + origin).reshape(n, n, CELLS)
+    n = 2 * int(math.ceil(CELLS * math.sqrt(2) / 2)) + 2  # the wide grid's cells across (even: centres align)
+    if yaws > 1:
+        xy = (np.arange(n) - n / 2 + 0.5) * h
+        wide = np.stack(np.meshgrid(xy, xy, (np.arange(CELLS) + 0.5) * h, indexing="ij"), axis=-1).reshape(-1, 3)
+        occ_wide = _inside(surface, wide + origin).reshape(n, n, CELLS)
     iz = np.tile(np.arange(CELLS), CELLS * CELLS)
     rows, extent = [], np.zeros(3)
     for j in range(yaws):

@@ -1,6 +1,6 @@
 """The pipeline: one function per job, from an object to a grasp checked in physics.
 
-    observe → reconstruct → plan / transfer → validate;  deform (Fig. 2);  explore (touch strategies)
+    observe → reconstruct → plan / transfer / grasp (from a grasp library) → validate;  deform (Fig. 2);  explore (touch strategies)
 
 Each returns a typed result (:mod:`graspmoduli.pipeline.results`) with ``to_json()`` and ``save(out)``; the
 command line, the scripts and the tests call these functions. They are re-exported by :mod:`graspmoduli`.
@@ -9,9 +9,11 @@ command line, the scripts and the tests call these functions. They are re-export
 from graspmoduli.pipeline.checking import GraspObjectMismatchWarning, validate
 from graspmoduli.pipeline.exploring import explore
 from graspmoduli.pipeline.grasping import plan, transfer
+from graspmoduli.pipeline.library import NoLibraryGraspError, grasp
 from graspmoduli.pipeline.results import (
     Deformation,
     ExplorationReport,
+    LibraryGraspResult,
     PlanResult,
     Reconstruction,
     TransferResult,
@@ -23,6 +25,8 @@ __all__ = [
     "Deformation",
     "ExplorationReport",
     "GraspObjectMismatchWarning",
+    "LibraryGraspResult",
+    "NoLibraryGraspError",
     "PlanResult",
     "Reconstruction",
     "TransferResult",
@@ -30,6 +34,7 @@ __all__ = [
     "as_object",
     "deform",
     "explore",
+    "grasp",
     "observe",
     "plan",
     "reconstruct",

@@ -38,7 +38,7 @@ from graspmoduli.surfaces.level_sets import LevelSet, extract_level_set
 from graspmoduli.surfaces.metrics import ShapeMetrics, shape_metrics
 from graspmoduli.surfaces.paths import ShapePath
 
-__all__ = ["Deformation", "ExplorationReport", "PlanResult", "Reconstruction", "TransferResult", "ValidationReport",
+__all__ = ["Deformation", "ExplorationReport", "LibraryGraspResult", "PlanResult", "Reconstruction", "TransferResult", "ValidationReport",
            "odd_resolution"]
 
 
@@ -625,3 +625,65 @@ class ExplorationReport:
         files = {"figure": fig.name}
         write_json(out / "metrics.json", {**self.to_json(), "files": files})
         return files
+
+
+# ---------------------------------------------------------------------------------------------- library grasps
+@dataclass(frozen=True, eq=False)
+class LibraryGraspResult(_Verdicts):
+    """A grasp for a new object from a grasp library: the nearest prototypes' grasps carried to its estimate.
+
+    ``transfer`` is the chosen prototype's transfer (its ``source`` the prototype, rotated onto the object);
+    ``success`` its primary verdict (:class:`GraspVerdicts`: in MuJoCo on the true mesh where that was run).
+    ``candidates`` has one record per prototype tried, nearest first; ``timings`` the wall time of each stage,
+    ``after_sensing_s`` from the fitted estimate to the chosen grasp (embedding, ranking, transfers; not the
+    physics check).
+    """
+
+    transfer: TransferResult
+    reconstruction: Reconstruction
+    library: dict[str, Any]
+    prototype: str
+    candidates: list[dict[str, Any]]
+    timings: dict[str, float]
+    seed: int = 0
+
+    @property
+    def grasp(self) -> HandGrasp:
+        return self.transfer.grasp
+
+    @property
+    def verdicts(self) -> GraspVerdicts:
+        return self.transfer.verdicts
+
+    @property
+    def physics(self):
+        return self.transfer.physics
+
+    @property
+    def estimate_success(self) -> bool:
+        return self.transfer.estimate_success
+
+    def to_json(self) -> dict[str, Any]:
+        obj = self.reconstruction.object
+        t = self.transfer.to_json()
+        return {"object": obj.name, "object_source": obj.source, "placement": obj.placement_json(),
+                "hand": self.transfer.hand.name, "seed": self.seed, **self.verdicts.to_json(" at t = 1"),
+                "library": self.library, "prototype": self.prototype, "candidates": self.candidates,
+                "transfer": {k: t[k] for k in ("steps", "iters", "final_iters", "final_quality", "final_residual_m",
+                                               "final_penetration_m", "source_quality")},
+                "timings": self.timings,
+                "units": {"distance_cm3": "cm^3 (symmetric difference of the estimated shapes)", "time": "s"}}
+
+    def summary(self) -> str:
+        c = next(c for c in self.candidates if c["prototype"] == self.prototype)
+        return (f"{self.verdicts.lines(f'{self.reconstruction.object.name}: library grasp')}\n  from prototype "
+                f"{self.prototype} ({c['distance_cm3']:.0f} cm^3 away, turned {c['yaw_deg']:.0f} deg; "
+                f"{len(self.candidates)} prototype(s) tried) in {self.timings['after_sensing_s']:.1f} s after sensing")
+
+    def save(self, out: str | Path) -> dict[str, str]:
+        """Write ``grasp.json`` (``failed_grasp.json`` when the verdict fails), ``trace.json``, ``transfer.png``,
+        ``final.glb``, ``metrics.json`` and ``manifest.json``."""
+        with run_folder(out, kind="grasp", seeds={"seed": self.seed}) as tmp:
+            files = self.transfer._write(tmp)
+            write_json(tmp / "metrics.json", {**self.to_json(), "files": files})
+            return files

@@ -1,0 +1,119 @@
+"""The pipeline's library step: a grasp for a new object from the nearest prototypes of a grasp library."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from graspmoduli.errors import GraspModuliError, InvalidArgumentError
+from graspmoduli.hands.hand import Hand
+from graspmoduli.hands.registry import load_hand
+from graspmoduli.objects.model import ObjectModel
+from graspmoduli.pipeline.grasping import _physics, transfer_result
+from graspmoduli.pipeline.results import LibraryGraspResult, Reconstruction
+from graspmoduli.pipeline.sensing import as_object, reconstruct
+from graspmoduli.planning.criteria import check_graspable, succeeded
+
+__all__ = ["NoLibraryGraspError", "grasp"]
+
+Progress = Callable[[int, int, str], None]
+
+
+class NoLibraryGraspError(GraspModuliError):
+    """None of the prototypes tried has a grasp that stays force closed once settled on the new object's path.
+
+    ``candidates`` holds one record per prototype tried (the same as :attr:`LibraryGraspResult.candidates`).
+    """
+
+    def __init__(self, message: str, candidates: list[dict]) -> None:
+        super().__init__(message)
+        self.candidates = candidates
+
+
+def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand: str | Hand | None = None,
+          touches: int = 5, seed: int = 0, tries: int = 2, physics: bool = True,
+          progress: Progress | None = None) -> LibraryGraspResult:
+    """A grasp for ``obj`` from a grasp library, in seconds instead of a plan from scratch.
+
+    The object is seen once and touched ``touches`` times (seed ``seed``; or a given reconstruction is used), its GP
+    mean is embedded (:func:`~graspmoduli.library.embed`) and the library's prototypes ranked by distance. The
+    nearest prototype is rotated onto it, and its grasps (each held in MuJoCo on the prototype) carried as one batch
+    along γ(t) from the prototype's estimate to the object's (:func:`~graspmoduli.library.carry`); the best at
+    t = 1 (force closed on the estimate first, then the highest Q) is kept. If none is force closed on the
+    estimate, the next prototype is tried, up to ``tries`` prototypes, and the best of all is returned. ``physics``
+    checks it in MuJoCo on the true mesh (the primary verdict).
+
+    Args:
+        library: a :class:`~graspmoduli.library.GraspLibrary`, a library folder, or None (the shipped library).
+
+    Raises:
+        LibraryError: the library is missing, of another format version, or empty.
+        NoLibraryGraspError: no tried prototype's grasp stayed force closed once settled on the object's path.
+        InvalidArgumentError: ``tries`` < 1, or a hand the library's grasps are not for.
+    """
+    from graspmoduli.library import GraspLibrary, carry, embed
+    from graspmoduli.library.matching import TRANSFER_SETTINGS
+
+    if int(tries) != tries or tries < 1:
+        raise InvalidArgumentError(f"tries must be a positive integer; received {tries!r}")
+    lib = library if isinstance(library, GraspLibrary) else GraspLibrary.load(library)
+    hand = load_hand(hand)
+    lib.prototypes[0].grasps.check_hand(hand)
+    object_model = obj.object if isinstance(obj, Reconstruction) else as_object(obj)
+    check_graspable(object_model)
+    rec = obj if isinstance(obj, Reconstruction) else reconstruct(object_model, touches=touches, seed=seed)
+    table = object_model.table_height
+    t0 = time.perf_counter()
+    query = embed(rec.surface, rec.observation.points.numpy(), table, yaws=1)
+    ranked = lib.rank(query)
+    t_rank = time.perf_counter()
+    tried, best = [], None
+    for n, (idx, dist, j) in enumerate(ranked[: int(tries)]):
+        proto = lib.prototypes[idx]
+        c = carry(hand, proto, query, j, rec.observation, table_height=table)
+        record = {"prototype": proto.name, "distance_cm3": dist, "yaw_deg": 360.0 * j / len(proto.embedding.bits),
+                  "grasps": len(proto.grasps), "settled_force_closed": len(c.trace[0].quality) if c.trace else 0,
+                  "seconds": c.seconds}
+        key = None
+        if c.trace:
+            end = c.trace[-1]
+            ok = succeeded(end.quality, end.residual, end.penetration)
+            record.update(estimate_success=bool(ok.any()), quality=float(end.quality.max()))
+            key = (bool(ok.any()), float(np.max(np.where(ok, end.quality, -1.0 + end.quality))))
+        else:
+            record.update(estimate_success=False, quality=0.0)
+        tried.append(record)
+        if progress is not None:
+            progress(n + 1, int(tries), proto.name)
+        if key is not None and (best is None or key > best[0]):
+            best = (key, c, proto)
+        if key is not None and key[0]:
+            break
+    if best is None:
+        raise NoLibraryGraspError(
+            f"no grasp of the {len(tried)} nearest prototypes ({', '.join(r['prototype'] for r in tried)}) stayed "
+            f"force closed on {object_model.name}'s estimate; try `graspmoduli plan`, or --tries {len(ranked)}",
+            tried)
+    _, c, proto = best
+    source = ObjectModel(name=f"prototype {proto.name}", mesh=proto.object.mesh.copy().apply_transform(c.T_align),
+                         params=proto.object.params, source=f"grasp library {lib.meta.get('name')}")
+    settings = {**TRANSFER_SETTINGS, "method": "lbfgs", "track": True, "warm_start": True, "seed": seed}
+    result = transfer_result(hand, c.path, c.trace, c.x0, source, object_model, table, settings, t0, 0.0,
+                             physics=False, made_by="library", source_made_by="library",
+                             extra={"prototype": proto.name, "library": f"{lib.meta.get('name')} "
+                                                                        f"v{lib.meta.get('version')}"})
+    t_done = time.perf_counter()
+    sim = _physics(result.grasp, object_model) if physics else None
+    t_phys = time.perf_counter()
+    result = dataclasses.replace(result, physics=sim)
+    timings = {"sense_s": rec.timings.get("sense_s", math.nan), "fit_s": rec.timings.get("fit_s", math.nan),
+               "embed_and_rank_s": t_rank - t0, "transfers_s": sum(r["seconds"] for r in tried),
+               "after_sensing_s": t_done - t0 + rec.timings.get("fit_s", 0.0), "physics_s": t_phys - t_done}
+    meta = {"name": lib.meta.get("name"), "version": lib.meta.get("version"), "path": str(lib.path),
+            "prototypes": len(lib), "grasps": lib.n_grasps}
+    return LibraryGraspResult(result, rec, meta, proto.name, tried, timings, seed)
