@@ -33,6 +33,12 @@ NUMERIC = [
     (["explore"], "--touches", "nonneg_int"),
     (["explore"], "--episodes", "pos_int"),
     (["explore"], "--n-directions", "pos_int"),
+    (["grasp", "--object", "box"], "--tries", "pos_int"),
+    (["grasp", "--object", "box"], "--touches", "nonneg_int"),
+    (["library", "build", "--set", "library"], "--shapes", "pos_int"),
+    (["library", "build", "--set", "library"], "--candidates", "pos_int"),
+    (["library", "build", "--set", "library"], "--workers", "pos_int"),
+    (["library", "build", "--set", "library"], "--seed", "nonneg_int"),
 ]
 
 _garbage = st.sampled_from(["", "nan", "inf", "-inf", "NaN", "1e400", "abc", "1,2", "0x10", "--", " ", "∞", "1.5.2"])

@@ -26,9 +26,10 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -76,13 +77,19 @@ def _seed(settings: BuildSettings, i: int) -> int:
 def sense_shape(set_spec: str, i: int, settings: BuildSettings) -> dict[str, Any]:
     """Stage 1 for shape ``i``: draw it, see and touch it, embed its GP mean."""
     from graspmoduli.exploration.object_sets import load_object_set
-    from graspmoduli.pipeline.sensing import reconstruct
 
     objects = load_object_set(set_spec)
     obj = objects.sample(np.random.default_rng(_seed(settings, i)))
-    rec = reconstruct(obj, touches=settings.touches, seed=_seed(settings, i) % 2**31)
-    o = rec.observation
-    e = embed(rec.surface, o.points.numpy(), 0.0)
+    return _shape_record(i, obj, settings.touches, _seed(settings, i) % 2**31, 0.0)
+
+
+def _shape_record(i: int, obj, touches: int, seed: int, table_height: float | None) -> dict[str, Any]:
+    """See ``obj`` once, touch it ``touches`` times (probe), fit its GP and embed it at every yaw."""
+    from graspmoduli.sensing.observation import observe
+    from graspmoduli.surfaces.gp import GPImplicitSurface
+
+    o = observe(obj.mesh, n_visual=200, touches=touches, seed=seed)
+    e = embed(GPImplicitSurface(o), o.points.numpy(), table_height)
     return {"index": i, "name": obj.name, "params": obj.params, "vertices": np.asarray(obj.mesh.vertices),
             "faces": np.asarray(obj.mesh.faces), "visual": o.visual.numpy(), "haptic": o.haptic.numpy(),
             "haptic_normals": o.haptic_normals.numpy(), "T_world_camera": np.asarray(o.T_world_camera),
@@ -142,7 +149,7 @@ def plan_prototype(shape: dict[str, Any], settings: BuildSettings) -> dict[str, 
     t0 = time.perf_counter()
     hand = load_hand(None)
     gp = GPImplicitSurface(_observation(shape))
-    x, obj, info = plan_grasp(gp, gp.frame.bounds_world(), chains=settings.chains, iters=settings.iters,
+    _, obj, info = plan_grasp(gp, gp.frame.bounds_world(), chains=settings.chains, iters=settings.iters,
                               refine=settings.refine, seed=_seed(settings, shape["index"]) % 2**31, hand=hand,
                               table_height=0.0)
     cands = info["candidates"]
@@ -161,7 +168,7 @@ def plan_prototype(shape: dict[str, Any], settings: BuildSettings) -> dict[str, 
         sim = validate_grasp(mesh, g.T_world_palm[0].numpy(), g.q[0].numpy())
         grasps.append({"grasp": g.to_json(), "approach": _approach(g.T_world_palm[0].numpy()),
                        "estimate_quality": float(q[r]), "physics": _physics_summary(sim)})
-    return {"index": shape["index"], "chains_force_closed": int(len(rows)), "grasps": grasps,
+    return {"index": shape["index"], "chains_force_closed": len(rows), "grasps": grasps,
             "seconds": time.perf_counter() - t0}
 
 
@@ -534,7 +541,7 @@ def _model_card(lib: GraspLibrary, curve: dict[str, Any]) -> str:
     sizes = "\n".join(f"| {r['largest_extent_m'][0] * 100:.0f}–{r['largest_extent_m'][1] * 100:.0f} cm | "
                       f"{r['candidates']} | {r['force_closed']} | {r['holding_grasp']} |"
                       for r in c["planner_by_size"])
-    return f"""# Grasp library `{m['name']}` v{m['version']} (format {m['format_version'] if 'format_version' in m else 1})
+    return f"""# Grasp library `{m['name']}` v{m['version']} (format {m.get('format_version', 1)})
 
 Prototype shapes with SDH grasps, each grasp checked in MuJoCo on its prototype's true mesh; `graspmoduli grasp`
 ranks them by the distance of a new object's GP estimate and carries the nearest prototypes' grasps to it.
@@ -583,18 +590,10 @@ def add_prototype(lib: GraspLibrary, obj, *, touches: int = 5, seed: int = 0, ch
                   refine: int = 150, grasps: int = 4) -> Prototype | None:
     """Add one's own object to ``lib`` as a prototype (see and touch it, plan up to ``grasps`` diverse grasps, keep
     those that hold in MuJoCo on its mesh) and save the library in place; None (nothing written) if none holds."""
-    from graspmoduli.pipeline.sensing import reconstruct
     from graspmoduli.planning.criteria import check_graspable
 
     check_graspable(obj)
-    rec = reconstruct(obj, touches=touches, seed=seed)
-    o = rec.observation
-    e = embed(rec.surface, o.points.numpy(), obj.table_height)
-    index = 10_000 + len(lib)
-    shape = {"index": index, "name": obj.name, "params": obj.params, "vertices": np.asarray(obj.mesh.vertices),
-             "faces": np.asarray(obj.mesh.faces), "visual": o.visual.numpy(), "haptic": o.haptic.numpy(),
-             "haptic_normals": o.haptic_normals.numpy(), "T_world_camera": np.asarray(o.T_world_camera),
-             "origin": e.origin, "bits": e.bits, "extent": e.extent}
+    shape = _shape_record(10_000 + len(lib), obj, touches, seed, obj.table_height)
     settings = BuildSettings(chains=chains, iters=iters, refine=refine, grasps=grasps, seed=seed)
     plan = plan_prototype(shape, settings)
     p = _as_prototype(shape, plan)

@@ -89,7 +89,7 @@ def embed(surface, observed: np.ndarray, table_height: float | None = None, *, y
     occ = _inside(surface, g + origin)
     if occ.any():
         origin = origin + np.array([*g[occ, :2].mean(axis=0), 0.0])
-    n = 2 * int(math.ceil(CELLS * math.sqrt(2) / 2)) + 2  # the wide grid's cells across (even: centres align)
+    n = 2 * math.ceil(CELLS * math.sqrt(2) / 2) + 2  # the wide grid's cells across (even: centres align)
     if yaws > 1:
         xy = (np.arange(n) - n / 2 + 0.5) * h
         wide = np.stack(np.meshgrid(xy, xy, (np.arange(CELLS) + 0.5) * h, indexing="ij"), axis=-1).reshape(-1, 3)

@@ -15,7 +15,7 @@ from graspmoduli.planning.transfer import HandStep, transfer_hand
 from graspmoduli.sensing.observation import Observation
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 
-__all__ = ["Carried", "TRANSFER_SETTINGS", "carry"]
+__all__ = ["TRANSFER_SETTINGS", "Carried", "carry"]
 
 #: the library's transfer: a near prototype's path is short, so few steps
 TRANSFER_SETTINGS = {"steps": 5, "iters": 20, "final_iters": 40}

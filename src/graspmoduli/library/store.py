@@ -193,8 +193,8 @@ class GraspLibrary:
         lines = [f"grasp library {m.get('name', '?')} v{m.get('version', '?')} (format {FORMAT_VERSION})"
                  + ("" if self.path is None else f" at {self.path}"),
                  f"  {len(self)} prototypes, {self.n_grasps} grasps (each held in MuJoCo on its prototype)",
-                 f"  built from {m.get('n_shapes', '?')} shapes of set {m.get('set', '?')!r} "
-                 f"(seed {m.get('seed', '?')}); command: {m.get('command', '?')}"]
+                 (f"  built from {m.get('n_shapes', '?')} shapes of set {m.get('set', '?')!r} "
+                  f"(seed {m.get('seed', '?')}); command: {m.get('command', '?')}")]
         if cov:
             lines.append(f"  coverage of the training shapes: {cov.get('physics', 0) * 100:.0f} % hold in MuJoCo, "
                          f"{cov.get('estimate', 0) * 100:.0f} % force closed on the estimate (nearest "

@@ -75,6 +75,8 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     tried, best = [], None
     for n, (idx, dist, j) in enumerate(ranked[: int(tries)]):
         proto = lib.prototypes[idx]
+        if progress is not None:
+            progress(n, int(tries), f"carrying {proto.name}'s grasps")
         c = carry(hand, proto, query, j, rec.observation, table_height=table)
         record = {"prototype": proto.name, "distance_cm3": dist, "yaw_deg": 360.0 * j / len(proto.embedding.bits),
                   "grasps": len(proto.grasps), "settled_force_closed": len(c.trace[0].quality) if c.trace else 0,
@@ -88,8 +90,6 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         else:
             record.update(estimate_success=False, quality=0.0)
         tried.append(record)
-        if progress is not None:
-            progress(n + 1, int(tries), proto.name)
         if key is not None and (best is None or key > best[0]):
             best = (key, c, proto)
         if key is not None and key[0]:

@@ -1,0 +1,93 @@
+"""`grasp` from a library: its record, its honest failures (objects outside the hand's range), the CLI."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import pytest
+
+import graspmoduli as gm
+from graspmoduli.cli import EXIT_BAD_INPUT, main
+from graspmoduli.errors import InvalidArgumentError
+from graspmoduli.objects import make_object
+from graspmoduli.pipeline import NoLibraryGraspError
+from graspmoduli.planning.criteria import GraspabilityWarning
+
+
+@pytest.fixture(scope="module")
+def bottle_grasp(serial_library):
+    return gm.grasp(make_object("bottle"), library=serial_library, seed=3)
+
+
+def test_grasp_records_the_prototype_candidates_and_times(bottle_grasp, tmp_path):
+    r = bottle_grasp
+    assert r.prototype in {c["prototype"] for c in r.candidates}
+    assert r.candidates[0]["distance_cm3"] <= r.candidates[-1]["distance_cm3"]
+    assert r.success_on == "physics on the true mesh" and r.physics is not None
+    assert r.success == bool(r.physics.success)
+    assert r.timings["after_sensing_s"] > 0 and r.timings["physics_s"] > 0
+    files = r.save(tmp_path / "out")
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["prototype"] == r.prototype and metrics["candidates"] == r.candidates
+    assert metrics["true_mesh"] is not None and metrics["success"] == r.success
+    rec = json.loads((tmp_path / "out" / files["grasp"]).read_text())
+    assert rec["made_by"] == "library" and rec["prototype"] == r.prototype
+    assert (files["grasp"] == "grasp.json") == r.success
+    for f in ("trace.json", "transfer.png", "final.glb", "manifest.json"):
+        assert (tmp_path / "out" / f).stat().st_size > 0
+
+
+def test_grasp_is_deterministic(bottle_grasp, serial_library):
+    again = gm.grasp(make_object("bottle"), library=serial_library, seed=3, physics=False)
+    assert again.prototype == bottle_grasp.prototype
+    assert again.grasp.q.tolist() == bottle_grasp.grasp.q.tolist()
+
+
+@pytest.mark.parametrize("obj", [make_object("box", width=0.5, depth=0.4, height=0.45),
+                                 make_object("sphere", radius=0.006)], ids=["too_large", "too_small"])
+def test_object_outside_the_hands_range_is_never_a_silent_success(serial_library, obj):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            r = gm.grasp(obj, library=serial_library)
+        except NoLibraryGraspError as exc:
+            assert exc.candidates and "force closed" in str(exc)
+        else:
+            assert not r.success
+    assert any(issubclass(w.category, GraspabilityWarning) for w in caught)
+
+
+def test_bad_arguments(serial_library):
+    with pytest.raises(InvalidArgumentError, match="tries"):
+        gm.grasp("box", library=serial_library, tries=0)
+
+
+def test_cli_grasp_and_library_info(serial_library, tmp_path, capsys):
+    code = main(["grasp", "--object", "box", "--library", str(serial_library), "--out", str(tmp_path / "g"),
+                 "--no-physics"])
+    out = capsys.readouterr().out
+    assert code in (0, 1) and "library grasp" in out and "from prototype" in out
+    assert (tmp_path / "g" / "metrics.json").exists()
+    assert main(["library", "info", str(serial_library)]) == 0
+    assert "prototypes" in capsys.readouterr().out
+    assert main(["library", "info", str(tmp_path / "nothing")]) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a grasp library" in err
+
+
+def test_cli_library_add_extends_a_copy(serial_library, tmp_path, capsys):
+    import shutil
+
+    from graspmoduli.library import GraspLibrary
+
+    lib = shutil.copytree(serial_library, tmp_path / "lib")
+    before = len(GraspLibrary.load(lib))
+    code = main(["library", "add", str(lib), "--object", "cylinder", "--chains", "8", "--iters", "40"])
+    out = capsys.readouterr().out
+    after = GraspLibrary.load(lib)
+    if code == 0:
+        assert len(after) == before + 1 and after.prototypes[-1].name == "added:cylinder"
+        assert all(g["physics"]["success"] for g in after.prototypes[-1].grasp_info)
+    else:  # nothing held: nothing written
+        assert code == 1 and "nothing added" in out and len(after) == before
