@@ -160,8 +160,17 @@ def main() -> None:
     ap.add_argument("--replot", type=Path, help="print the table from a --json file")
     args = ap.parse_args()
     if args.replot:
-        print(table(json.loads(args.replot.read_text())["records"]))
+        doc = json.loads(args.replot.read_text())
+        print(table(doc["records"]))
+        print(f"\nGraspLibrary.load(): median {doc['load_s'] * 1000:.0f} ms of 5 (target < 1 s)")
         return
+    from graspmoduli.library import GraspLibrary
+
+    loads = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        GraspLibrary.load()
+        loads.append(time.perf_counter() - t0)
     import ray
     from tqdm import tqdm
 
@@ -179,8 +188,9 @@ def main() -> None:
     ray.shutdown()
     records.sort(key=lambda r: (r["index"], METHODS.index(r["method"])))
     print(table(records))
+    print(f"\nGraspLibrary.load(): median {np.median(loads) * 1000:.0f} ms of 5 (target < 1 s)")
     if args.json:
-        args.json.write_text(json.dumps({"records": records, "workers": args.workers,
+        args.json.write_text(json.dumps({"records": records, "workers": args.workers, "load_s": np.median(loads),
                                          "command": "python scripts/bench_grasp.py --json " + str(args.json)},
                                         indent=1) + "\n")
 

@@ -43,7 +43,8 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     The object is seen once and touched ``touches`` times (seed ``seed``; or a given reconstruction is used), its GP
     mean is embedded (:func:`~graspmoduli.library.embed`) and the library's prototypes ranked by distance. The
     nearest prototype is rotated onto it, and its grasps (each held in MuJoCo on the prototype) carried as one batch
-    along γ(t) from the prototype's estimate to the object's (:func:`~graspmoduli.library.carry`); the best at
+    along γ(t) from the prototype's estimate to the object's (:func:`~graspmoduli.library.carry`, with the steps and
+    iterations the library was built with); the best at
     t = 1 (force closed on the estimate first, then the highest Q) is kept. If none is force closed on the
     estimate, the next prototype is tried, up to ``tries`` prototypes, and the best of all is returned. ``physics``
     checks it in MuJoCo on the true mesh (the primary verdict).
@@ -68,6 +69,10 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     check_graspable(object_model)
     rec = obj if isinstance(obj, Reconstruction) else reconstruct(object_model, touches=touches, seed=seed)
     table = object_model.table_height
+    built = lib.meta.get("settings", {})  # carry as the build did: its coverage is measured with these
+    steps = {"steps": built.get("steps", TRANSFER_SETTINGS["steps"]),
+             "iters": built.get("transfer_iters", TRANSFER_SETTINGS["iters"]),
+             "final_iters": built.get("final_iters", TRANSFER_SETTINGS["final_iters"])}
     t0 = time.perf_counter()
     query = embed(rec.surface, rec.observation.points.numpy(), table, yaws=1)
     ranked = lib.rank(query)
@@ -77,7 +82,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         proto = lib.prototypes[idx]
         if progress is not None:
             progress(n, int(tries), f"carrying {proto.name}'s grasps")
-        c = carry(hand, proto, query, j, rec.observation, table_height=table)
+        c = carry(hand, proto, query, j, rec.observation, table_height=table, **steps)
         record = {"prototype": proto.name, "distance_cm3": dist, "yaw_deg": 360.0 * j / len(proto.embedding.bits),
                   "grasps": len(proto.grasps), "settled_force_closed": len(c.trace[0].quality) if c.trace else 0,
                   "seconds": c.seconds}
@@ -102,7 +107,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     _, c, proto = best
     source = ObjectModel(name=f"prototype {proto.name}", mesh=proto.object.mesh.copy().apply_transform(c.T_align),
                          params=proto.object.params, source=f"grasp library {lib.meta.get('name')}")
-    settings = {**TRANSFER_SETTINGS, "method": "lbfgs", "track": True, "warm_start": True, "seed": seed}
+    settings = {**steps, "method": "lbfgs", "track": True, "warm_start": True, "seed": seed}
     result = transfer_result(hand, c.path, c.trace, c.x0, source, object_model, table, settings, t0, 0.0,
                              physics=False, made_by="library", source_made_by="library",
                              extra={"prototype": proto.name, "library": f"{lib.meta.get('name')} "
