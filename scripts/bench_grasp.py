@@ -62,6 +62,7 @@ def run_one(spec, method: str, seed: int = 0, index: int = 0) -> dict:
 
     warnings.simplefilter("ignore")
     obj = _object(spec)
+    t0 = time.perf_counter()
     rec = {"object": _label(spec, obj), "method": method, "extent_m": float(obj.extent.max()), "index": index}
     try:
         if method == "true_mesh":
@@ -85,9 +86,12 @@ def run_one(spec, method: str, seed: int = 0, index: int = 0) -> dict:
         rec.update(estimate_success=bool(r.estimate_success), quality=float(r.grasp.quality[0]),
                    true_quality=float(t.quality), true_residual_m=float(t.residual_m),
                    physics=bool(r.physics.success), physics_line=gm.pipeline.results.physics_line(r.physics))
-    except gm.pipeline.NoLibraryGraspError as exc:
-        rec.update(estimate_success=False, physics=False, error=str(exc), quality=0.0, true_quality=0.0,
-                   true_residual_m=None, after_sensing_s=time.perf_counter() - t0)
+    except Exception as exc:  # a failure is a row of the table (NoLibraryGraspError: no grasp), never a lost run
+        import traceback
+
+        rec.update(estimate_success=False, physics=False, error=f"{type(exc).__name__}: {exc}", quality=0.0,
+                   true_quality=0.0, true_residual_m=None, after_sensing_s=time.perf_counter() - t0,
+                   traceback=None if isinstance(exc, gm.pipeline.NoLibraryGraspError) else traceback.format_exc())
     return rec
 
 

@@ -663,6 +663,10 @@ class LibraryGraspResult(_Verdicts):
     def estimate_success(self) -> bool:
         return self.transfer.estimate_success
 
+    @property
+    def true_mesh(self) -> TrueMeshScore | None:
+        return self.transfer.true_mesh
+
     def to_json(self) -> dict[str, Any]:
         obj = self.reconstruction.object
         t = self.transfer.to_json()
