@@ -86,7 +86,7 @@ def run_one(spec, method: str, seed: int = 0, index: int = 0) -> dict:
         rec.update(estimate_success=bool(r.estimate_success), quality=float(r.grasp.quality[0]),
                    true_quality=float(t.quality), true_residual_m=float(t.residual_m),
                    physics=bool(r.physics.success), physics_line=gm.pipeline.results.physics_line(r.physics))
-    except Exception as exc:  # a failure is a row of the table (NoLibraryGraspError: no grasp), never a lost run
+    except Exception as exc:  # noqa: BLE001 - a failure is a row of the table (no grasp, an error), never a lost run
         import traceback
 
         rec.update(estimate_success=False, physics=False, error=f"{type(exc).__name__}: {exc}", quality=0.0,

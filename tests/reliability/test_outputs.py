@@ -59,26 +59,31 @@ def test_ctrl_c_during_the_write_phase_keeps_the_old_run(tmp_path):
     """A real SIGINT while the files are being written: no new grasp.json beside the old metrics.json."""
     out = tmp_path / "out"
     _write(out, **{"metrics.json": '{"success": true, "object": "box"}', "grasp.json": "old"})
+    # the child handles Ctrl-C as Python does by default whatever disposition it inherits from the test runner
     code = textwrap.dedent(f"""
+        import signal
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         import time
         from pathlib import Path
         from graspmoduli.pipeline.outputs import run_folder
         with run_folder({str(out)!r}, kind="test") as tmp:
             (tmp / "grasp.json").write_text("new")
             Path({str(tmp_path / 'ready')!r}).write_text("")
-            time.sleep(30)
+            time.sleep(120)
             (tmp / "metrics.json").write_text("new")
     """)
-    p = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE)
-    for _ in range(600):
-        if (tmp_path / "ready").exists():
-            break
-        time.sleep(0.05)
-    p.send_signal(signal.SIGINT)
-    p.wait(timeout=30)
+    with open(tmp_path / "stderr.txt", "w") as err:
+        p = subprocess.Popen([sys.executable, "-c", code], stderr=err)
+        for _ in range(1200):
+            if (tmp_path / "ready").exists():
+                break
+            time.sleep(0.05)
+        p.send_signal(signal.SIGINT)
+        p.wait(timeout=60)  # well before the 120 s sleep ends: the signal, not the end of the sleep, stopped it
     assert p.returncode != 0
     assert (out / "grasp.json").read_text() == "old" and "box" in (out / "metrics.json").read_text()
     assert not [q for q in tmp_path.iterdir() if q.name.startswith(".")]
+    assert "KeyboardInterrupt" in (tmp_path / "stderr.txt").read_text()
 
 
 def test_a_folder_with_other_files_is_refused_and_loses_nothing(tmp_path):

@@ -331,6 +331,7 @@ class _Runner:
     def __init__(self, address: str | None, workers: int | None, serial: bool) -> None:
         self.serial = serial
         self.ray = None
+        self.started = False  # shut down only a cluster connection this build made
         if not serial:
             import os
 
@@ -342,6 +343,7 @@ class _Runner:
                     ray.init(address=address, log_to_driver=False)
                 else:
                     ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+                self.started = True
             self.ray = ray
 
     def run(self, fn: Callable, argss: list[tuple], done: Callable[[Any], None], what: str, progress: bool) -> None:
@@ -378,7 +380,7 @@ class _Runner:
         bar.close()
 
     def close(self) -> None:
-        if self.ray is not None and self.ray.is_initialized():
+        if self.started and self.ray.is_initialized():
             self.ray.shutdown()
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -116,7 +115,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     sim = _physics(result.grasp, object_model) if physics else None
     t_phys = time.perf_counter()
     result = dataclasses.replace(result, physics=sim)
-    timings = {"sense_s": rec.timings.get("sense_s", math.nan), "fit_s": rec.timings.get("fit_s", math.nan),
+    timings = {"sense_s": rec.timings.get("sense_s"), "fit_s": rec.timings.get("fit_s"),
                "embed_and_rank_s": t_rank - t0, "transfers_s": sum(r["seconds"] for r in tried),
                "after_sensing_s": t_done - t0 + rec.timings.get("fit_s", 0.0), "physics_s": t_phys - t_done}
     meta = {"name": lib.meta.get("name"), "version": lib.meta.get("version"), "path": str(lib.path),

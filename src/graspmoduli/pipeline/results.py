@@ -38,8 +38,8 @@ from graspmoduli.surfaces.level_sets import LevelSet, extract_level_set
 from graspmoduli.surfaces.metrics import ShapeMetrics, shape_metrics
 from graspmoduli.surfaces.paths import ShapePath
 
-__all__ = ["Deformation", "ExplorationReport", "LibraryGraspResult", "PlanResult", "Reconstruction", "TransferResult", "ValidationReport",
-           "odd_resolution"]
+__all__ = ["Deformation", "ExplorationReport", "LibraryGraspResult", "PlanResult", "Reconstruction", "TransferResult",
+           "ValidationReport", "odd_resolution"]
 
 
 def odd_resolution(n: int) -> int:
