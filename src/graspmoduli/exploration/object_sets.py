@@ -110,7 +110,7 @@ class ObjectSet:
 
 
 def load_object_set(spec: str | Path) -> ObjectSet:
-    """Read an object set: a shipped name (``"train"``, ``"heldout"``) or a path to a TOML file.
+    """Read an object set: a shipped name (``"train"``, ``"heldout"``, ``"library"``) or a path to a TOML file.
 
     Raises:
         ObjectSetError: the file is missing or malformed, lists no objects, names an unknown family or
@@ -122,7 +122,7 @@ def load_object_set(spec: str | Path) -> ObjectSet:
         try:
             path = data_path(f"envs/{text}.toml")
         except GraspModuliError as exc:
-            raise ObjectSetError(f"no shipped object set {text!r} (shipped: train, heldout) and no such file") from exc
+            raise ObjectSetError(f"no shipped object set {text!r} (shipped: train, heldout, library) and no such file") from exc
     if not path.exists():
         raise ObjectSetError(f"object set file {text!r} not found")
     try:
