@@ -1,4 +1,4 @@
-"""A tiny grasp library, built once per session (four shapes of the training set, two candidates)."""
+"""A tiny grasp library, built once per test run (four shapes of the training set, two candidates)."""
 
 from __future__ import annotations
 
