@@ -39,6 +39,20 @@ def test_batch_indexing_and_state_round_trip():
         g[3]
 
 
+def test_concat_of_the_pieces_is_the_batch():
+    hand, x, g = _grasp(3)
+    again = HandGrasp.concat([g[0], g[1:3]])
+    for f in ("T_world_palm", "q", "contacts", "normals", "quality", "packed"):
+        assert torch.equal(getattr(again, f), getattr(g, f)), f
+    assert again.object == "box" and HandGrasp.concat([g[0]], made_by="library").made_by == "library"
+    with pytest.raises(InvalidArgumentError, match="at least one"):
+        HandGrasp.concat([])
+    other = HandGrasp("other", g.joint_names, g.T_world_palm[:1], g.q[:1], g.contacts[:1], g.normals[:1],
+                      g.quality[:1])
+    with pytest.raises(InvalidArgumentError, match="one hand"):
+        HandGrasp.concat([g[0], other])
+
+
 def test_save_load_round_trip(tmp_path):
     hand, _, g = _grasp(2)
     path = g[1].save(tmp_path / "grasp.json")

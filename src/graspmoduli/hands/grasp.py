@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -171,6 +172,27 @@ class HandGrasp:
         return HandGrasp(self.hand, self.joint_names, self.T_world_palm[rows], self.q[rows], self.contacts[rows],
                          self.normals[rows], self.quality[rows], self.object, self.made_by, dict(self.extra),
                          None if self.packed is None else self.packed[rows])
+
+    @classmethod
+    def concat(cls, grasps: Sequence[HandGrasp], *, object: str | None = None,
+               made_by: str | None = None) -> HandGrasp:
+        """One batch of the grasps (all of one hand, with its joints), in order; ``object``, ``made_by`` (unless
+        given) and ``extra`` are the first grasp's.
+
+        Raises:
+            InvalidArgumentError: no grasps, or grasps of different hands.
+        """
+        if not grasps:
+            raise InvalidArgumentError("concat needs at least one grasp")
+        g0 = grasps[0]
+        if any(g.hand != g0.hand or g.joint_names != g0.joint_names for g in grasps):
+            raise InvalidArgumentError(f"concat needs grasps of one hand; received {sorted({g.hand for g in grasps})}")
+        packed = None if any(g.packed is None for g in grasps) else torch.cat([g.packed for g in grasps])
+        return cls(g0.hand, g0.joint_names, torch.cat([g.T_world_palm for g in grasps]),
+                   torch.cat([g.q for g in grasps]), torch.cat([g.contacts for g in grasps]),
+                   torch.cat([g.normals for g in grasps]), torch.cat([g.quality for g in grasps]),
+                   g0.object if object is None else object, g0.made_by if made_by is None else made_by,
+                   dict(g0.extra), packed)
 
     # ------------------------------------------------------------------ the packed state
     @classmethod

@@ -36,7 +36,7 @@ import torch
 
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.library.embedding import Embedding, distances, embed
-from graspmoduli.library.store import GraspLibrary, LibraryError, Prototype
+from graspmoduli.library.store import GraspLibrary, LibraryError, Prototype, write_text_atomic
 from graspmoduli.sensing.observation import Observation
 
 __all__ = ["BuildSettings", "build_library", "coverage_curve"]
@@ -106,9 +106,7 @@ def _object(shape: dict[str, Any]):
 
 
 def _observation(shape: dict[str, Any]) -> Observation:
-    has = len(shape["haptic"]) > 0
-    return Observation.from_arrays(shape["visual"], shape["haptic"] if has else None,
-                                   shape["haptic_normals"] if has else None, shape["T_world_camera"])
+    return Observation.from_arrays(shape["visual"], shape["haptic"], shape["haptic_normals"], shape["T_world_camera"])
 
 
 def _embedding(shape: dict[str, Any]) -> Embedding:
@@ -178,9 +176,7 @@ def _holding(plan: dict[str, Any]):
     gs = [HandGrasp.from_json(g["grasp"]) for g in plan["grasps"] if g["physics"]["success"]]
     if not gs:
         return None
-    return HandGrasp(gs[0].hand, gs[0].joint_names, torch.cat([g.T_world_palm for g in gs]),
-                     torch.cat([g.q for g in gs]), torch.cat([g.contacts for g in gs]),
-                     torch.cat([g.normals for g in gs]), torch.cat([g.quality for g in gs]), gs[0].object, "library")
+    return HandGrasp.concat(gs, made_by="library")
 
 
 def _as_prototype(shape: dict[str, Any], plan: dict[str, Any]) -> Prototype | None:
@@ -198,7 +194,7 @@ def transfer_pair(proto_shape: dict[str, Any], plan: dict[str, Any], shape: dict
     """Stage 3 for one (candidate, shape) pair: carry the candidate's holding grasps, check the best in MuJoCo."""
     from graspmoduli.hands.registry import load_hand
     from graspmoduli.library.matching import carry
-    from graspmoduli.planning.criteria import succeeded, true_mesh_score
+    from graspmoduli.planning.criteria import best_candidate, true_mesh_score
     from graspmoduli.sim import validate_grasp
 
     t0 = time.perf_counter()
@@ -211,8 +207,7 @@ def transfer_pair(proto_shape: dict[str, Any], plan: dict[str, Any], shape: dict
         return {**rec, "estimate_success": False, "physics_success": False, "quality": 0.0, "grasp": None,
                 "true_residual_m": None, "seconds": time.perf_counter() - t0}
     end = c.trace[-1]
-    ok = succeeded(end.quality, end.residual, end.penetration)
-    best = int(np.argmax(np.where(ok, end.quality, -1.0 + end.quality)))
+    best, ok = best_candidate(end.quality, end.residual, end.penetration)
     T, q = hand.split_state(end.x[best : best + 1])
     mesh = _object(shape).mesh
     true = true_mesh_score(hand, mesh, T, q, end.terms.contacts[best].numpy())
@@ -286,7 +281,7 @@ class _Store:
                 raise LibraryError(f"{str(root)!r} holds a build with other settings ({have}); use another --out or "
                                    "delete it")
         else:
-            _atomic_text(f, json.dumps(want, indent=1, sort_keys=True))
+            write_text_atomic(f, json.dumps(want, indent=1, sort_keys=True))
 
     def shape_file(self, i: int) -> Path:
         return self.root / "shapes" / f"{i:04d}.npz"
@@ -312,17 +307,11 @@ class _Store:
         return rec
 
     def put_json(self, path: Path, rec: dict[str, Any]) -> None:
-        _atomic_text(path, json.dumps(rec, indent=1, sort_keys=True))
+        write_text_atomic(path, json.dumps(rec, indent=1, sort_keys=True))
 
     @staticmethod
     def get_json(path: Path) -> dict[str, Any]:
         return json.loads(path.read_text())
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text + "\n")
-    tmp.replace(path)
 
 
 class _Runner:
@@ -485,9 +474,9 @@ def build_library(set_spec: str, out: str | Path, settings: BuildSettings | None
     }
     lib = GraspLibrary(protos, meta, out)
     lib.save(out)
-    _atomic_text(out / "coverage.json", json.dumps(curve, indent=1))
+    write_text_atomic(out / "coverage.json", json.dumps(curve, indent=1))
     _coverage_figure(curve, out / "coverage.png")
-    _atomic_text(out / "MODEL_CARD.md", _model_card(lib, curve))
+    write_text_atomic(out / "MODEL_CARD.md", _model_card(lib, curve))
     return GraspLibrary.load(out)
 
 

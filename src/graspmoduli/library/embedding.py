@@ -47,8 +47,8 @@ class Embedding:
         origin: ``(3,)`` world point the grid stands on (occupied centroid in x, y; the table in z).
         bits: ``(YAWS, CELLS³ / 8)`` uint8, the packed occupancy of the shape rotated by ``-2π j / YAWS``
             (row 0: as it stands); :func:`distances` compares a row 0 with every row of another.
-        extent: ``(3,)`` occupied extent (metres, the bounding box of the occupied cells at yaw 0, sorted
-            horizontal sizes then height): the bounding-box shape descriptor the prototypes are compared with.
+        extent: ``(3,)`` occupied extent (metres: the smallest horizontal bounding box of the occupied cells over
+            the yaws, its sides sorted, then the height): the bounding-box shape descriptor of the baseline.
     """
 
     origin: np.ndarray
@@ -94,27 +94,22 @@ def embed(surface, observed: np.ndarray, table_height: float | None = None, *, y
         xy = (np.arange(n) - n / 2 + 0.5) * h
         wide = np.stack(np.meshgrid(xy, xy, (np.arange(CELLS) + 0.5) * h, indexing="ij"), axis=-1).reshape(-1, 3)
         occ_wide = _inside(surface, wide + origin).reshape(n, n, CELLS)
-    iz = np.tile(np.arange(CELLS), CELLS * CELLS)
-    rows, extent = [], np.zeros(3)
+        iz = np.tile(np.arange(CELLS), CELLS * CELLS)
+    rows, best = [], None
     for j in range(yaws):
         if j == 0:
-            occ = _inside(surface, g + origin)
+            occ = occ0 = _inside(surface, g + origin)
         else:
             r = g @ yaw_matrix(-2 * math.pi * j / YAWS).T
             ij = np.clip(np.floor(r[:, :2] / h + n / 2).astype(int), 0, n - 1)
             occ = occ_wide[ij[:, 0], ij[:, 1], iz]
         rows.append(np.packbits(occ))
-    # the extent: the smallest horizontal bounding box over the yaws, then the height
-    best = None
-    for j in range(yaws):
-        o = np.unpackbits(rows[j])[: CELLS**3].astype(bool)
-        if o.any():
-            e = g[o].max(axis=0) - g[o].min(axis=0) + h
+        if occ.any():  # the extent: the smallest horizontal bounding box over the yaws, then the height
+            e = g[occ].max(axis=0) - g[occ].min(axis=0) + h
             if best is None or e[0] * e[1] < best[0] * best[1]:
                 best = e
-    if best is not None:
-        o0 = np.unpackbits(rows[0])[: CELLS**3].astype(bool)
-        extent = np.array([*sorted(best[:2], reverse=True), g[o0, 2].max() + h / 2 if o0.any() else best[2]])
+    extent = np.zeros(3) if best is None else np.array(
+        [*sorted(best[:2], reverse=True), g[occ0, 2].max() + h / 2 if occ0.any() else best[2]])
     return Embedding(origin, np.stack(rows), extent)
 
 

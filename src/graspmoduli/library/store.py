@@ -33,7 +33,7 @@ from graspmoduli.objects.model import ObjectModel
 from graspmoduli.sensing.observation import Observation
 
 __all__ = ["FORMAT_VERSION", "GraspLibrary", "LibraryError", "Prototype", "transform_grasps",
-           "transform_observation"]
+           "transform_observation", "write_text_atomic"]
 
 #: the on-disk format this code reads and writes (``library.json``'s ``format_version``)
 FORMAT_VERSION = 1
@@ -43,16 +43,22 @@ class LibraryError(InvalidArgumentError):
     """A grasp library is missing, of another format version, malformed or empty."""
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` and a newline to a temporary name beside ``path``, then rename it: never half a file."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text + "\n")
+    tmp.replace(path)
+
+
 def transform_observation(obs: Observation, T: np.ndarray) -> Observation:
     """The observation moved rigidly by the world transform ``T (4, 4)``."""
     R, t = T[:3, :3], T[:3, 3]
     vis = obs.visual.numpy() @ R.T + t
     hap = obs.haptic.numpy() @ R.T + t
     nrm = obs.haptic_normals.numpy() @ R.T
-    if len(nrm):
-        nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+    nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)  # exactly unit again after the rotation
     cam = None if obs.T_world_camera is None else T @ np.asarray(obs.T_world_camera)
-    return Observation.from_arrays(vis, hap if len(hap) else None, nrm if len(nrm) else None, cam)
+    return Observation.from_arrays(vis, hap, nrm, cam)
 
 
 def transform_grasps(grasps: HandGrasp, T: np.ndarray) -> HandGrasp:
@@ -183,8 +189,7 @@ class GraspLibrary:
         tmp = folder / "prototypes.tmp.npz"
         np.savez_compressed(tmp, **arrays)
         tmp.replace(folder / "prototypes.npz")
-        (folder / "library.json.tmp").write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
-        (folder / "library.json.tmp").replace(folder / "library.json")
+        write_text_atomic(folder / "library.json", json.dumps(meta, indent=1, sort_keys=True))
 
     def info(self) -> str:
         """A few lines: what it holds, how it was built, its coverage."""
@@ -210,8 +215,7 @@ def _prototype(rec: dict[str, Any], arr, i: int) -> Prototype:
     mesh = trimesh.Trimesh(arr[f"{i}/vertices"], arr[f"{i}/faces"], process=False)
     obj = ObjectModel(name=rec["object"], mesh=mesh, params=rec.get("params", {}),
                       source=rec.get("object_source", "grasp library"))
-    obs = Observation.from_arrays(arr[f"{i}/visual"], arr[f"{i}/haptic"] if len(arr[f"{i}/haptic"]) else None,
-                                  arr[f"{i}/haptic_normals"] if len(arr[f"{i}/haptic"]) else None,
+    obs = Observation.from_arrays(arr[f"{i}/visual"], arr[f"{i}/haptic"], arr[f"{i}/haptic_normals"],
                                   arr[f"{i}/T_world_camera"] if rec.get("has_camera", True) else None)
     emb = Embedding(np.asarray(rec["origin"], dtype=float), arr[f"{i}/bits"], np.asarray(rec["extent_m"], dtype=float))
     if emb.bits.shape != (YAWS, (CELLS**3 + 7) // 8):
@@ -219,10 +223,7 @@ def _prototype(rec: dict[str, Any], arr, i: int) -> Prototype:
     gs = [HandGrasp.from_json(g, where=f"prototype {i} grasp {k}") for k, g in enumerate(rec["grasps"])]
     if not gs:
         raise ValueError(f"prototype {i} ({rec.get('name')}) has no grasps")
-    grasps = HandGrasp(gs[0].hand, gs[0].joint_names, torch.cat([g.T_world_palm for g in gs]),
-                       torch.cat([g.q for g in gs]), torch.cat([g.contacts for g in gs]),
-                       torch.cat([g.normals for g in gs]), torch.cat([g.quality for g in gs]), rec["object"],
-                       "library")
+    grasps = HandGrasp.concat(gs, object=rec["object"], made_by="library")
     info = [{k: v for k, v in g.items() if k in ("approach", "estimate_quality", "physics", "transfers")}
             for g in rec["grasps"]]
     return Prototype(rec["name"], obj, obs, emb, grasps, info)

@@ -26,7 +26,7 @@ from graspmoduli.hands.registry import load_hand
 from graspmoduli.objects.model import ObjectModel
 from graspmoduli.pipeline.results import PlanResult, Reconstruction, TransferResult
 from graspmoduli.pipeline.sensing import as_object, reconstruct
-from graspmoduli.planning.criteria import check_graspable, succeeded, true_mesh_score
+from graspmoduli.planning.criteria import best_candidate, check_graspable, succeeded, true_mesh_score
 from graspmoduli.planning.objective import COM_RESOLUTION, objective_on
 from graspmoduli.planning.planner import plan_grasp
 from graspmoduli.planning.transfer import check_tracking, nearest_texels, transfer_hand
@@ -232,8 +232,7 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
     candidate at t = 1 (successful on the estimate first, then the highest Q), scored on the true target mesh and,
     with ``physics``, checked in MuJoCo on it."""
     end = trace[-1]
-    ok_end = succeeded(end.quality, end.residual, end.penetration)
-    chosen = int(np.argmax(np.where(ok_end, end.quality, -1.0 + end.quality)))  # successful first, then Q
+    chosen, ok_end = best_candidate(end.quality, end.residual, end.penetration)
     first = trace[0]
     cand = [{"final_quality": float(end.quality[i]), "estimate_success": bool(ok_end[i]),
              "source_quality": float(first.quality[i])} for i in range(end.x.shape[0])]

@@ -7,8 +7,6 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
 from graspmoduli.hands.hand import Hand
 from graspmoduli.hands.registry import load_hand
@@ -16,7 +14,7 @@ from graspmoduli.objects.model import ObjectModel
 from graspmoduli.pipeline.grasping import _physics, transfer_result
 from graspmoduli.pipeline.results import LibraryGraspResult, Reconstruction
 from graspmoduli.pipeline.sensing import as_object, reconstruct
-from graspmoduli.planning.criteria import check_graspable, succeeded
+from graspmoduli.planning.criteria import best_candidate, check_graspable
 
 __all__ = ["NoLibraryGraspError", "grasp"]
 
@@ -88,9 +86,9 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         key = None
         if c.trace:
             end = c.trace[-1]
-            ok = succeeded(end.quality, end.residual, end.penetration)
+            i, ok = best_candidate(end.quality, end.residual, end.penetration)
             record.update(estimate_success=bool(ok.any()), quality=float(end.quality.max()))
-            key = (bool(ok.any()), float(np.max(np.where(ok, end.quality, -1.0 + end.quality))))
+            key = (bool(ok[i]), float(end.quality[i]))
         else:
             record.update(estimate_success=False, quality=0.0)
         tried.append(record)

@@ -27,7 +27,7 @@ import trimesh
 from graspmoduli.grasps import Grasp, l1_quality
 
 __all__ = ["GRASPABLE_RANGE", "SUCCESS_PENETRATION", "SUCCESS_RESIDUAL", "SUCCESS_RULE", "GraspabilityWarning",
-           "TrueMeshScore", "check_graspable", "succeeded", "true_mesh_score"]
+           "TrueMeshScore", "best_candidate", "check_graspable", "succeeded", "true_mesh_score"]
 
 SUCCESS_RESIDUAL = 0.002  # metres
 SUCCESS_PENETRATION = 0.002  # metres
@@ -61,6 +61,17 @@ def succeeded(quality, residual, penetration) -> np.ndarray:
     """The success rule, elementwise: Q > 0, residual < 2 mm and penetration < 2 mm."""
     return ((np.asarray(quality) > 0) & (np.asarray(residual) < SUCCESS_RESIDUAL)
             & (np.asarray(penetration) < SUCCESS_PENETRATION))
+
+
+def best_candidate(quality, residual, penetration) -> tuple[int, np.ndarray]:
+    """The best of a batch of grasps: the successful ones first (:func:`succeeded`), then the highest Q.
+
+    Returns:
+        ``(index, ok)``: the chosen grasp's index and the elementwise success rule.
+    """
+    ok = succeeded(quality, residual, penetration)
+    q = np.asarray(quality, dtype=float)
+    return int(np.argmax(np.where(ok, q, -1.0 + q))), ok
 
 
 @dataclass(frozen=True)
