@@ -12,6 +12,7 @@ mesh's.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -30,8 +31,9 @@ from graspmoduli.planning.criteria import best_candidate, check_graspable, succe
 from graspmoduli.planning.objective import COM_RESOLUTION, objective_on
 from graspmoduli.planning.planner import plan_grasp
 from graspmoduli.planning.transfer import check_tracking, nearest_texels, transfer_hand
+from graspmoduli.planning.verify import VERIFY_TOLERANCE, verify_grasp
 from graspmoduli.surfaces.geometry import path_grid_values
-from graspmoduli.surfaces.paths import fit_shape_pair
+from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 
 __all__ = ["GIVEN_GRASP_TOLERANCE", "plan", "transfer"]
 
@@ -227,10 +229,13 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
 def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectModel, target: ObjectModel,
                     table: float | None, settings: dict, t0: float, t_plan: float, *, planned: dict | None = None,
                     failed_plans: list[int] | None = None, physics: bool = True, made_by: str = "transfer",
-                    source_made_by: str | None = None, extra: dict | None = None) -> TransferResult:
+                    source_made_by: str | None = None, extra: dict | None = None, verify_touches: int = 0,
+                    objective_kw: dict | None = None) -> TransferResult:
     """The :class:`TransferResult` of a batch of transfers ``trace`` (from starts ``x0``) along ``path``: the best
-    candidate at t = 1 (successful on the estimate first, then the highest Q), scored on the true target mesh and,
-    with ``physics``, checked in MuJoCo on it."""
+    candidate at t = 1 (successful on the estimate first, then the highest Q), checked by up to ``verify_touches``
+    touches at it (:func:`~graspmoduli.planning.verify_grasp`: the hand closes at the grasp on the real target, the
+    estimate is updated and the grasp carried onto it), scored on the true target mesh and, with ``physics``,
+    checked in MuJoCo on it."""
     end = trace[-1]
     chosen, ok_end = best_candidate(end.quality, end.residual, end.penetration)
     first = trace[0]
@@ -239,6 +244,22 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
     trace = [st.select(chosen) for st in trace]
     last = trace[-1]
     ok = bool(ok_end[chosen])
+    verification, before = None, None
+    if verify_touches:
+        t_v = time.perf_counter()
+        v = verify_grasp(hand, path.end, last, target.mesh, touches=verify_touches, table_height=table,
+                         **(objective_kw or {}))
+        before = (path.end, last)
+        path = ShapePath(path.start, v.surface)  # S_1 is now the touched estimate
+        last = dataclasses.replace(v.step, t=1.0)
+        trace = trace + [last]
+        ok = bool(succeeded(last.quality, last.residual, last.penetration)[0])
+        verification = {"touches": v.touches, "budget": int(verify_touches), "agreed": v.agreed,
+                        "tolerance_mm": VERIFY_TOLERANCE * 1e3, "rounds": [r.to_json() for r in v.rounds],
+                        "seconds": time.perf_counter() - t_v,
+                        "rule": "the hand closes at the grasp on the real object; the felt contacts must lie within "
+                                f"{VERIFY_TOLERANCE * 1e3:g} mm of the predicted ones, else the estimate is updated "
+                                "and the grasp carried onto it along (1 - t) m_old + t m_new"}
     final = HandGrasp.from_state(hand, last.x, last.terms.contacts, last.terms.normals, last.quality,
                                  object=target.name, made_by=made_by, extra={"source": source.name, **(extra or {})})
     x_start = x0[chosen : chosen + 1]
@@ -252,5 +273,7 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
     sim = _physics(final, target) if physics else None
     timings = {"plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),
                "total_time_s": time.perf_counter() - t0}
+    if verification is not None:
+        timings["verify_time_s"] = verification["seconds"]
     return TransferResult(final, ok, source_grasp, trace, path, true, source, target, hand, settings, timings, cand,
-                          chosen, planned, failed_plans or [], sim)
+                          chosen, planned, failed_plans or [], sim, verification, before)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -33,8 +34,8 @@ class NoLibraryGraspError(GraspModuliError):
 
 
 def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand: str | Hand | None = None,
-          touches: int = 5, seed: int = 0, tries: int = 2, physics: bool = True,
-          progress: Progress | None = None) -> LibraryGraspResult:
+          touches: int = 5, seed: int = 0, tries: int = 2, physics: bool = True, verify_touches: int = 0,
+          spread_weight: float = 0.0, kappa: float = 0.0, progress: Progress | None = None) -> LibraryGraspResult:
     """A grasp for ``obj`` from a grasp library, in seconds instead of a plan from scratch.
 
     The object is seen once and touched ``touches`` times (seed ``seed``; or a given reconstruction is used), its GP
@@ -45,6 +46,12 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     t = 1 (force closed on the estimate first, then the highest Q) is kept. If none is force closed on the
     estimate, the next prototype is tried, up to ``tries`` prototypes, and the best of all is returned. ``physics``
     checks it in MuJoCo on the true mesh (the primary verdict).
+
+    ``verify_touches`` (N > 0): before the grasp is committed the hand closes at it on the real object, up to N
+    times; each disagreement between felt and predicted contacts updates the estimate and carries the grasp onto
+    it (:func:`~graspmoduli.planning.verify_grasp`). ``spread_weight`` and ``kappa``: the objective's uncertainty
+    terms (:class:`~graspmoduli.planning.HandGraspObjective`'s ``w_spread`` and ``kappa``) on the carry and the
+    verify rounds (0: the mean shape's objective).
 
     Args:
         library: a :class:`~graspmoduli.library.GraspLibrary`, a library folder, or None (the shipped library).
@@ -59,6 +66,11 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
 
     if int(tries) != tries or tries < 1:
         raise InvalidArgumentError(f"tries must be a positive integer; received {tries!r}")
+    if int(verify_touches) != verify_touches or verify_touches < 0:
+        raise InvalidArgumentError(f"verify_touches must be a non-negative integer; received {verify_touches!r}")
+    for name, v in (("spread_weight", spread_weight), ("kappa", kappa)):
+        if not (math.isfinite(v) and v >= 0):
+            raise InvalidArgumentError(f"{name} must be a finite number >= 0; received {v!r}")
     lib = library if isinstance(library, GraspLibrary) else GraspLibrary.load(library)
     hand = load_hand(hand)
     lib.prototypes[0].grasps.check_hand(hand)
@@ -70,6 +82,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     steps = {"steps": built.get("steps", TRANSFER_SETTINGS["steps"]),
              "iters": built.get("transfer_iters", TRANSFER_SETTINGS["iters"]),
              "final_iters": built.get("final_iters", TRANSFER_SETTINGS["final_iters"])}
+    risk = {k: float(v) for k, v in (("w_spread", spread_weight), ("kappa", kappa)) if v}
     t0 = time.perf_counter()
     query = embed(rec.surface, rec.observation.points.numpy(), table, yaws=1)
     ranked = lib.rank(query)
@@ -79,7 +92,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         proto = lib.prototypes[idx]
         if progress is not None:
             progress(n, int(tries), f"carrying {proto.name}'s grasps")
-        c = carry(hand, proto, query, j, rec.observation, table_height=table, **steps)
+        c = carry(hand, proto, query, j, rec.observation, table_height=table, **steps, **risk)
         record = {"prototype": proto.name, "distance_cm3": dist, "yaw_deg": 360.0 * j / len(proto.embedding.bits),
                   "grasps": len(proto.grasps), "settled_force_closed": len(c.trace[0].quality) if c.trace else 0,
                   "seconds": c.seconds}
@@ -104,9 +117,11 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     _, c, proto = best
     source = ObjectModel(name=f"prototype {proto.name}", mesh=proto.object.mesh.copy().apply_transform(c.T_align),
                          params=proto.object.params, source=f"grasp library {lib.meta.get('name')}")
-    settings = {**steps, "method": "lbfgs", "track": True, "warm_start": True, "seed": seed}
+    settings = {**steps, "method": "lbfgs", "track": True, "warm_start": True, "seed": seed,
+                "verify_touches": int(verify_touches), "spread_weight": float(spread_weight), "kappa": float(kappa)}
     result = transfer_result(hand, c.path, c.trace, c.x0, source, object_model, table, settings, t0, 0.0,
                              physics=False, made_by="library", source_made_by="library",
+                             verify_touches=verify_touches, objective_kw=risk,
                              extra={"prototype": proto.name, "library": f"{lib.meta.get('name')} "
                                                                         f"v{lib.meta.get('version')}"})
     t_done = time.perf_counter()
@@ -115,7 +130,8 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     result = dataclasses.replace(result, physics=sim)
     timings = {"sense_s": rec.timings.get("sense_s"), "fit_s": rec.timings.get("fit_s"),
                "embed_and_rank_s": t_rank - t0, "transfers_s": sum(r["seconds"] for r in tried),
-               "after_sensing_s": t_done - t0 + rec.timings.get("fit_s", 0.0), "physics_s": t_phys - t_done}
+               "after_sensing_s": t_done - t0 + rec.timings.get("fit_s", 0.0), "physics_s": t_phys - t_done,
+               "verify_s": result.timings.get("verify_time_s", 0.0)}
     meta = {"name": lib.meta.get("name"), "version": lib.meta.get("version"), "path": str(lib.path),
             "prototypes": len(lib), "grasps": lib.n_grasps}
     return LibraryGraspResult(result, rec, meta, proto.name, tried, timings, seed)

@@ -413,6 +413,11 @@ class TransferResult(_Verdicts):
     planner: dict[str, Any] | None = None
     failed_source_plans: list[int] = field(default_factory=list)
     physics: Any = None  # graspmoduli.sim.ValidationResult
+    #: the verify touches' record (None: none made); the last trace step is then the grasp after them, on the
+    #: touched estimate (``path.end``)
+    verification: dict[str, Any] | None = None
+    #: ``(estimate, HandStep)`` before the verify touches (None without them)
+    before_verify: tuple | None = field(default=None, repr=False)
 
     @property
     def quality(self) -> float:
@@ -436,17 +441,25 @@ class TransferResult(_Verdicts):
             "source_quality": float(self.trace[0].quality[0]), "source_planned": self.planner is not None,
             "planner": self.planner, "failed_source_plans": self.failed_source_plans,
             "candidates": self.candidates, "chosen_candidate": self.chosen_candidate, **self.timings,
+            "verification": None if self.verification is None else
+            {k: v for k, v in self.verification.items() if k != "rounds"},
         }
 
     def trace_json(self) -> dict[str, Any]:
-        """The per-step records of ``trace.json``."""
+        """The per-step records of ``trace.json`` (``stage``: the transfer, or the grasp after the verify touches),
+        and every verify round."""
         steps = []
-        for s in self.trace:
+        n = len(self.trace) - (self.verification is not None)
+        for i, s in enumerate(self.trace):
             T, q = self.hand.split_state(s.x[:1])
-            steps.append({"t": s.t, "quality": float(s.quality[0]), "signed_quality": float(s.signed_quality[0]),
+            steps.append({"t": s.t, "stage": "transfer" if i < n else "after verify touches",
+                          "quality": float(s.quality[0]), "signed_quality": float(s.signed_quality[0]),
                           "max_contact_residual_m": float(s.residual[0]), "max_penetration_m": float(s.penetration[0]),
                           "q": q[0].tolist(), "T_world_palm": T[0].tolist(), "time_s": s.seconds})
-        return {"steps": steps, "units": {"residual": "m", "penetration": "m", "q": "rad"}}
+        out = {"steps": steps, "units": {"residual": "m", "penetration": "m", "q": "rad"}}
+        if self.verification is not None:
+            out["verify"] = self.verification
+        return out
 
     def summary(self) -> str:
         return (f"{self.verdicts.lines(f'{self.source.name} -> {self.target.name}: transferred grasp')} "

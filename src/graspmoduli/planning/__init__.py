@@ -23,8 +23,14 @@ from graspmoduli.planning.objective import GraspTerms, HandGraspObjective, objec
 from graspmoduli.planning.optimizers import METHODS, LBFGSMemory, minimize
 from graspmoduli.planning.planner import plan_grasp, preshape_states
 from graspmoduli.planning.transfer import HandStep, check_tracking, nearest_texels, transfer_hand
+from graspmoduli.planning.verify import VERIFY_TOLERANCE, Verified, VerifyRound, close_along, verify_grasp
 
 __all__ = [
+    "VERIFY_TOLERANCE",
+    "Verified",
+    "VerifyRound",
+    "close_along",
+    "verify_grasp",
     "METHODS",
     "SUCCESS_PENETRATION",
     "SUCCESS_RESIDUAL",

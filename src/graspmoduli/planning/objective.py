@@ -19,6 +19,18 @@ S = {f = 0} (f < 0 inside) and the first-order distance ``d(p) = f(p) / |∇f(p)
 
 (the last term keeps the grasp away from losing force closure while the shape deforms)
 
+**The GP's uncertainty** (surfaces with a posterior ``variance``, e.g. a GP or a path between GPs). The
+positional spread of the surface along its normal, ``σ_d(p) = √v(p) / |∇m(p)|`` (metres; v the posterior
+variance of f), enters two ways:
+
+* ``w_spread · Σ_k (σ_d(c_k) / σ)²``: contacts are drawn to where the surface is known (observed or touched);
+  its gradient is exact (∇σ_d from ∇v and the Hessian of m);
+* the hand is kept clear of the region the surface may occupy: the penetration uses the clearance
+  ``d(p) − κ σ_d(p)`` (the level set m − κ√v, to first order), with σ_d at each collision sample taken as a
+  constant of the step (a value shift; its slope is the mean's).
+
+With ``w_spread = κ = 0`` (the default) the objective is the mean shape's, term for term.
+
 Within the limits E is the plain energy (the penalty is 0 and the clamp the identity). Beyond them E(x) =
 E_kin(clamp(q)) + w_l · penalty(q): continuous, with a gradient that points back onto the limits in each
 joint past one, so a box-constrained minimum of the plain energy is a local minimum of E and the
@@ -62,13 +74,14 @@ class GraspTerms:
     contacts: torch.Tensor  # (B, K, 3)
     normals: torch.Tensor  # (B, K, 3) surface normals at the contacts
     clearance: torch.Tensor | None = None  # (B, P) signed clearance d of each checked collision sample, metres
+    spread: torch.Tensor | None = None  # (B, K) the surface's positional spread σ_d at the contacts, metres
 
     def select(self, rows) -> GraspTerms:
         """The terms of batch elements ``rows`` (an index, a slice, a LongTensor or a bool mask)."""
         rows = slice(rows, rows + 1) if isinstance(rows, int) else rows
         return GraspTerms(*(None if v is None else v[rows] for v in
                             (self.energy, self.contact_residual, self.penetration, self.opposition,
-                             self.signed_quality, self.contacts, self.normals, self.clearance)))
+                             self.signed_quality, self.contacts, self.normals, self.clearance, self.spread)))
 
 
 class HandGraspObjective:
@@ -89,15 +102,27 @@ class HandGraspObjective:
         sigma: length scale of the residuals (metres).
         w_normal, w_limits, w_quality: weights.
         q_margin, w_margin: the quality margin and the weight of falling below it.
+        w_spread: weight of the contacts' spread σ_d (0: off). kappa: the clearance's κ (0: off). Both need a
+            surface with ``variance`` and ``variance_gradient``.
     """
 
     def __init__(self, hand: Hand, surface, center_of_mass: torch.Tensor, torque_radius: float,
                  contact_texels: dict[str, tuple[str, int]], *, mu: float = 0.5, n_edges: int = 8,
                  torsion: float | None = 0.005, table_height: float | None = 0.0, sigma: float = 0.002,
                  w_normal: float = 1.0, w_limits: float = 100.0, w_quality: float = 10.0,
-                 q_margin: float = 0.02, w_margin: float = 0.0) -> None:
+                 q_margin: float = 0.02, w_margin: float = 0.0, w_spread: float = 0.0, kappa: float = 0.0) -> None:
         self.hand = hand
         self.vg, self.fgh = surface_functions(surface)
+        for name, v in (("w_spread", w_spread), ("kappa", kappa)):
+            if not (np.isfinite(v) and v >= 0):
+                raise InvalidArgumentError(f"{name} must be a finite number >= 0; received {v!r}")
+        self.w_spread, self.kappa = float(w_spread), float(kappa)
+        self._var = None
+        if self.w_spread or self.kappa:
+            if not (hasattr(surface, "variance") and hasattr(surface, "variance_gradient")):
+                raise InvalidArgumentError("w_spread and kappa need a surface with a posterior variance (a GP "
+                                           f"surface or a path between GPs); received {type(surface).__name__}")
+            self._var = surface
         self.z, self.rho = center_of_mass.detach(), float(torque_radius)
         self.mu, self.n_edges, self.torsion, self.sigma = mu, n_edges, torsion, sigma
         self.table_height = table_height
@@ -142,7 +167,10 @@ class HandGraspObjective:
         T_palm, q = self.split(x)
         with torch.no_grad():
             samples = self.hand.collision_samples(self.hand.clamp_q(q), T_palm, limits="ignore")
-            d = normalised_distance(*self.fgh(samples, hessian=False))[0]
+            f, g = self.fgh(samples, hessian=False)
+            d = normalised_distance(f, g)[0]
+            if self.kappa:
+                d = d - self.kappa * self._spread(samples, g)
             if self.table_height is not None:  # the table is an obstacle too
                 d = torch.minimum(d, samples[..., 2] - self.table_height)
         return self.restrict_by_clearance(d, margin)
@@ -156,6 +184,27 @@ class HandGraspObjective:
                                        f"received shape {tuple(clearance.shape)}")
         self.active = (clearance.reshape(-1, n) < margin).any(0)
         return int(self.active.sum())
+
+    def _spread(self, p: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """σ_d = √v / |∇m| at points ``p (..., 3)`` with mean gradients ``g`` (values only)."""
+        v = self._var.variance(p).clamp_min(0.0)
+        return v.sqrt() / torch.linalg.norm(g, dim=-1).clamp_min(1e-12)
+
+    def _contact_spread(self, c: torch.Tensor, g: torch.Tensor, H: torch.Tensor | None) -> torch.Tensor:
+        """``(B, K)`` σ_d at the contacts, with its exact gradient in ``c`` when ``H`` (the Hessians) is given:
+        ∇σ_d = ∇v / (2 √v |∇m|) − √v H ∇m / |∇m|³, applied as a first-order term around the detached
+        contacts (the value is exact)."""
+        c0 = c.detach()
+        with torch.no_grad():
+            v = self._var.variance(c0).clamp_min(1e-30)
+            gn = torch.linalg.norm(g, dim=-1).clamp_min(1e-12)
+            sd = v.sqrt() / gn
+            if H is None or not c.requires_grad:
+                return sd
+            dv = self._var.variance_gradient(c0)
+            Hg = (H @ g.unsqueeze(-1)).squeeze(-1)
+            dsd = dv / (2 * v.sqrt() * gn).unsqueeze(-1) - (v.sqrt() / gn**3).unsqueeze(-1) * Hg
+        return sd + ((c - c0) * dsd).sum(-1)
 
     def _sample_table(self) -> tuple[torch.Tensor, torch.Tensor]:
         """``(P,)`` frame index and ``(P, 3)`` link-frame position of each checked collision sample."""
@@ -217,6 +266,9 @@ class HandGraspObjective:
             f, g = self.fgh(torch.cat([c.detach(), samples], dim=1), hessian=False)
             d_all, n_all, _ = normalised_distance(f, g)
             clear = d_all[:, K:]
+            shift = self.kappa * self._spread(samples, g[:, K:]) if (self.kappa and P) else None
+            if shift is not None:
+                clear = clear - shift
             if P and self.table_height is not None:
                 clear = torch.minimum(clear, samples[..., 2] - self.table_height)
             pen = torch.relu(-clear) if P else torch.zeros(B, 1, dtype=c.dtype)
@@ -225,7 +277,8 @@ class HandGraspObjective:
         if not grad:
             d_c, n_s = d_all[:, :K], n_all[:, :K]
             opp = 1.0 + (n_pad * n_s).sum(-1)
-            return q, c, d_c, n_s, opp, pen, clear, (pen**2).sum(-1)
+            spread = self._contact_spread(c, g[:, :K], None) if self._var is not None else None
+            return q, c, d_c, n_s, opp, pen, clear, (pen**2).sum(-1), spread
         with torch.no_grad():  # Hessians at the contacts and at the samples inside the surface
             bi, pi = torch.nonzero(clear < 0, as_tuple=True) if P else (torch.zeros(0, dtype=torch.long),) * 2
             inside = d_all[:, K:][bi, pi] < 0
@@ -241,17 +294,23 @@ class HandGraspObjective:
             T = frames[links[pi], bi]  # (M, 4, 4)
             p = (T[:, :3, :3] @ local[pi].to(T).unsqueeze(-1)).squeeze(-1) + T[:, :3, 3]
             cl, _ = SurfaceDistance.apply(p, f[:, K:][bi, pi], g[:, K:][bi, pi], H_s)
+            if shift is not None:
+                cl = cl - shift[bi, pi]
             if self.table_height is not None:
                 cl = torch.minimum(cl, p[:, 2] - self.table_height)
             pen_sq = pen_sq.index_add(0, bi, torch.relu(-cl) ** 2)
-        return q, c, d_c, n_s, opp, pen, clear, pen_sq
+        spread = (self._contact_spread(c, g[:, :K], H[: B * K].reshape(B, K, 3, 3))
+                  if self._var is not None else None)
+        return q, c, d_c, n_s, opp, pen, clear, pen_sq, spread
 
     @reproducible
     def terms(self, x: torch.Tensor, *, with_quality: bool = True) -> GraspTerms:
         """Every term of the objective for ``x (B, state_dim)``."""
-        q, c, d_c, n_s, opp, pen, clear, pen_sq = self._geometry(x)
+        q, c, d_c, n_s, opp, pen, clear, pen_sq, spread = self._geometry(x)
         s2 = self.sigma**2
         energy = (d_c**2).sum(-1) / s2 + self.w_normal * (opp**2).sum(-1) + pen_sq / s2
+        if self.w_spread:
+            energy = energy + self.w_spread * (spread**2).sum(-1) / s2
         energy = energy + self.w_limits * self.hand.limit_penalty(q)
         if with_quality:
             g = Grasp(c, n_s, self.z.expand(c.shape[0], 3), torque_radius=self.rho)
@@ -259,7 +318,8 @@ class HandGraspObjective:
             energy = energy - self.w_quality * qs + self.w_margin * torch.relu(self.q_margin - qs) ** 2
         else:
             qs = torch.zeros(c.shape[0], dtype=c.dtype)
-        return GraspTerms(energy, d_c.abs().amax(-1), pen.amax(-1), opp.amax(-1), qs, c, n_s, clear)
+        return GraspTerms(energy, d_c.abs().amax(-1), pen.amax(-1), opp.amax(-1), qs, c, n_s, clear,
+                          None if spread is None else spread.detach())
 
     @reproducible
     def quality(self, terms: GraspTerms) -> np.ndarray:
@@ -290,7 +350,9 @@ class HandGraspObjective:
     def _residuals(self, x: torch.Tensor, jacobian: bool = False):
         import torch.autograd.forward_ad as fwd
 
-        q, c, d_c, n_s, opp, pen, clear, _ = self._geometry(x)
+        if self.w_spread:
+            raise InvalidArgumentError("the residual form has no spread term; use L-BFGS with w_spread > 0")
+        q, c, d_c, n_s, opp, pen, clear, _, _ = self._geometry(x)
         lim = torch.relu(self.hand.lower - q) + torch.relu(q - self.hand.upper)
         if not jacobian:
             return torch.cat([d_c / self.sigma, self.w_normal**0.5 * opp, pen / self.sigma,

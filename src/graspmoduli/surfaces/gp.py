@@ -549,6 +549,12 @@ class GPImplicitSurface(torch.nn.Module):
         """``(*B,)`` posterior variance of the latent f at ``(*B, 3)`` world points."""
         return self.predict(x, mean=False, variance=True)["variance"]
 
+    @property
+    def prior_variance(self) -> float:
+        """The prior variance k(x, x) of f (the kernels are stationary: the same everywhere), model units²."""
+        z = torch.zeros(1, 3, dtype=self.L.dtype, device=self.L.device)
+        return float(self._kernel_diag(z).reshape(()))
+
     def mean_and_variance(self, x: torch.Tensor, chunk_size: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """``((*B,), (*B,))`` posterior mean and variance at ``(*B, 3)`` world points."""
         r = self.predict(x, variance=True, chunk_size=chunk_size)

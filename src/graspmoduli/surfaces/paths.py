@@ -113,6 +113,11 @@ class ShapePath:
         t = _check_t(t)
         return (1 - t) ** 2 * self.start.variance(x) + t**2 * self.end.variance(x)
 
+    def variance_gradient(self, x: torch.Tensor, t: float) -> torch.Tensor:
+        """``(*B, 3)`` ∇ of :meth:`variance`."""
+        t = _check_t(t)
+        return (1 - t) ** 2 * self.start.variance_gradient(x) + t**2 * self.end.variance_gradient(x)
+
     def dvalue_dt(self, x: torch.Tensor) -> torch.Tensor:
         """``(*B,)`` ∂γ/∂t = m₂ - m₁ (constant in t), for predictor steps along the path."""
         return self.end.value(x) - self.start.value(x)
@@ -142,6 +147,14 @@ class PathSurface:
 
     def variance(self, x: torch.Tensor) -> torch.Tensor:
         return self.path.variance(x, self.t)
+
+    def variance_gradient(self, x: torch.Tensor) -> torch.Tensor:
+        return self.path.variance_gradient(x, self.t)
+
+    @property
+    def prior_variance(self) -> float:
+        t = self.t
+        return (1 - t) ** 2 * self.path.start.prior_variance + t**2 * self.path.end.prior_variance
 
 
 def fit_shape_pair(obs1: Observation, obs2: Observation, *, kernel: KernelName = "thin_plate",

@@ -1,0 +1,141 @@
+"""Grasps that hold on the real object: the library grasp with and without the GP's uncertainty and verify touches.
+
+Every held-out object of ``bench_grasp.py`` (draws of ``envs/heldout.toml`` and the YCB scans shipped in
+``models/meshes/ycb``, none used to build the library) is seen once and touched 5 times with the probe (seed 0),
+then grasped by ``graspmoduli.grasp`` in each variant:
+
+  mean            the nearest prototypes' grasps carried onto the mean shape (the shipped default before these);
+  spread          + the objective's spread term (contacts drawn to where the surface is known, ``spread_weight``);
+  verify          + up to 3 verify touches: the hand closes at the grasp on the real object, the estimate is
+                  updated with what it felt and the grasp carried onto the new estimate;
+  spread+verify   both.
+
+Columns: physics pass rate in MuJoCo on the true mesh (Wilson 95 % interval), median true-mesh contact residual
+and Q, touches used (5 probe touches + the verify touches), median wall time after sensing (GP fit, ranking,
+carry and the verify rounds' computation; not the physics check). One object and variant per Ray task
+(``--workers``, default 2).
+
+Run:  python scripts/bench_hold.py --json docs/hold_benchmark.json       (~25 min on 2 cores)
+      python scripts/bench_hold.py --replot docs/hold_benchmark.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_grasp import YCB, _label, _object, wilson  # noqa: E402
+
+SPREAD_WEIGHT = 0.01
+VERIFY_TOUCHES = 3
+VARIANTS = {"mean": {}, "spread": {"spread_weight": SPREAD_WEIGHT}, "verify": {"verify_touches": VERIFY_TOUCHES},
+            "spread+verify": {"spread_weight": SPREAD_WEIGHT, "verify_touches": VERIFY_TOUCHES}}
+
+
+def run_one(spec, variant: str, seed: int = 0, index: int = 0) -> dict:
+    """One object, one variant: its verdicts, touches and time after sensing."""
+    import warnings
+
+    import graspmoduli as gm
+    from graspmoduli.pipeline.sensing import reconstruct
+
+    warnings.simplefilter("ignore")
+    obj = _object(spec)
+    rec = {"object": _label(spec, obj), "variant": variant, "index": index, "extent_m": float(obj.extent.max()),
+           "settings": VARIANTS[variant]}
+    t0 = time.perf_counter()
+    try:
+        r_obs = reconstruct(obj, touches=5, seed=seed)
+        r = gm.grasp(r_obs, seed=seed, **VARIANTS[variant])
+        v = r.transfer.verification
+        t = r.true_mesh
+        rec.update(after_sensing_s=r.timings["after_sensing_s"], verify_s=r.timings.get("verify_s", 0.0),
+                   prototype=r.prototype, touches=5 + (v["touches"] if v else 0),
+                   verify_agreed=None if v is None else v["agreed"],
+                   verify_max_error_mm=None if v is None else [x["max_error_mm"] for x in v["rounds"]],
+                   estimate_success=bool(r.estimate_success), quality=float(r.grasp.quality[0]),
+                   true_quality=float(t.quality), true_residual_m=float(t.residual_m), physics=bool(r.physics.success),
+                   physics_line=gm.pipeline.results.physics_line(r.physics))
+    except Exception as exc:  # noqa: BLE001 - a failure is a row of the table, never a lost run
+        import traceback
+
+        rec.update(estimate_success=False, physics=False, error=f"{type(exc).__name__}: {exc}", quality=0.0,
+                   true_quality=0.0, true_residual_m=None, touches=5, after_sensing_s=time.perf_counter() - t0,
+                   traceback=None if isinstance(exc, gm.pipeline.NoLibraryGraspError) else traceback.format_exc())
+    return rec
+
+
+def table(records: list[dict]) -> str:
+    rows = ["| variant | objects | holds in MuJoCo (95 % CI) | median true-mesh residual | median true-mesh Q | "
+            "median touches | median time after sensing | verify agreed |", "|---|---|---|---|---|---|---|---|"]
+    for v in VARIANTS:
+        rs = [r for r in records if r["variant"] == v]
+        if not rs:
+            continue
+        n, k = len(rs), sum(r["physics"] for r in rs)
+        lo, hi = wilson(k, n)
+        res = [r["true_residual_m"] for r in rs if r.get("true_residual_m") is not None]
+        agreed = [r.get("verify_agreed") for r in rs if r.get("verify_agreed") is not None]
+        rows.append(f"| {v} | {n} | {k}/{n} ({lo * 100:.0f}–{hi * 100:.0f} %) | {np.median(res) * 1000:.1f} mm | "
+                    f"{np.median([r['true_quality'] for r in rs]):.3f} | {np.median([r['touches'] for r in rs]):.0f} | "
+                    f"{np.median([r['after_sensing_s'] for r in rs]):.1f} s | "
+                    + (f"{sum(agreed)}/{len(agreed)}" if agreed else "-") + " |")
+    per = ["", "| object | " + " | ".join(VARIANTS) + " |", "|---|" + "---|" * len(VARIANTS)]
+    for name in dict.fromkeys(r["object"] for r in records):
+        cells = []
+        for v in VARIANTS:
+            r = next((r for r in records if r["object"] == name and r["variant"] == v), None)
+            if r is None:
+                cells.append("")
+                continue
+            verdict = "holds" if r["physics"] else ("fails" if r["estimate_success"] else "no grasp")
+            res = r.get("true_residual_m")
+            cells.append(verdict + ("" if res is None else f", {res * 1000:.1f} mm"))
+        per.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(rows + per)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--heldout-draws", type=int, default=8, help="objects drawn from envs/heldout.toml")
+    ap.add_argument("--ycb", nargs="*", default=YCB, help="YCB scans (models/meshes/ycb)")
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--workers", type=int, default=2, help="local Ray cluster CPUs")
+    ap.add_argument("--json", type=Path, help="write every record here")
+    ap.add_argument("--replot", type=Path, help="print the table from a --json file")
+    args = ap.parse_args()
+    if args.replot:
+        print(table(json.loads(args.replot.read_text())["records"]))
+        return
+    import ray
+    from tqdm import tqdm
+
+    specs = [("heldout", i) for i in range(args.heldout_draws)] + [("ycb", n) for n in args.ycb]
+    ray.init(num_cpus=args.workers, include_dashboard=False, log_to_driver=False)
+    task = ray.remote(num_cpus=1, max_retries=0)(run_one)
+    refs = [task.remote(s, v, 0, i) for i, s in enumerate(specs) for v in args.variants]
+    records = []
+    with tqdm(total=len(refs), desc="bench_hold") as bar:
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            records.append(ray.get(ready[0]))
+            bar.update()
+    ray.shutdown()
+    order = list(VARIANTS)
+    records.sort(key=lambda r: (r["index"], order.index(r["variant"])))
+    print(table(records))
+    if args.json:
+        args.json.write_text(json.dumps({"records": records, "workers": args.workers,
+                                         "command": "python scripts/bench_hold.py --json " + str(args.json)},
+                                        indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,239 @@
+"""Touch to check a grasp before it is committed, and carry it onto what the touch felt.
+
+One round (:func:`verify_grasp`): the SDH is put at the grasp's palm pose with each closing finger opened by
+``open_by`` radians and closes there (:meth:`~graspmoduli.hands.touch.SDHTouch.close` on the real object).
+Each finger's felt contact is compared with the grasp's predicted contact for that finger. When every
+finger touches within ``tolerance`` (2 mm) of where the estimate put its contact, the grasp is confirmed.
+Otherwise the felt contacts (surface points) and the misses (pad positions swept through free space on the
+way in, inside the estimate: the estimate was wrong there) update the GP by the rank-k extension of its
+Cholesky factor (:meth:`~graspmoduli.surfaces.GPImplicitSurface.add_observations`), and the grasp is carried
+from the old estimate to the new one along γ(t) = (1 − t)·m_old + t·m_new
+(:func:`~graspmoduli.planning.transfer.transfer_hand`): the Grasp Moduli Space's deformation, driven by a
+sensing update instead of a change of object. The next round touches at the carried grasp, until the
+contacts agree or ``touches`` rounds are spent.
+
+A miss is a free-space point with target value ``+|∇m|·free_margin``: at least ``free_margin`` outside the
+surface, to first order.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from graspmoduli.errors import InvalidArgumentError
+from graspmoduli.hands.hand import Hand
+from graspmoduli.hands.sdh import FINGERS as FINGER_LINKS
+from graspmoduli.planning.transfer import HandStep, transfer_hand
+from graspmoduli.surfaces.paths import ShapePath
+
+__all__ = ["VERIFY_TOLERANCE", "VerifyRound", "Verified", "verify_grasp"]
+
+#: metres: felt and predicted contacts closer than this confirm the grasp
+VERIFY_TOLERANCE = 0.002
+
+_PROX = {"F1": 1, "F2": 3, "F3": 5}  # the SDH's proximal joint of each finger (distal = +1)
+
+
+@dataclass(frozen=True)
+class VerifyRound:
+    """One touch at a grasp: what was predicted, what was felt, and what the grasp became."""
+
+    index: int
+    predicted: np.ndarray  # (K, 3) the grasp's contacts on the estimate, finger order
+    felt: np.ndarray  # (K, 3) felt contacts (NaN where a finger met nothing)
+    error: np.ndarray  # (K,) |felt - predicted|, metres (inf where a finger met nothing)
+    agreed: bool
+    added_surface: int  # surface points added to the GP
+    added_free: int  # free-space points added
+    quality_before: float  # Q on the old estimate
+    quality_after: float | None  # Q on the updated estimate after the carry (None: the round agreed)
+    residual_after: float | None
+    seconds: float
+
+    def to_json(self) -> dict:
+        fin = np.isfinite(self.error)
+        return {"round": self.index, "predicted": self.predicted.tolist(),
+                "felt": [None if not np.isfinite(p).all() else p.tolist() for p in self.felt],
+                "error_mm": [float(e * 1e3) if f else None for e, f in zip(self.error, fin)],
+                "max_error_mm": float(self.error.max() * 1e3) if fin.all() else None,
+                "agreed": self.agreed, "added_surface_points": self.added_surface,
+                "added_free_points": self.added_free, "quality_before": self.quality_before,
+                "quality_after": self.quality_after,
+                "residual_after_mm": None if self.residual_after is None else self.residual_after * 1e3,
+                "seconds": self.seconds}
+
+
+@dataclass(frozen=True, eq=False)
+class Verified:
+    """The grasp after the verify rounds: its final state on the final estimate, and every round."""
+
+    step: HandStep  # the grasp on ``surface`` (one element)
+    surface: object  # the updated GP (the input one when nothing was added)
+    rounds: list[VerifyRound] = field(default_factory=list)
+    steps: list[HandStep] = field(default_factory=list)  # every carry's trace, concatenated
+
+    @property
+    def agreed(self) -> bool:
+        return bool(self.rounds) and self.rounds[-1].agreed
+
+    @property
+    def touches(self) -> int:
+        return len(self.rounds)
+
+
+def _opened(q: np.ndarray, fingers, open_by: float, lower: np.ndarray) -> np.ndarray:
+    """``q`` with each of ``fingers``' proximal and distal joints opened by ``open_by`` (not past the limits)."""
+    q = q.copy()
+    for f in fingers:
+        for j in (_PROX[f], _PROX[f] + 1):
+            q[j] = max(q[j] - open_by, lower[j])
+    return q
+
+
+def _inside_fn(mesh):
+    """``points (N, 3) -> (N,) bool`` inside the real object (watertight: ray tests; else as the true-mesh score)."""
+    from graspmoduli.planning.criteria import _inside_open, _solid
+
+    how, solid, _ = _solid(mesh, 0)
+    if how is None or how == "winding number":
+        return lambda p: _inside_open(mesh, p)
+    return solid.contains
+
+
+def _patches(touches, radius: float) -> np.ndarray:
+    """Each felt contact and 4 points ``radius`` from it in the pad's plane (the pad lies flat on the surface
+    there): ``(5 C, 3)`` surface points that pin the position and the normal of the estimate at the contact."""
+    pts = []
+    for t in touches:
+        n = t.normal
+        a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        a /= np.linalg.norm(a)
+        b = np.cross(n, a)
+        pts.append(t.point[None] + radius * np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]]) @ np.stack([a, b]))
+    return np.concatenate(pts) if pts else np.zeros((0, 3))
+
+
+@dataclass(frozen=True)
+class FingerTouch:
+    """One finger closed along its line from the opened pose through the grasp: the felt contact (None:
+    it met nothing, or a part without pads touched first) and the pad texels it swept through free space."""
+
+    finger: str
+    point: np.ndarray | None
+    normal: np.ndarray | None  # the pad's outward normal at the contact, flipped: the felt surface's normal
+    s: float  # where it stopped on the line (1: at the grasp's joint angles)
+    swept: np.ndarray  # (M, 3) pad texels and finger samples before the stop
+    stall: np.ndarray | None = None  # where a part without pads stopped the finger (the stall's contact)
+
+
+def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, q_grasp: np.ndarray, *,
+                fingers=("F1", "F2", "F3"), s_max: float = 2.0, n: int = 60, inside=None) -> list[FingerTouch]:
+    """Close each finger on the line q(s) = q_open + s (q_grasp − q_open), s in (0, ``s_max``] (``n`` steps;
+    the other joints as in ``q_grasp``), until one of its pad texels is inside ``mesh`` (a contact: the surface
+    point nearest the penetrating texels' mean) or another part of the finger is (a stop, no contact).
+    The SDH's fingers are independent chains, so all fingers' steps are evaluated in one batch."""
+    import trimesh
+
+    inside = inside or _inside_fn(mesh)
+    s = np.linspace(0.0, s_max, n + 1)[1:]
+    T = torch.from_numpy(np.asarray(T_world_palm, dtype=float))[None].expand(n, 4, 4)
+    out = []
+    for f in fingers:
+        j = [_PROX[f], _PROX[f] + 1]
+        qs = np.repeat(q_grasp[None], n, axis=0)
+        qs[:, j] = q_open[j] + s[:, None] * (q_grasp[j] - q_open[j])
+        qs[:, j] = np.clip(qs[:, j], hand.lower.numpy()[j], hand.upper.numpy()[j])
+        qt = torch.from_numpy(qs)
+        frames = hand.frames(qt, T, limits="ignore")
+        pads = hand.finger_pads(f)
+        tex = hand.texels(None, frames=frames)
+        pad_pts = torch.cat([tex[p][0] for p in pads], dim=1).numpy()  # (n, P, 3)
+        links = FINGER_LINKS[f]
+        body = torch.cat([hand.points(None, link, hand.collision_points[link], frames=frames) for link in links],
+                         dim=1).numpy()
+        P = pad_pts.shape[1]
+        flags = inside(np.concatenate([pad_pts, body], axis=1).reshape(-1, 3)).reshape(n, -1)
+        pad_in, body_in = flags[:, :P], flags[:, P:]
+        hit = np.flatnonzero(pad_in.any(1) | body_in.any(1))
+        stop = int(hit[0]) if hit.size else n
+        swept = np.concatenate([pad_pts[:stop], body[:stop]], axis=1).reshape(-1, 3)
+        point = normal = None
+        if hit.size and pad_in[stop].any():
+            fired = pad_in[stop]
+            c = pad_pts[stop][fired].mean(axis=0)
+            point = trimesh.proximity.closest_point(mesh, c[None])[0][0]
+            pad_n = torch.cat([tex[p][1] for p in pads], dim=1).numpy()[stop][fired].mean(axis=0)
+            normal = -pad_n / np.linalg.norm(pad_n)
+        stall = None
+        if hit.size and point is None:  # stopped by a part without pads: the link's samples that crossed in
+            stall = trimesh.proximity.closest_point(mesh, body[stop][body_in[stop]].mean(axis=0)[None])[0][0]
+        out.append(FingerTouch(f, point, normal, float(s[min(stop, n - 1)]), swept, stall))
+    return out
+
+
+def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3, tolerance: float = VERIFY_TOLERANCE,
+                 open_by: float = 0.25, steps: int = 3, iters: int = 20, final_iters: int = 40,
+                 free_margin: float = 0.002, max_free: int = 12, patch_radius: float = 0.004,
+                 table_height: float | None = 0.0, **objective_kw) -> Verified:
+    """Touch at the grasp ``step`` (one element, on GP ``surface``) up to ``touches`` times (see the module
+    docstring). ``mesh`` is the real object the hand touches (a trimesh). The input surface is not changed."""
+    if int(touches) != touches or touches < 0:
+        raise InvalidArgumentError(f"verify touches must be a non-negative integer; received {touches!r}")
+    if step.x.shape[0] != 1:
+        raise InvalidArgumentError(f"verify_grasp takes one grasp; received a batch of {step.x.shape[0]}")
+    inside = _inside_fn(mesh)
+    fingers = list(hand.fingers)
+    lower = hand.lower.numpy()
+    rounds, steps_all = [], []
+    current, gp = step, surface
+    for r in range(int(touches)):
+        t0 = time.perf_counter()
+        T, q = hand.split_state(current.x)
+        Tn, qn = T[0].detach().numpy(), hand.clamp_q(q)[0].detach().numpy()
+        q_open = _opened(qn, fingers, open_by, lower)
+        felt_fingers = close_along(hand, mesh, Tn, q_open, qn, fingers=fingers, inside=inside)
+        pred = current.terms.contacts[0].detach().numpy()
+        felt = np.array([np.full(3, np.nan) if t.point is None else t.point for t in felt_fingers])
+        err = np.linalg.norm(felt - pred, axis=1)
+        err[~np.isfinite(err)] = np.inf
+        agreed = bool((err <= tolerance).all())
+        q_before = float(current.quality[0])
+        if agreed:
+            rounds.append(VerifyRound(r, pred, felt, err, True, 0, 0, q_before, None, None, time.perf_counter() - t0))
+            break
+        # the update: felt contacts on the surface, swept pad positions that the estimate put inside as free
+        surf = _patches([t for t in felt_fingers if t.point is not None], patch_radius)
+        stalls = [t.stall for t in felt_fingers if t.stall is not None]
+        if stalls:
+            surf = np.concatenate([surf, np.array(stalls)])
+        free = torch.from_numpy(np.concatenate([t.swept for t in felt_fingers]))
+        new = copy.deepcopy(gp)
+        n_free = 0
+        with torch.no_grad():
+            if free.shape[0]:
+                m, g = gp.value_and_gradient(free)
+                wrong = (m < 0) & (gp.frame.to_model(free).abs() <= gp.frame.side / 2).all(-1)
+                if surf.shape[0]:  # not within the pads' reach of a felt contact (those are on the surface)
+                    wrong &= torch.cdist(free, torch.from_numpy(surf)).min(-1).values > 2 * free_margin
+                idx = torch.nonzero(wrong).flatten()
+                idx = idx[torch.argsort(m[idx])][:max_free]  # the deepest inside the estimate: the most wrong
+                if idx.numel():
+                    gn = float(torch.linalg.norm(g[idx], dim=-1).median())
+                    new.add_observations(free[idx], value=gn * free_margin)
+                    n_free = int(idx.numel())
+            if surf.shape[0]:
+                new.add_observations(torch.from_numpy(surf))
+        path = ShapePath(gp, new)
+        ts = np.linspace(0.0, 1.0, steps + 1)[1:]
+        trace = transfer_hand(path, current.x, ts, iters=iters, final_iters=final_iters, track=True, warm_start=True,
+                              hand=hand, table_height=table_height, **objective_kw)
+        steps_all.extend(trace)
+        current, gp = trace[-1], new
+        rounds.append(VerifyRound(r, pred, felt, err, False, int(surf.shape[0]), n_free, q_before,
+                                  float(current.quality[0]), float(current.residual[0]), time.perf_counter() - t0))
+    return Verified(current, gp, rounds, steps_all)
