@@ -8,7 +8,9 @@ then grasped by ``graspmoduli.grasp`` in each variant:
   spread          + the objective's spread term (contacts drawn to where the surface is known, ``spread_weight``);
   verify          + up to 3 verify touches: the hand closes at the grasp on the real object, the estimate is
                   updated with what it felt and the grasp carried onto the new estimate;
-  spread+verify   both.
+  spread+verify   both;
+  default         both, and the candidates ranked by their probability of force closure over 32 posterior samples
+                  (``graspmoduli grasp``'s defaults).
 
 Columns: physics pass rate in MuJoCo on the true mesh (Wilson 95 % interval), median true-mesh contact residual
 and Q, touches used (5 probe touches + the verify touches), median wall time after sensing (GP fit, ranking,
@@ -32,10 +34,14 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_grasp import YCB, _label, _object, wilson  # noqa: E402
 
-SPREAD_WEIGHT = 0.01
-VERIFY_TOUCHES = 3
-VARIANTS = {"mean": {}, "spread": {"spread_weight": SPREAD_WEIGHT}, "verify": {"verify_touches": VERIFY_TOUCHES},
-            "spread+verify": {"spread_weight": SPREAD_WEIGHT, "verify_touches": VERIFY_TOUCHES}}
+from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_SPREAD_WEIGHT, GRASP_VERIFY_TOUCHES  # noqa: E402
+
+OFF = {"verify_touches": 0, "spread_weight": 0.0, "risk_samples": 0}
+VARIANTS = {"mean": OFF, "spread": {**OFF, "spread_weight": GRASP_SPREAD_WEIGHT},
+            "verify": {**OFF, "verify_touches": GRASP_VERIFY_TOUCHES},
+            "spread+verify": {**OFF, "spread_weight": GRASP_SPREAD_WEIGHT, "verify_touches": GRASP_VERIFY_TOUCHES},
+            "default": {"spread_weight": GRASP_SPREAD_WEIGHT, "verify_touches": GRASP_VERIFY_TOUCHES,
+                        "risk_samples": GRASP_RISK_SAMPLES}}
 
 
 def run_one(spec, variant: str, seed: int = 0, index: int = 0) -> dict:
@@ -59,6 +65,7 @@ def run_one(spec, variant: str, seed: int = 0, index: int = 0) -> dict:
                    prototype=r.prototype, touches=5 + (v["touches"] if v else 0),
                    verify_agreed=None if v is None else v["agreed"],
                    verify_max_error_mm=None if v is None else [x["max_error_mm"] for x in v["rounds"]],
+                   posterior=r.transfer.posterior,
                    estimate_success=bool(r.estimate_success), quality=float(r.grasp.quality[0]),
                    true_quality=float(t.quality), true_residual_m=float(t.residual_m), physics=bool(r.physics.success),
                    physics_line=gm.pipeline.results.physics_line(r.physics))

@@ -27,6 +27,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from graspmoduli import __version__
+from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_SPREAD_WEIGHT, GRASP_VERIFY_TOUCHES
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "build_parser", "main"]
@@ -188,11 +189,16 @@ def _cmd_deform(args: argparse.Namespace) -> int:
     return 0
 
 
+def _risk(args: argparse.Namespace) -> dict:
+    return {"verify_touches": args.verify_touches, "spread_weight": args.spread_weight, "kappa": args.kappa,
+            "risk_samples": args.risk_samples}
+
+
 def _cmd_plan(args: argparse.Namespace) -> int:
     import graspmoduli as gm
     hand = gm.load_hand(args.hand)
     r = _run("plan", gm.plan, reconstruction=_object(args), hand=hand, chains=args.chains, iters=args.iters,
-             seed=args.seed, touches=args.touches, physics=not args.no_physics)
+             seed=args.seed, touches=args.touches, physics=not args.no_physics, **_risk(args))
     files = r.save(args.out)
     print(f"{r.summary()} -> {Path(args.out) / files['grasp']}")
     return _verdict(r.success)
@@ -208,7 +214,7 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
     r = _run("transfer", gm.transfer, source=src, target=tgt, grasp=grasp, hand=hand, steps=args.steps,
              method=args.method, iters=args.iters, final_iters=args.final_iters,
              track=False if args.no_track else None, warm_start=not args.no_warm_start, seed=args.seed,
-             touches=args.touches, candidates=args.candidates, physics=not args.no_physics)
+             touches=args.touches, candidates=args.candidates, physics=not args.no_physics, **_risk(args))
     files = r.save(args.out)
     print(f"{r.summary()} -> {Path(args.out) / files['grasp']}")
     return _verdict(r.success)
@@ -223,7 +229,7 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
     lib = gm.GraspLibrary.load(args.library)
     try:
         r = _run("grasp", gm.grasp, obj=_object(args), library=lib, hand=args.hand, touches=args.touches,
-                 seed=args.seed, tries=args.tries, physics=not args.no_physics)
+                 seed=args.seed, tries=args.tries, physics=not args.no_physics, **_risk(args))
     except NoLibraryGraspError as exc:
         with run_folder(args.out, kind="grasp", seeds={"seed": args.seed}) as tmp:
             write_json(tmp / "metrics.json", {"success": False, "reason": str(exc), "candidates": exc.candidates})
@@ -310,6 +316,26 @@ def _cmd_explore(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------------------------- the parser
+def _risk_options(verify_touches: int, spread_weight: float, risk_samples: int) -> argparse.ArgumentParser:
+    """The uncertainty options (verify touches, the GP's spread in the objective), with these defaults."""
+    risk = argparse.ArgumentParser(add_help=False)
+    risk.add_argument("--verify-touches", type=_NONNEG_INT, default=verify_touches, metavar="N",
+                      help="before the grasp is committed, close the hand at it on the object up to N times; a finger "
+                           "whose touch is more than 2 mm from the prediction updates the estimate and the grasp is "
+                           f"carried onto it (default {verify_touches}; 0: none)")
+    risk.add_argument("--spread-weight", type=_NONNEG_FLOAT, default=spread_weight, metavar="W",
+                      help="weight of the GP's positional spread at the contacts in the grasp objective: contacts "
+                           f"drawn to where the surface is known (default {spread_weight:g}; 0: off)")
+    risk.add_argument("--kappa", type=_NONNEG_FLOAT, default=0.0,
+                      help="keep the hand clear of the level set m - kappa*sigma, the region the surface may occupy "
+                           "(default 0: off)")
+    risk.add_argument("--risk-samples", type=_NONNEG_INT, default=risk_samples, metavar="K",
+                      help="joint posterior samples of the estimate: the grasp's probability of force closure over "
+                           f"them is reported and ranks the candidates after the success rule (default {risk_samples}; "
+                           "0: none)")
+    return risk
+
+
 def _parents() -> dict[str, argparse.ArgumentParser]:
     """The option groups several commands share."""
     obj = argparse.ArgumentParser(add_help=False)
@@ -335,7 +361,9 @@ def _parents() -> dict[str, argparse.ArgumentParser]:
     pair = argparse.ArgumentParser(add_help=False)
     pair.add_argument("--source", required=True, help="built-in name or mesh path")
     pair.add_argument("--target", required=True, help="built-in name or mesh path")
-    return {"object": obj, "scale": scale, "seed": seed, "out": out, "hand": hand, "touches": touches, "pair": pair}
+    return {"object": obj, "scale": scale, "seed": seed, "out": out, "hand": hand, "touches": touches, "pair": pair,
+            "risk": _risk_options(0, 0.0, 0),
+            "risk_grasp": _risk_options(GRASP_VERIFY_TOUCHES, GRASP_SPREAD_WEIGHT, GRASP_RISK_SAMPLES)}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -365,7 +393,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_reconstruct)
 
     s = sub.add_parser("plan", help="plan a grasp from scratch (simulated annealing; the baseline)",
-                       parents=[P["object"], P["scale"], P["hand"], P["touches"], P["seed"], P["out"]])
+                       parents=[P["object"], P["scale"], P["hand"], P["touches"], P["seed"], P["out"], P["risk"]])
     s.add_argument("--chains", type=_POS_INT, default=16, help="annealing chains (default 16)")
     s.add_argument("--iters", type=_NONNEG_INT, default=100, help="annealing iterations (default 100)")
     s.add_argument("--no-physics", action="store_true",
@@ -373,7 +401,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_plan)
 
     s = sub.add_parser("transfer", help="carry a grasp from one shape to another along γ(t)",
-                       parents=[P["pair"], P["scale"], P["hand"], P["touches"], P["seed"], P["out"]])
+                       parents=[P["pair"], P["scale"], P["hand"], P["touches"], P["seed"], P["out"], P["risk"]])
     s.add_argument("--steps", type=_POS_INT, default=20, help="steps in t (default 20)")
     s.add_argument("--grasp", help="source grasp.json (default: plan one on the source)")
     s.add_argument("--method", choices=["lbfgs", "adam", "gd", "lm"], default="lbfgs", help="optimiser per step")
@@ -392,7 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_transfer)
 
     s = sub.add_parser("grasp", help="a grasp for a new object from the grasp library's nearest prototypes (seconds)",
-                       parents=[P["object"], P["scale"], P["hand"], P["touches"], P["seed"], P["out"]])
+                       parents=[P["object"], P["scale"], P["hand"], P["touches"], P["seed"], P["out"], P["risk_grasp"]])
     s.add_argument("--library", help="grasp library folder (default: the shipped models/grasp_library)")
     s.add_argument("--tries", type=_POS_INT, default=2,
                    help="prototypes tried, nearest first, until one's grasp is force closed on the estimate (default 2)")

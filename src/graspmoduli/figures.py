@@ -197,6 +197,29 @@ def save_transfer_figure(path: str | Path, *, ts: Sequence[float], quality: Sequ
     return _finish(fig, path, title, tight=False)
 
 
+def save_verify_figure(path: str | Path, panels: Sequence[tuple[str, trimesh.Trimesh, Sequence[trimesh.Trimesh],
+                                                             np.ndarray | None]], title: str = "") -> Path:
+    """Side-by-side 3-D panels ``(title, surface, hand meshes, points or None)`` on one scale: e.g. the estimate
+    and the grasp before the verify touches, after them (the felt contacts in red), and the real object."""
+    path = Path(path)
+    n = len(panels)
+    fig = plt.figure(figsize=(3.8 * n, 4.2), dpi=110)
+    allv = np.vstack([m.vertices for _, s, hands, _ in panels for m in (s, *hands)])
+    lo, hi = allv.min(0), allv.max(0)
+    colors = [(0.7, 0.85, 0.7), (0.6, 0.8, 0.95), (0.85, 0.75, 0.6)]
+    for j, (name, surface, hand_meshes, pts) in enumerate(panels):
+        ax = fig.add_subplot(1, n, j + 1, projection="3d")
+        draw_mesh(ax, surface, color=colors[j % len(colors)], alpha=0.8)
+        for m in hand_meshes:
+            draw_mesh(ax, m, color=(0.72, 0.74, 0.78), alpha=0.45)
+        if pts is not None and len(pts):
+            ax.scatter(*np.asarray(pts).T, color="red", s=14, depthshade=False)
+        _set_equal(ax, lo, hi)
+        _clean(ax, name)
+    fig.subplots_adjust(left=0.02, right=0.98, top=0.86, bottom=0.02, wspace=0.05)
+    return _finish(fig, path, title, tight=False)
+
+
 def save_validation_figure(path: str | Path, *, traces: dict[str, tuple[Sequence[float], ...]],
                            max_displacement: float, max_rotation_deg: float, directions: Sequence[dict],
                            title: str = "", shake_max_displacement: float | None = None) -> Path:

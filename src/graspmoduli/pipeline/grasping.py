@@ -13,6 +13,7 @@ mesh's.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -30,9 +31,10 @@ from graspmoduli.pipeline.sensing import as_object, reconstruct
 from graspmoduli.planning.criteria import best_candidate, check_graspable, succeeded, true_mesh_score
 from graspmoduli.planning.objective import COM_RESOLUTION, objective_on
 from graspmoduli.planning.planner import plan_grasp
-from graspmoduli.planning.transfer import check_tracking, nearest_texels, transfer_hand
+from graspmoduli.planning.transfer import HandStep, check_tracking, nearest_texels, transfer_hand
 from graspmoduli.planning.verify import VERIFY_TOLERANCE, verify_grasp
-from graspmoduli.surfaces.geometry import path_grid_values
+from graspmoduli.planning.posterior import posterior_quality
+from graspmoduli.surfaces.geometry import path_grid_values, surface_functions, volume_centroid
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 
 __all__ = ["GIVEN_GRASP_TOLERANCE", "plan", "transfer"]
@@ -63,6 +65,41 @@ def _physics(grasp: HandGrasp, obj: ObjectModel):
     return validate_grasp(obj.mesh, grasp.T_world_palm[0].numpy(), grasp.q[0].numpy())
 
 
+def _verify(hand: Hand, surface, step, obj: ObjectModel, touches: int, table: float | None,
+            objective_kw: dict | None):
+    """:func:`~graspmoduli.planning.verify_grasp` on the real ``obj`` and its record for metrics and trace."""
+    t0 = time.perf_counter()
+    v = verify_grasp(hand, surface, step, obj.mesh, touches=touches, table_height=table, **(objective_kw or {}))
+    record = {"touches": v.touches, "budget": int(touches), "agreed": v.agreed, "fingers": list(hand.fingers),
+              "tolerance_mm": VERIFY_TOLERANCE * 1e3, "rounds": [r.to_json() for r in v.rounds],
+              "seconds": time.perf_counter() - t0,
+              "rule": "the hand closes at the grasp on the real object; each finger's predicted contact texel must "
+                      "stop within its travel and the fired texels' reach of the prediction, "
+                      f"{VERIFY_TOLERANCE * 1e3:g} mm in all, else the estimate is updated with the touch and the "
+                      "grasp carried onto it along (1 - t) m_old + t m_new"}
+    return v, record
+
+
+def _posterior(surface, bounds: np.ndarray, contacts: torch.Tensor, samples: int, seed: int):
+    """:func:`~graspmoduli.planning.posterior.posterior_quality` of a batch's contacts on ``surface`` (None when
+    ``samples`` is 0), with the same centre of mass as the objective's."""
+    if not samples:
+        return None
+    z, rho = volume_centroid(surface_functions(surface)[0], bounds, COM_RESOLUTION)
+    return posterior_quality(surface, contacts, z, rho, samples=samples, seed=seed)
+
+
+def _risk(verify_touches: int, spread_weight: float, kappa: float, risk_samples: int = 0) -> dict:
+    """Check the uncertainty options; the objective's keywords for them."""
+    for name, v in (("verify_touches", verify_touches), ("risk_samples", risk_samples)):
+        if int(v) != v or v < 0:
+            raise InvalidArgumentError(f"{name} must be a non-negative integer; received {v!r}")
+    for name, v in (("spread_weight", spread_weight), ("kappa", kappa)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise InvalidArgumentError(f"{name} must be a finite number >= 0; received {v!r}")
+    return {k: float(v) for k, v in (("w_spread", spread_weight), ("kappa", kappa)) if v}
+
+
 def _table(*objs: ObjectModel) -> float | None:
     """The table plane the hand must stay above: None if any object has none."""
     heights = [o.table_height for o in objs]
@@ -71,6 +108,7 @@ def _table(*objs: ObjectModel) -> float | None:
 
 def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str | Hand | None = None,
          chains: int = 16, iters: int = 100, seed: int | None = None, touches: int = 5, physics: bool = True,
+         verify_touches: int = 0, spread_weight: float = 0.0, kappa: float = 0.0, risk_samples: int = 0,
          progress: Progress | None = None) -> PlanResult:
     """Plan a grasp from scratch on a reconstructed surface (simulated annealing + L-BFGS refinement).
 
@@ -82,10 +120,18 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
         seed: seeds the planner (default the reconstruction's seed).
         physics: check the grasp in MuJoCo on the true mesh (the primary verdict; ≈ 1 s, more the first time a
             non-convex mesh is decomposed).
+        verify_touches: up to this many touches at the planned grasp on the real object before it is committed
+            (:func:`~graspmoduli.planning.verify_grasp`; 0: none).
+        spread_weight, kappa: the objective's uncertainty terms (``w_spread``, ``kappa`` of
+            :class:`~graspmoduli.planning.HandGraspObjective`; 0: the mean shape's objective).
+        risk_samples: K > 0 reports the grasp's probability of force closure and lower Q quantile over K joint
+            posterior samples of its estimate (:func:`~graspmoduli.planning.posterior.posterior_quality`, seed
+            ``seed``).
 
     Raises:
         InvalidArgumentError: ``chains`` or ``iters`` < 1, or an unknown hand.
     """
+    risk = _risk(verify_touches, spread_weight, kappa, risk_samples)
     if int(chains) != chains or chains < 1 or int(iters) != iters or iters < 0:
         raise InvalidArgumentError(f"chains must be >= 1 and iters >= 0; received chains={chains!r}, iters={iters!r}")
     hand = load_hand(hand)
@@ -98,17 +144,24 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
     t0 = time.perf_counter()
     gp = reconstruction.surface
     x, o, info = plan_grasp(gp, gp.frame.bounds_world(), chains=chains, iters=iters, seed=seed, hand=hand,
-                            progress=progress, table_height=obj.table_height)
+                            progress=progress, table_height=obj.table_height, **risk)
     with torch.no_grad():
         terms = o.terms(x)
     q = float(o.quality(terms)[0])
+    verification, surface = None, None
+    if verify_touches:
+        step = HandStep(1.0, x.detach(), np.array([q]), terms.signed_quality.detach().numpy(),
+                        terms.contact_residual.numpy(), terms.penetration.numpy(), 0.0, terms)
+        v, verification = _verify(hand, gp, step, obj, verify_touches, obj.table_height, risk)
+        x, terms, q, surface = v.step.x, v.step.terms, float(v.step.quality[0]), v.surface
     res, pen = float(terms.contact_residual[0]), float(terms.penetration[0])
     ok = bool(succeeded(q, res, pen))
+    pq = _posterior(gp if surface is None else surface, gp.frame.bounds_world(), terms.contacts, risk_samples, seed)
     grasp = HandGrasp.from_state(hand, x, terms.contacts, terms.normals, [q], object=obj.name, made_by="plan")
     true = _true_score(hand, obj, x, terms.contacts[0])
     sim = _physics(grasp, obj) if physics else None
     return PlanResult(grasp, ok, q, res, pen, true, reconstruction, hand, _planner_info(info),
-                      time.perf_counter() - t0, seed, sim)
+                      time.perf_counter() - t0, seed, sim, verification, surface, None if pq is None else pq.to_json())
 
 
 def _start_objective(hand: Hand, path, x0: torch.Tensor, table_height: float | None = 0.0):
@@ -124,6 +177,7 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
              hand: str | Hand | None = None, steps: int = 20, method: str = "lbfgs", iters: int = 20,
              final_iters: int | None = None, track: bool | None = None, warm_start: bool = True, seed: int = 0,
              touches: int = 5, plan_attempts: int = 3, candidates: int = 1, physics: bool = True,
+             verify_touches: int = 0, spread_weight: float = 0.0, kappa: float = 0.0, risk_samples: int = 0,
              progress: Progress | None = None) -> TransferResult:
     """Carry a grasp from the source shape to the target shape along γ(t) = (1 − t)·m_source + t·m_target.
 
@@ -143,12 +197,15 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
 
     Objects or names given as ``source`` / ``target`` are reconstructed with ``touches`` random touches, seeds
     ``seed`` and ``seed + 1``. ``physics`` checks the final grasp in MuJoCo on the real target (the primary
-    verdict).
+    verdict). ``verify_touches``, ``spread_weight``, ``kappa`` and ``risk_samples`` as in :func:`plan` (the
+    uncertainty terms act on the transfer and on the verify rounds' carries; the posterior samples also rank the
+    candidates at t = 1 after the success rule).
 
     Raises:
         InvalidArgumentError: bad settings, a grasp for another hand, or a source grasp (given, or every planned
             one) that is not force closed on the source.
     """
+    risk = _risk(verify_touches, spread_weight, kappa, risk_samples)
     if steps < 1:
         raise InvalidArgumentError(f"steps must be >= 1; received {steps}")
     track = method == "lbfgs" if track is None else track
@@ -219,47 +276,53 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
             f"the {what} source grasp is not force closed on the source surface (Q = {first.quality[0]:.3g}); "
             "plan one with `graspmoduli plan` or omit --grasp")
     trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, final_iters=final_iters, track=track,
-                           warm_start=warm_start, hand=hand, progress=progress, table_height=table)
+                           warm_start=warm_start, hand=hand, progress=progress, table_height=table, **risk)
     settings = {"steps": steps, "method": method, "iters": iters, "final_iters": final_iters, "track": track,
-                "warm_start": warm_start, "seed": seed}
+                "warm_start": warm_start, "seed": seed, "verify_touches": int(verify_touches),
+                "spread_weight": float(spread_weight), "kappa": float(kappa), "risk_samples": int(risk_samples)}
     return transfer_result(hand, path, trace, x0, src.object, target.object, table, settings, t0, t_plan,
-                           planned=planned, failed_plans=failed_plans, physics=physics)
+                           planned=planned, failed_plans=failed_plans, physics=physics,
+                           verify_touches=verify_touches, objective_kw=risk, risk_samples=risk_samples)
 
 
 def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectModel, target: ObjectModel,
                     table: float | None, settings: dict, t0: float, t_plan: float, *, planned: dict | None = None,
                     failed_plans: list[int] | None = None, physics: bool = True, made_by: str = "transfer",
                     source_made_by: str | None = None, extra: dict | None = None, verify_touches: int = 0,
-                    objective_kw: dict | None = None) -> TransferResult:
+                    objective_kw: dict | None = None, risk_samples: int = 0) -> TransferResult:
     """The :class:`TransferResult` of a batch of transfers ``trace`` (from starts ``x0``) along ``path``: the best
-    candidate at t = 1 (successful on the estimate first, then the highest Q), checked by up to ``verify_touches``
+    candidate at t = 1 (successful on the estimate first, then — with ``risk_samples`` K > 0 — the highest
+    probability of force closure over K posterior samples of the estimate, then the highest Q), checked by up to
+    ``verify_touches``
     touches at it (:func:`~graspmoduli.planning.verify_grasp`: the hand closes at the grasp on the real target, the
     estimate is updated and the grasp carried onto it), scored on the true target mesh and, with ``physics``,
     checked in MuJoCo on it."""
     end = trace[-1]
-    chosen, ok_end = best_candidate(end.quality, end.residual, end.penetration)
+    pq = _posterior(path.end, path.frame.bounds_world(), end.terms.contacts, risk_samples, settings.get("seed", 0))
+    chosen, ok_end = best_candidate(end.quality, end.residual, end.penetration,
+                                    None if pq is None else pq.p_force_closure)
     first = trace[0]
     cand = [{"final_quality": float(end.quality[i]), "estimate_success": bool(ok_end[i]),
-             "source_quality": float(first.quality[i])} for i in range(end.x.shape[0])]
+             "source_quality": float(first.quality[i]),
+             **({} if pq is None else {"p_force_closure": float(pq.p_force_closure[i])})}
+            for i in range(end.x.shape[0])]
     trace = [st.select(chosen) for st in trace]
     last = trace[-1]
     ok = bool(ok_end[chosen])
     verification, before = None, None
     if verify_touches:
-        t_v = time.perf_counter()
-        v = verify_grasp(hand, path.end, last, target.mesh, touches=verify_touches, table_height=table,
-                         **(objective_kw or {}))
+        v, verification = _verify(hand, path.end, last, target, verify_touches, table, objective_kw)
         before = (path.end, last)
         path = ShapePath(path.start, v.surface)  # S_1 is now the touched estimate
         last = dataclasses.replace(v.step, t=1.0)
         trace = trace + [last]
         ok = bool(succeeded(last.quality, last.residual, last.penetration)[0])
-        verification = {"touches": v.touches, "budget": int(verify_touches), "agreed": v.agreed,
-                        "tolerance_mm": VERIFY_TOLERANCE * 1e3, "rounds": [r.to_json() for r in v.rounds],
-                        "seconds": time.perf_counter() - t_v,
-                        "rule": "the hand closes at the grasp on the real object; the felt contacts must lie within "
-                                f"{VERIFY_TOLERANCE * 1e3:g} mm of the predicted ones, else the estimate is updated "
-                                "and the grasp carried onto it along (1 - t) m_old + t m_new"}
+    if pq is not None and verification is not None:  # the final grasp on the touched estimate
+        pq = _posterior(path.end, path.frame.bounds_world(), last.terms.contacts, risk_samples, settings.get("seed", 0))
+        chosen_pq = 0
+    else:
+        chosen_pq = chosen
+    posterior = None if pq is None else pq.to_json(chosen_pq)
     final = HandGrasp.from_state(hand, last.x, last.terms.contacts, last.terms.normals, last.quality,
                                  object=target.name, made_by=made_by, extra={"source": source.name, **(extra or {})})
     x_start = x0[chosen : chosen + 1]
@@ -276,4 +339,4 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
     if verification is not None:
         timings["verify_time_s"] = verification["seconds"]
     return TransferResult(final, ok, source_grasp, trace, path, true, source, target, hand, settings, timings, cand,
-                          chosen, planned, failed_plans or [], sim, verification, before)
+                          chosen, planned, failed_plans or [], sim, verification, before, posterior)

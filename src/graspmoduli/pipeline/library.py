@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_SPREAD_WEIGHT, GRASP_VERIFY_TOUCHES
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
 from graspmoduli.hands.hand import Hand
 from graspmoduli.hands.registry import load_hand
 from graspmoduli.objects.model import ObjectModel
-from graspmoduli.pipeline.grasping import _physics, transfer_result
+from graspmoduli.pipeline.grasping import _physics, _risk, transfer_result
 from graspmoduli.pipeline.results import LibraryGraspResult, Reconstruction
 from graspmoduli.pipeline.sensing import as_object, reconstruct
 from graspmoduli.planning.criteria import best_candidate, check_graspable
@@ -34,8 +34,10 @@ class NoLibraryGraspError(GraspModuliError):
 
 
 def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand: str | Hand | None = None,
-          touches: int = 5, seed: int = 0, tries: int = 2, physics: bool = True, verify_touches: int = 0,
-          spread_weight: float = 0.0, kappa: float = 0.0, progress: Progress | None = None) -> LibraryGraspResult:
+          touches: int = 5, seed: int = 0, tries: int = 2, physics: bool = True,
+          verify_touches: int = GRASP_VERIFY_TOUCHES, spread_weight: float = GRASP_SPREAD_WEIGHT,
+          kappa: float = 0.0, risk_samples: int = GRASP_RISK_SAMPLES,
+          progress: Progress | None = None) -> LibraryGraspResult:
     """A grasp for ``obj`` from a grasp library, in seconds instead of a plan from scratch.
 
     The object is seen once and touched ``touches`` times (seed ``seed``; or a given reconstruction is used), its GP
@@ -51,7 +53,9 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     times; each disagreement between felt and predicted contacts updates the estimate and carries the grasp onto
     it (:func:`~graspmoduli.planning.verify_grasp`). ``spread_weight`` and ``kappa``: the objective's uncertainty
     terms (:class:`~graspmoduli.planning.HandGraspObjective`'s ``w_spread`` and ``kappa``) on the carry and the
-    verify rounds (0: the mean shape's objective).
+    verify rounds (0: the mean shape's objective). ``risk_samples`` K > 0: each prototype's batch is ranked, after the
+    success rule, by its probability of force closure over K joint posterior samples of the estimate (seed
+    ``seed``; :func:`~graspmoduli.planning.posterior.posterior_quality`), and the final grasp's is reported.
 
     Args:
         library: a :class:`~graspmoduli.library.GraspLibrary`, a library folder, or None (the shipped library).
@@ -66,11 +70,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
 
     if int(tries) != tries or tries < 1:
         raise InvalidArgumentError(f"tries must be a positive integer; received {tries!r}")
-    if int(verify_touches) != verify_touches or verify_touches < 0:
-        raise InvalidArgumentError(f"verify_touches must be a non-negative integer; received {verify_touches!r}")
-    for name, v in (("spread_weight", spread_weight), ("kappa", kappa)):
-        if not (math.isfinite(v) and v >= 0):
-            raise InvalidArgumentError(f"{name} must be a finite number >= 0; received {v!r}")
+    risk = _risk(verify_touches, spread_weight, kappa, risk_samples)
     lib = library if isinstance(library, GraspLibrary) else GraspLibrary.load(library)
     hand = load_hand(hand)
     lib.prototypes[0].grasps.check_hand(hand)
@@ -82,7 +82,6 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     steps = {"steps": built.get("steps", TRANSFER_SETTINGS["steps"]),
              "iters": built.get("transfer_iters", TRANSFER_SETTINGS["iters"]),
              "final_iters": built.get("final_iters", TRANSFER_SETTINGS["final_iters"])}
-    risk = {k: float(v) for k, v in (("w_spread", spread_weight), ("kappa", kappa)) if v}
     t0 = time.perf_counter()
     query = embed(rec.surface, rec.observation.points.numpy(), table, yaws=1)
     ranked = lib.rank(query)
@@ -118,10 +117,11 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     source = ObjectModel(name=f"prototype {proto.name}", mesh=proto.object.mesh.copy().apply_transform(c.T_align),
                          params=proto.object.params, source=f"grasp library {lib.meta.get('name')}")
     settings = {**steps, "method": "lbfgs", "track": True, "warm_start": True, "seed": seed,
-                "verify_touches": int(verify_touches), "spread_weight": float(spread_weight), "kappa": float(kappa)}
+                "verify_touches": int(verify_touches), "spread_weight": float(spread_weight), "kappa": float(kappa),
+                "risk_samples": int(risk_samples)}
     result = transfer_result(hand, c.path, c.trace, c.x0, source, object_model, table, settings, t0, 0.0,
                              physics=False, made_by="library", source_made_by="library",
-                             verify_touches=verify_touches, objective_kw=risk,
+                             verify_touches=verify_touches, objective_kw=risk, risk_samples=risk_samples,
                              extra={"prototype": proto.name, "library": f"{lib.meta.get('name')} "
                                                                         f"v{lib.meta.get('version')}"})
     t_done = time.perf_counter()

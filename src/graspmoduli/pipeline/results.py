@@ -352,6 +352,12 @@ class PlanResult(_Verdicts):
     time_s: float
     seed: int = 0
     physics: Any = None  # graspmoduli.sim.ValidationResult
+    #: the verify touches' record (None: none made); the grasp and its figures are then the ones on the touched
+    #: estimate ``verified_surface``
+    verification: dict[str, Any] | None = None
+    verified_surface: Any = field(default=None, repr=False)
+    #: the grasp's quality over posterior samples of its estimate (None: not asked for)
+    posterior: dict[str, Any] | None = None
 
     @property
     def verdicts(self) -> GraspVerdicts:
@@ -363,11 +369,13 @@ class PlanResult(_Verdicts):
         return {"object": obj.name, "object_source": obj.source, "placement": obj.placement_json(),
                 "hand": self.hand.name, "seed": self.seed, **self.verdicts.to_json(),
                 "quality": self.quality, "residual_m": self.residual_m, "penetration_m": self.penetration_m,
-                "time_s": self.time_s, "planner": self.planner,
+                "time_s": self.time_s, "planner": self.planner, "verification": self.verification,
+                "posterior": self.posterior,
                 "units": {"quality": "L1 (Ferrari-Canny), unitless", "residual_m": "m", "penetration_m": "m"}}
 
     def summary(self) -> str:
-        return f"{self.verdicts.lines(f'{self.reconstruction.object.name}: planned grasp')} ({self.time_s:.1f} s)"
+        return (f"{self.verdicts.lines(f'{self.reconstruction.object.name}: planned grasp')} ({self.time_s:.1f} s)"
+                + _verify_line(self.verification))
 
     def save(self, out: str | Path) -> dict[str, str]:
         """Write ``grasp.json`` (``failed_grasp.json`` when the verdict fails), ``grasp.glb`` (the hand on the
@@ -377,7 +385,8 @@ class PlanResult(_Verdicts):
 
     def _write(self, out: Path) -> dict[str, str]:
         grasp_file = _save_grasp(out, self.grasp, self.reconstruction.object, self.verdicts)
-        surf = extract_level_set(self.reconstruction.surface, resolution=49).mesh
+        est = self.reconstruction.surface if self.verified_surface is None else self.verified_surface
+        surf = extract_level_set(est, resolution=49).mesh
         _export_hand_scene(out / "grasp.glb", self.hand, self.grasp, surf)
         files = {"grasp": grasp_file, "glb": "grasp.glb"}
         write_json(out / "metrics.json", {**self.to_json(), "files": files})
@@ -418,6 +427,8 @@ class TransferResult(_Verdicts):
     verification: dict[str, Any] | None = None
     #: ``(estimate, HandStep)`` before the verify touches (None without them)
     before_verify: tuple | None = field(default=None, repr=False)
+    #: the final grasp's quality over posterior samples of its estimate (None: not asked for)
+    posterior: dict[str, Any] | None = None
 
     @property
     def quality(self) -> float:
@@ -443,6 +454,7 @@ class TransferResult(_Verdicts):
             "candidates": self.candidates, "chosen_candidate": self.chosen_candidate, **self.timings,
             "verification": None if self.verification is None else
             {k: v for k, v in self.verification.items() if k != "rounds"},
+            "posterior": self.posterior,
         }
 
     def trace_json(self) -> dict[str, Any]:
@@ -463,7 +475,7 @@ class TransferResult(_Verdicts):
 
     def summary(self) -> str:
         return (f"{self.verdicts.lines(f'{self.source.name} -> {self.target.name}: transferred grasp')} "
-                f"(transfer {self.timings['transfer_time_s']:.1f} s)")
+                f"(transfer {self.timings['transfer_time_s']:.1f} s)" + _verify_line(self.verification))
 
     def save(self, out: str | Path) -> dict[str, str]:
         """Write ``trace.json``, ``grasp.json`` (``failed_grasp.json`` when the verdict fails), ``transfer.png``,
@@ -492,8 +504,28 @@ class TransferResult(_Verdicts):
             title=f"{self.source.name} -> {self.target.name}: {self.hand.name.upper()} grasp transfer "
                   f"({self.settings['method']})")
         files = {"trace": "trace.json", "grasp": grasp_file, "figure": fig.name, "glb": "final.glb"}
+        if self.before_verify is not None:
+            files["verify_figure"] = self._verify_figure(out / "verify.png").name
         write_json(out / "metrics.json", {**self.to_json(), "files": files})
         return files
+
+    def _verify_figure(self, path: Path) -> Path:
+        """The estimate and the grasp before the verify touches, after them (felt contacts in red), the real
+        object with the final grasp."""
+        from graspmoduli.figures import save_verify_figure
+
+        old_surface, old_step = self.before_verify
+        T0, q0 = self.hand.split_state(old_step.x[:1])
+        T1, q1 = self.hand.split_state(self.trace[-1].x[:1])
+        felt = [p for r in self.verification["rounds"] for p in r["felt"] if p is not None]
+        v = self.verification
+        res = "" if self.true_mesh is None else f", {self.true_mesh.residual_m * 1000:.1f} mm off"
+        return save_verify_figure(path, [
+            ("before the touches", extract_level_set(old_surface, resolution=41).mesh, self.hand.meshes(q0, T0), None),
+            (f"after {v['touches']} touch{'es' if v['touches'] != 1 else ''}",
+             extract_level_set(self.path.end, resolution=41).mesh, self.hand.meshes(q1, T1), np.array(felt)),
+            (f"the real object{res}", self.target.mesh, self.hand.meshes(q1, T1), None)],
+            title=f"{self.target.name}: verify touches ({'contacts agreed' if v['agreed'] else 'budget spent'})")
 
 
 # ---------------------------------------------------------------------------------------------- checks
@@ -640,6 +672,16 @@ class ExplorationReport:
         return files
 
 
+def _verify_line(v: dict | None) -> str:
+    """The verify touches in one line of a summary ("" without them)."""
+    if v is None:
+        return ""
+    errs = v["rounds"][-1]["error_mm"] if v["rounds"] else []
+    per = ", ".join(f"{f} {'no pad contact' if e is None else f'{e:.1f} mm'}" for f, e in zip(v["fingers"], errs))
+    how = "the last touch agreed with the prediction" if v["agreed"] else f"last touch off by {per}"
+    return f"\n  verified by {v['touches']} touch{'es' if v['touches'] != 1 else ''} on the object ({how})"
+
+
 # ---------------------------------------------------------------------------------------------- library grasps
 @dataclass(frozen=True, eq=False)
 class LibraryGraspResult(_Verdicts):
@@ -687,15 +729,17 @@ class LibraryGraspResult(_Verdicts):
                 "hand": self.transfer.hand.name, "seed": self.seed, **self.verdicts.to_json(" at t = 1"),
                 "library": self.library, "prototype": self.prototype, "candidates": self.candidates,
                 "transfer": {k: t[k] for k in ("steps", "iters", "final_iters", "final_quality", "final_residual_m",
-                                               "final_penetration_m", "source_quality")},
-                "timings": self.timings,
+                                               "final_penetration_m", "source_quality", "verify_touches",
+                                               "spread_weight", "kappa")},
+                "verification": t["verification"], "posterior": t["posterior"], "timings": self.timings,
                 "units": {"distance_cm3": "cm^3 (symmetric difference of the estimated shapes)", "time": "s"}}
 
     def summary(self) -> str:
         c = next(c for c in self.candidates if c["prototype"] == self.prototype)
         return (f"{self.verdicts.lines(f'{self.reconstruction.object.name}: library grasp')}\n  from prototype "
                 f"{self.prototype} ({c['distance_cm3']:.0f} cm^3 away, turned {c['yaw_deg']:.0f} deg; "
-                f"{len(self.candidates)} prototype(s) tried) in {self.timings['after_sensing_s']:.1f} s after sensing")
+                f"{len(self.candidates)} prototype(s) tried) in {self.timings['after_sensing_s']:.1f} s after sensing"
+                + _verify_line(self.transfer.verification))
 
     def save(self, out: str | Path) -> dict[str, str]:
         """Write ``grasp.json`` (``failed_grasp.json`` when the verdict fails), ``trace.json``, ``transfer.png``,

@@ -63,15 +63,18 @@ def succeeded(quality, residual, penetration) -> np.ndarray:
             & (np.asarray(penetration) < SUCCESS_PENETRATION))
 
 
-def best_candidate(quality, residual, penetration) -> tuple[int, np.ndarray]:
-    """The best of a batch of grasps: the successful ones first (:func:`succeeded`), then the highest Q.
+def best_candidate(quality, residual, penetration, p_force_closure=None) -> tuple[int, np.ndarray]:
+    """The best of a batch of grasps: the successful ones first (:func:`succeeded`), then (given) the highest
+    estimated probability of force closure over the GP's posterior, then the highest Q.
 
     Returns:
         ``(index, ok)``: the chosen grasp's index and the elementwise success rule.
     """
     ok = succeeded(quality, residual, penetration)
     q = np.asarray(quality, dtype=float)
-    return int(np.argmax(np.where(ok, q, -1.0 + q))), ok
+    p = np.zeros_like(q) if p_force_closure is None else np.asarray(p_force_closure, dtype=float)
+    keys = list(zip(ok, p, q))
+    return max(range(len(keys)), key=lambda i: keys[i]), ok
 
 
 @dataclass(frozen=True)

@@ -1,19 +1,25 @@
 """Touch to check a grasp before it is committed, and carry it onto what the touch felt.
 
-One round (:func:`verify_grasp`): the SDH is put at the grasp's palm pose with each closing finger opened by
-``open_by`` radians and closes there (:meth:`~graspmoduli.hands.touch.SDHTouch.close` on the real object).
-Each finger's felt contact is compared with the grasp's predicted contact for that finger. When every
-finger touches within ``tolerance`` (2 mm) of where the estimate put its contact, the grasp is confirmed.
-Otherwise the felt contacts (surface points) and the misses (pad positions swept through free space on the
-way in, inside the estimate: the estimate was wrong there) update the GP by the rank-k extension of its
-Cholesky factor (:meth:`~graspmoduli.surfaces.GPImplicitSurface.add_observations`), and the grasp is carried
-from the old estimate to the new one along γ(t) = (1 − t)·m_old + t·m_new
-(:func:`~graspmoduli.planning.transfer.transfer_hand`): the Grasp Moduli Space's deformation, driven by a
-sensing update instead of a change of object. The next round touches at the carried grasp, until the
-contacts agree or ``touches`` rounds are spent.
+One round (:func:`verify_grasp`): the SDH is put at the grasp's palm pose with each finger opened by
+``open_by`` radians and closed again along the line through the grasp's joint angles (:func:`close_along`, on
+the real object) until a pad meets the object. A finger agrees when the texel that makes its predicted contact
+is where the prediction put it: its travel between the stop and the grasp's joint angles, plus its distance to
+the nearest texel that fired, is within ``tolerance`` (2 mm) — what the joint encoders and the tactile pads
+tell, no distance to the object. When every finger agrees the grasp is confirmed. Otherwise the GP is updated
+by the rank-k extension of its Cholesky factor (:meth:`~graspmoduli.surfaces.GPImplicitSurface.add_observations`)
+with
 
-A miss is a free-space point with target value ``+|∇m|·free_margin``: at least ``free_margin`` outside the
-surface, to first order.
+* each pad contact and 4 points ``patch_radius`` from it in the pad's plane (surface points: they pin the
+  position and the normal of the estimate there);
+* where a part without pads stopped a finger, the point where it met the object (a stall);
+* up to ``max_free`` texels and finger samples the closing swept through free space where the estimate said
+  "inside" (the deepest first), with target value ``+|∇m|·free_margin``: at least ``free_margin`` outside the
+  surface, to first order;
+
+and the grasp is carried from the old estimate to the new one along γ(t) = (1 − t)·m_old + t·m_new
+(:func:`~graspmoduli.planning.transfer.transfer_hand`): the Grasp Moduli Space's deformation, driven by a
+sensing update instead of a change of object. The next round touches at the carried grasp, until the fingers
+agree or ``touches`` rounds are spent.
 """
 
 from __future__ import annotations
@@ -46,7 +52,7 @@ class VerifyRound:
     index: int
     predicted: np.ndarray  # (K, 3) the grasp's contacts on the estimate, finger order
     felt: np.ndarray  # (K, 3) felt contacts (NaN where a finger met nothing)
-    error: np.ndarray  # (K,) |felt - predicted|, metres (inf where a finger met nothing)
+    error: np.ndarray  # (K,) FingerTouch.error per finger, metres (inf where a finger's pads met nothing)
     agreed: bool
     added_surface: int  # surface points added to the GP
     added_free: int  # free-space points added
@@ -129,18 +135,25 @@ class FingerTouch:
     s: float  # where it stopped on the line (1: at the grasp's joint angles)
     swept: np.ndarray  # (M, 3) pad texels and finger samples before the stop
     stall: np.ndarray | None = None  # where a part without pads stopped the finger (the stall's contact)
+    #: how far the touch is from the prediction (metres; inf: no pad contact): the predicted contact texel's travel
+    #: between the stop and the grasp's joint angles, plus its distance at the stop to the nearest texel that fired
+    error: float = float("inf")
 
 
 def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, q_grasp: np.ndarray, *,
-                fingers=("F1", "F2", "F3"), s_max: float = 2.0, n: int = 60, inside=None) -> list[FingerTouch]:
-    """Close each finger on the line q(s) = q_open + s (q_grasp − q_open), s in (0, ``s_max``] (``n`` steps;
-    the other joints as in ``q_grasp``), until one of its pad texels is inside ``mesh`` (a contact: the surface
-    point nearest the penetrating texels' mean) or another part of the finger is (a stop, no contact).
-    The SDH's fingers are independent chains, so all fingers' steps are evaluated in one batch."""
+                fingers=("F1", "F2", "F3"), predicted: np.ndarray | None = None, s_max: float = 2.0, n: int = 60,
+                inside=None) -> list[FingerTouch]:
+    """Close each finger on the line q(s) = q_open + s (q_grasp − q_open), s in (0, ``s_max``] (``n`` steps, s = 1
+    among them; the other joints as in ``q_grasp``), until one of its pad texels is inside ``mesh`` (a contact: the
+    surface point nearest the penetrating texels' mean; those texels fire) or another part of the finger is (a
+    stop, no contact). ``predicted (K, 3)``: the grasp's contacts, one per finger of ``hand.fingers`` — each
+    touch's :attr:`FingerTouch.error` is measured from the texel that makes it (what the joint angles and the
+    tactile pads tell; no distance to the object is used). Each finger's steps are evaluated in one batch."""
     import trimesh
 
     inside = inside or _inside_fn(mesh)
     s = np.linspace(0.0, s_max, n + 1)[1:]
+    at_grasp = int(np.argmin(np.abs(s - 1.0)))
     T = torch.from_numpy(np.asarray(T_world_palm, dtype=float))[None].expand(n, 4, 4)
     out = []
     for f in fingers:
@@ -172,7 +185,14 @@ def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, 
         stall = None
         if hit.size and point is None:  # stopped by a part without pads: the link's samples that crossed in
             stall = trimesh.proximity.closest_point(mesh, body[stop][body_in[stop]].mean(axis=0)[None])[0][0]
-        out.append(FingerTouch(f, point, normal, float(s[min(stop, n - 1)]), swept, stall))
+        error = float("inf")
+        if point is not None and predicted is not None:
+            c = predicted[list(hand.fingers).index(f)]
+            j = int(np.argmin(np.linalg.norm(pad_pts[at_grasp] - c, axis=1)))  # the predicted contact's texel
+            here = pad_pts[stop, j]
+            error = float(np.linalg.norm(here - pad_pts[at_grasp, j])
+                          + np.linalg.norm(pad_pts[stop][pad_in[stop]] - here, axis=1).min())
+        out.append(FingerTouch(f, point, normal, float(s[min(stop, n - 1)]), swept, stall, error))
     return out
 
 
@@ -196,11 +216,10 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
         T, q = hand.split_state(current.x)
         Tn, qn = T[0].detach().numpy(), hand.clamp_q(q)[0].detach().numpy()
         q_open = _opened(qn, fingers, open_by, lower)
-        felt_fingers = close_along(hand, mesh, Tn, q_open, qn, fingers=fingers, inside=inside)
         pred = current.terms.contacts[0].detach().numpy()
+        felt_fingers = close_along(hand, mesh, Tn, q_open, qn, fingers=fingers, predicted=pred, inside=inside)
         felt = np.array([np.full(3, np.nan) if t.point is None else t.point for t in felt_fingers])
-        err = np.linalg.norm(felt - pred, axis=1)
-        err[~np.isfinite(err)] = np.inf
+        err = np.array([t.error for t in felt_fingers])
         agreed = bool((err <= tolerance).all())
         q_before = float(current.quality[0])
         if agreed:

@@ -581,6 +581,25 @@ class GPImplicitSurface(torch.nn.Module):
         return torch.where(n > 1e-12, g / n.clamp_min(1e-300), torch.zeros_like(g))
 
     @torch.no_grad()
+    def posterior_covariance(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``((M,), (M, M))`` the posterior mean and the joint covariance of the latent f at ``(M, 3)`` world points:
+        ``k(x, x) − Bᵀ B`` with ``B = L⁻¹ k(X, x)`` (model units)."""
+        xm, _ = self._prep(x)
+        B = torch.linalg.solve_triangular(self.L, self._kernel_matrix(self.train_x, xm), upper=False)
+        cov = self._kernel_matrix(xm, xm) - B.T @ B
+        return B.T @ self.z + self.prior_mean, (cov + cov.T) / 2
+
+    @torch.no_grad()
+    def sample_posterior(self, x: torch.Tensor, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """``(n, M)`` joint posterior samples of the latent f at ``(M, 3)`` world points (negative eigenvalues of
+        the covariance, round-off, clipped to 0)."""
+        mean, cov = self.posterior_covariance(x)
+        w, V = torch.linalg.eigh(cov)
+        root = V * w.clamp_min(0.0).sqrt()
+        eps = torch.randn(int(n), mean.shape[0], dtype=mean.dtype, generator=generator)
+        return mean + eps @ root.T
+
+    @torch.no_grad()
     def variance_gradient(self, x: torch.Tensor) -> torch.Tensor:
         """``(*B, 3)`` ∇_world of the posterior variance (for variance-seeking touch strategies).
 

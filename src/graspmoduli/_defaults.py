@@ -1,0 +1,13 @@
+"""Defaults shared by the Python API and the command line (no heavy imports: the CLI reads them at start-up).
+
+``grasp`` (the library's job) verifies its grasp by touch and weighs the GP's spread by default: on the held-out
+benchmark (``scripts/bench_hold.py``) that is what makes its grasps hold. ``plan`` and ``transfer`` keep the mean
+shape's objective and no verify touches unless asked (not benchmarked with them).
+"""
+
+#: verify touches before the library's grasp is committed (the hand closes at it on the object)
+GRASP_VERIFY_TOUCHES = 3
+#: weight of the GP's positional spread at the contacts in the library grasp's objective
+GRASP_SPREAD_WEIGHT = 0.01
+#: posterior samples of the estimate that rank the library's candidates and report the grasp's P(force closure)
+GRASP_RISK_SAMPLES = 32
