@@ -38,6 +38,33 @@ def test_grasp_records_the_prototype_candidates_and_times(bottle_grasp, tmp_path
         assert (tmp_path / "out" / f).stat().st_size > 0
 
 
+def test_grasp_verifies_by_touch_and_records_every_round(bottle_grasp, tmp_path):
+    from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_VERIFY_TOUCHES
+    from tests.test_cli import _figure
+
+    r = bottle_grasp
+    v = r.transfer.verification
+    assert 1 <= v["touches"] <= GRASP_VERIFY_TOUCHES and len(v["rounds"]) == v["touches"]
+    assert v["agreed"] == (v["rounds"][-1]["max_error_mm"] is not None and v["rounds"][-1]["max_error_mm"] <= 2.0)
+    assert r.transfer.trace[-1].t == 1.0 and r.transfer.path.end is not r.transfer.before_verify[0]
+    assert r.transfer.posterior["samples"] == GRASP_RISK_SAMPLES
+    assert 0.0 <= r.transfer.posterior["p_force_closure"] <= 1.0
+    files = r.save(tmp_path / "out")
+    trace = json.loads((tmp_path / "out" / "trace.json").read_text())
+    assert trace["verify"]["rounds"] == v["rounds"]
+    assert trace["steps"][-1]["stage"] == "after verify touches"
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["verification"]["touches"] == v["touches"] and metrics["posterior"] == r.transfer.posterior
+    _figure(tmp_path / "out" / files["verify_figure"])
+    assert "verified by" in r.summary()
+
+
+def test_grasp_without_verify_touches_is_the_mean_shapes(serial_library):
+    r = gm.grasp(make_object("bottle"), library=serial_library, seed=3, physics=False, verify_touches=0,
+                 spread_weight=0.0, risk_samples=0)
+    assert r.transfer.verification is None and r.transfer.posterior is None and r.transfer.before_verify is None
+
+
 def test_grasp_is_deterministic(bottle_grasp, serial_library):
     again = gm.grasp(make_object("bottle"), library=serial_library, seed=3, physics=False)
     assert again.prototype == bottle_grasp.prototype

@@ -82,3 +82,23 @@ def test_several_candidates_transfer_at_once_and_the_best_is_kept(monkeypatch):
     assert m["source_quality"] == chosen["source_quality"] > 0
     with pytest.raises(InvalidArgumentError, match="candidates"):
         jobs.transfer(make_object("box"), make_object("cylinder"), candidates=0)
+
+
+def test_plan_and_transfer_verify_by_touch_and_report_the_posterior(tmp_path):
+    p = jobs.plan(make_object("bottle"), chains=4, iters=20, physics=False, verify_touches=2, risk_samples=8,
+                  spread_weight=0.01)
+    v = p.verification
+    assert 1 <= v["touches"] <= 2 and p.verified_surface is not None
+    grew = p.verified_surface.n_data > p.reconstruction.surface.n_data  # the touches are in the estimate...
+    assert grew == any(r["added_surface_points"] + r["added_free_points"] for r in v["rounds"])
+    assert v["agreed"] == (v["rounds"][-1]["max_error_mm"] is not None and v["rounds"][-1]["max_error_mm"] <= 2.0)
+    assert p.posterior["samples"] == 8 and p.to_json()["verification"] == v
+    assert p.true_mesh is not None and "verified by" in p.summary()
+    p.save(tmp_path / "plan")
+    t = jobs.transfer(make_object("box"), make_object("bottle"), steps=2, physics=False, verify_touches=1,
+                      risk_samples=4)
+    assert t.verification["touches"] == 1 and len(t.trace_json()["verify"]["rounds"]) == 1
+    assert all("p_force_closure" in c for c in t.candidates)
+    assert t.settings["verify_touches"] == 1 and t.settings["risk_samples"] == 4
+    with pytest.raises(InvalidArgumentError, match="spread_weight"):
+        jobs.plan(make_object("bottle"), spread_weight=-1.0)

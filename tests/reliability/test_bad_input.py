@@ -39,6 +39,18 @@ NUMERIC = [
     (["library", "build", "--set", "library"], "--candidates", "pos_int"),
     (["library", "build", "--set", "library"], "--workers", "pos_int"),
     (["library", "build", "--set", "library"], "--seed", "nonneg_int"),
+    (["plan", "--object", "box"], "--verify-touches", "nonneg_int"),
+    (["plan", "--object", "box"], "--spread-weight", "nonneg_float"),
+    (["plan", "--object", "box"], "--kappa", "nonneg_float"),
+    (["plan", "--object", "box"], "--risk-samples", "nonneg_int"),
+    (["transfer", "--source", "box", "--target", "bottle"], "--verify-touches", "nonneg_int"),
+    (["transfer", "--source", "box", "--target", "bottle"], "--spread-weight", "nonneg_float"),
+    (["transfer", "--source", "box", "--target", "bottle"], "--kappa", "nonneg_float"),
+    (["transfer", "--source", "box", "--target", "bottle"], "--risk-samples", "nonneg_int"),
+    (["grasp", "--object", "box"], "--verify-touches", "nonneg_int"),
+    (["grasp", "--object", "box"], "--spread-weight", "nonneg_float"),
+    (["grasp", "--object", "box"], "--kappa", "nonneg_float"),
+    (["grasp", "--object", "box"], "--risk-samples", "nonneg_int"),
 ]
 
 _garbage = st.sampled_from(["", "nan", "inf", "-inf", "NaN", "1e400", "abc", "1,2", "0x10", "--", " ", "∞", "1.5.2"])

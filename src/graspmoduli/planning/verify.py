@@ -247,6 +247,9 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
                     n_free = int(idx.numel())
             if surf.shape[0]:
                 new.add_observations(torch.from_numpy(surf))
+        if not (surf.shape[0] or n_free):  # nothing felt and nothing contradicted: the same touch would repeat
+            rounds.append(VerifyRound(r, pred, felt, err, False, 0, 0, q_before, None, None, time.perf_counter() - t0))
+            break
         path = ShapePath(gp, new)
         ts = np.linspace(0.0, 1.0, steps + 1)[1:]
         trace = transfer_hand(path, current.x, ts, iters=iters, final_iters=final_iters, track=True, warm_start=True,
