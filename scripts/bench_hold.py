@@ -9,8 +9,14 @@ then grasped by ``graspmoduli.grasp`` in each variant:
   verify          + up to 3 verify touches: the hand closes at the grasp on the real object, the estimate is
                   updated with what it felt and the grasp carried onto the new estimate;
   spread+verify   both;
-  default         both, and the candidates ranked by their probability of force closure over 32 posterior samples
-                  (``graspmoduli grasp``'s defaults).
+  ranked by P(fc) both, and the candidates ranked by their probability of force closure over 32 posterior
+                  samples after the success rule;
+  default         ``graspmoduli grasp``'s defaults: spread + verify, the probability of force closure over 32
+                  posterior samples reported (not ranking); the 5 probe touches at random;
+  default, R touches   the 5 probe touches chosen by rule R instead: max_variance (the highest posterior variance
+                  on the estimate), grasp_variance (where they remove the most variance at a first grasp's points,
+                  carried onto the view alone), grasp_oracle (privileged: where a simulated touch brings the
+                  estimate nearest the real surface at that grasp's contacts; the headroom of any rule).
 
 Columns: physics pass rate in MuJoCo on the true mesh (Wilson 95 % interval), median true-mesh contact residual
 and Q, touches used (5 probe touches + the verify touches), median wall time after sensing (GP fit, ranking,
@@ -40,8 +46,12 @@ OFF = {"verify_touches": 0, "spread_weight": 0.0, "risk_samples": 0}
 VARIANTS = {"mean": OFF, "spread": {**OFF, "spread_weight": GRASP_SPREAD_WEIGHT},
             "verify": {**OFF, "verify_touches": GRASP_VERIFY_TOUCHES},
             "spread+verify": {**OFF, "spread_weight": GRASP_SPREAD_WEIGHT, "verify_touches": GRASP_VERIFY_TOUCHES},
+            "ranked by P(fc)": {"spread_weight": GRASP_SPREAD_WEIGHT, "verify_touches": GRASP_VERIFY_TOUCHES,
+                                "risk_samples": GRASP_RISK_SAMPLES, "rank_by_posterior": True},
             "default": {"spread_weight": GRASP_SPREAD_WEIGHT, "verify_touches": GRASP_VERIFY_TOUCHES,
                         "risk_samples": GRASP_RISK_SAMPLES}}
+for _rule in ("max_variance", "grasp_variance", "grasp_oracle"):
+    VARIANTS[f"default, {_rule} touches"] = {**VARIANTS["default"], "touch_rule": _rule}
 
 
 def run_one(spec, variant: str, seed: int = 0, index: int = 0) -> dict:
@@ -57,8 +67,11 @@ def run_one(spec, variant: str, seed: int = 0, index: int = 0) -> dict:
            "settings": VARIANTS[variant]}
     t0 = time.perf_counter()
     try:
-        r_obs = reconstruct(obj, touches=5, seed=seed)
-        r = gm.grasp(r_obs, seed=seed, **VARIANTS[variant])
+        settings = VARIANTS[variant]
+        if "touch_rule" in settings:  # the touches are chosen inside grasp, for its first grasp
+            r = gm.grasp(obj, touches=5, seed=seed, **settings)
+        else:
+            r = gm.grasp(reconstruct(obj, touches=5, seed=seed), seed=seed, **settings)
         v = r.transfer.verification
         t = r.true_mesh
         rec.update(after_sensing_s=r.timings["after_sensing_s"], verify_s=r.timings.get("verify_s", 0.0),
@@ -66,6 +79,7 @@ def run_one(spec, variant: str, seed: int = 0, index: int = 0) -> dict:
                    verify_agreed=None if v is None else v["agreed"],
                    verify_max_error_mm=None if v is None else [x["max_error_mm"] for x in v["rounds"]],
                    posterior=r.transfer.posterior,
+                   touch_choice=r.touch_choice,
                    estimate_success=bool(r.estimate_success), quality=float(r.grasp.quality[0]),
                    true_quality=float(t.quality), true_residual_m=float(t.residual_m), physics=bool(r.physics.success),
                    physics_line=gm.pipeline.results.physics_line(r.physics))
@@ -115,10 +129,10 @@ def main() -> None:
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--workers", type=int, default=2, help="local Ray cluster CPUs")
     ap.add_argument("--json", type=Path, help="write every record here")
-    ap.add_argument("--replot", type=Path, help="print the table from a --json file")
+    ap.add_argument("--replot", type=Path, nargs="+", help="print the table from --json files (records joined)")
     args = ap.parse_args()
     if args.replot:
-        print(table(json.loads(args.replot.read_text())["records"]))
+        print(table([r for f in args.replot for r in json.loads(f.read_text())["records"]]))
         return
     import ray
     from tqdm import tqdm

@@ -9,5 +9,5 @@ shape's objective and no verify touches unless asked (not benchmarked with them)
 GRASP_VERIFY_TOUCHES = 3
 #: weight of the GP's positional spread at the contacts in the library grasp's objective
 GRASP_SPREAD_WEIGHT = 0.01
-#: posterior samples of the estimate that rank the library's candidates and report the grasp's P(force closure)
+#: posterior samples of the estimate over which the library grasp's probability of force closure is reported
 GRASP_RISK_SAMPLES = 32

@@ -191,7 +191,7 @@ def _cmd_deform(args: argparse.Namespace) -> int:
 
 def _risk(args: argparse.Namespace) -> dict:
     return {"verify_touches": args.verify_touches, "spread_weight": args.spread_weight, "kappa": args.kappa,
-            "risk_samples": args.risk_samples}
+            "risk_samples": args.risk_samples, "rank_by_posterior": args.rank_by_risk}
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
@@ -331,8 +331,9 @@ def _risk_options(verify_touches: int, spread_weight: float, risk_samples: int) 
                            "(default 0: off)")
     risk.add_argument("--risk-samples", type=_NONNEG_INT, default=risk_samples, metavar="K",
                       help="joint posterior samples of the estimate: the grasp's probability of force closure over "
-                           f"them is reported and ranks the candidates after the success rule (default {risk_samples}; "
-                           "0: none)")
+                           f"them is reported (default {risk_samples}; 0: none)")
+    risk.add_argument("--rank-by-risk", action="store_true",
+                      help="rank the candidate grasps by that probability after the success rule (default: by Q)")
     return risk
 
 

@@ -15,6 +15,8 @@ from graspmoduli.exploration.explorer import (
 )
 from graspmoduli.exploration.object_sets import ObjectSet, ObjectSetError, ObjectSpec, load_object_set
 from graspmoduli.exploration.strategies import (
+    GraspOracleStrategy,
+    GraspVarianceStrategy,
     GreedyOracleStrategy,
     MaxVarianceStrategy,
     PolicyStrategy,
@@ -23,6 +25,6 @@ from graspmoduli.exploration.strategies import (
     make_strategy,
 )
 
-__all__ = ["Candidates", "GreedyOracleStrategy", "MaxVarianceStrategy", "ObjectSet", "ObjectSetError", "ObjectSpec",
+__all__ = ["Candidates", "GraspOracleStrategy", "GraspVarianceStrategy", "GreedyOracleStrategy", "MaxVarianceStrategy", "ObjectSet", "ObjectSetError", "ObjectSpec",
            "PolicyStrategy", "RandomStrategy", "TouchExplorer", "TouchStrategy", "candidate_directions",
            "load_object_set", "make_strategy", "observation_size", "start_episode"]

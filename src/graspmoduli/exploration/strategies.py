@@ -27,7 +27,8 @@ import numpy as np
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.exploration.explorer import TouchExplorer, observation_size
 
-__all__ = ["GreedyOracleStrategy", "MaxVarianceStrategy", "PolicyStrategy", "RandomStrategy", "TouchStrategy", "make_strategy"]
+__all__ = ["GraspOracleStrategy", "GraspVarianceStrategy", "GreedyOracleStrategy", "MaxVarianceStrategy", "PolicyStrategy",
+           "RandomStrategy", "TouchStrategy", "make_strategy"]
 
 
 class TouchStrategy(Protocol):
@@ -85,6 +86,81 @@ class GreedyOracleStrategy:
         return int(np.argmin(explorer.lookahead_errors()))
 
 
+class GraspVarianceStrategy:
+    """For the grasp that will be executed: the candidate whose touch removes the most posterior variance at the
+    grasp's points (its contacts and the hand's collision samples near the surface; the explorer's ``targets``,
+    ``(M, 3)`` world points, and ``target_weights`` (M,)). A touch at candidate p lowers the variance at x by
+    ``cov(x, p)² / (v(p) + σ²)`` (the rank-1 update of the GP, exact for one noisy point; no ground truth)."""
+
+    name = "grasp_variance"
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def choose(self, explorer: TouchExplorer, obs: np.ndarray | None = None) -> int:
+        import torch
+
+        x = _targets(explorer)
+        c = explorer.candidates()
+        p = torch.from_numpy(np.concatenate([x, c.points]))
+        _, cov = explorer.gp.posterior_covariance(p)
+        M = x.shape[0]
+        cross, vp = cov[:M, M:].numpy(), np.diagonal(cov.numpy())[M:]
+        w = getattr(explorer, "target_weights", None)
+        w = np.ones(M) if w is None else np.asarray(w, dtype=float)
+        gain = (w[:, None] * cross**2).sum(0) / (vp + explorer.gp.noise)
+        gain[np.asarray(explorer.touched, dtype=int)] = -np.inf  # a touch already made teaches little more
+        return int(np.argmax(gain))
+
+
+class GraspOracleStrategy:
+    """Privileged reference for grasp-targeted touches, not a strategy a robot can run: the candidate whose touch
+    (simulated on the true mesh) brings the estimate nearest the real surface where the grasp touches it — the
+    mean first-order distance of the updated GP's surface at ``explorer.target_truth`` (``(K, 3)``, the real
+    surface points nearest the grasp's contacts). One-step look-ahead, as :class:`GreedyOracleStrategy` for
+    shape error."""
+
+    name = "grasp_oracle"
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def choose(self, explorer: TouchExplorer, obs: np.ndarray | None = None) -> int:
+        import copy
+
+        import torch
+
+        truth = getattr(explorer, "target_truth", None)
+        if truth is None:
+            raise InvalidArgumentError("the grasp oracle needs the explorer's target_truth (the real surface points "
+                                       "nearest the grasp's contacts)")
+        from graspmoduli.sensing import ProbeTouch
+
+        c = explorer.candidates()
+        res = ProbeTouch().reach(explorer.obj.mesh, c.points, -c.normals, standoff=explorer.standoff)
+        ok = res.hit.copy()
+        ok[ok] = explorer._in_cube(res.points[ok])
+        t = torch.from_numpy(np.asarray(truth, dtype=float))
+
+        def err(gp) -> float:
+            f, g = gp.value_and_gradient(t)
+            return float((f.abs() / g.norm(dim=-1).clamp_min(1e-12)).mean())
+
+        out = np.full(len(c.points), err(explorer.gp))
+        for k in np.flatnonzero(ok):
+            gp = copy.deepcopy(explorer.gp)
+            gp.add_observations(torch.from_numpy(res.points[k : k + 1]))
+            out[k] = err(gp)
+        return int(np.argmin(out))
+
+
+def _targets(explorer: TouchExplorer) -> np.ndarray:
+    x = getattr(explorer, "targets", None)
+    if x is None or not len(x):
+        raise InvalidArgumentError("a grasp-targeted touch rule needs the explorer's targets (the grasp's points)")
+    return np.asarray(x, dtype=float)
+
+
 class PolicyStrategy:
     """A trained stable-baselines3 policy (``.zip``)."""
 
@@ -126,7 +202,8 @@ class PolicyStrategy:
 
 
 def make_strategy(spec: str | Path, seed: int | None = 0) -> TouchStrategy:
-    """``"random"``, ``"max_variance"``, ``"oracle"`` (privileged reference), a path to an SB3 policy
+    """``"random"``, ``"max_variance"``, ``"oracle"`` (privileged reference), ``"grasp_variance"`` and
+    ``"grasp_oracle"`` (for a grasp: they read the explorer's ``targets`` / ``target_truth``), a path to an SB3 policy
     ``.zip``, or ``"touch_ppo"`` / ``"touch_ppo.zip"`` for the shipped policy (``models/policies/``).
 
     Raises:
@@ -139,6 +216,10 @@ def make_strategy(spec: str | Path, seed: int | None = 0) -> TouchStrategy:
         return MaxVarianceStrategy()
     if s == "oracle":
         return GreedyOracleStrategy()
+    if s == "grasp_variance":
+        return GraspVarianceStrategy()
+    if s == "grasp_oracle":
+        return GraspOracleStrategy()
     if s == "touch_ppo" or s.endswith(".zip") or Path(s).exists():
         p = Path(s if s.endswith(".zip") or Path(s).exists() else s + ".zip")
         if not p.exists():  # the shipped policy, also from an installed wheel: models/policies/<name>
@@ -151,4 +232,5 @@ def make_strategy(spec: str | Path, seed: int | None = 0) -> TouchStrategy:
                 pass  # PolicyStrategy reports the path as given
         return PolicyStrategy(p if p.exists() else s)
     raise InvalidArgumentError(
-        f"strategy must be 'random', 'max_variance', 'oracle' or a policy .zip file; received {s!r}")
+        f"strategy must be 'random', 'max_variance', 'oracle', 'grasp_variance', 'grasp_oracle' or a policy .zip "
+        f"file; received {s!r}")

@@ -178,7 +178,7 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
              final_iters: int | None = None, track: bool | None = None, warm_start: bool = True, seed: int = 0,
              touches: int = 5, plan_attempts: int = 3, candidates: int = 1, physics: bool = True,
              verify_touches: int = 0, spread_weight: float = 0.0, kappa: float = 0.0, risk_samples: int = 0,
-             progress: Progress | None = None) -> TransferResult:
+             rank_by_posterior: bool = False, progress: Progress | None = None) -> TransferResult:
     """Carry a grasp from the source shape to the target shape along γ(t) = (1 − t)·m_source + t·m_target.
 
     Both reconstructions' observations are fitted again as one GP pair in a shared model frame; the grasp is
@@ -198,8 +198,8 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     Objects or names given as ``source`` / ``target`` are reconstructed with ``touches`` random touches, seeds
     ``seed`` and ``seed + 1``. ``physics`` checks the final grasp in MuJoCo on the real target (the primary
     verdict). ``verify_touches``, ``spread_weight``, ``kappa`` and ``risk_samples`` as in :func:`plan` (the
-    uncertainty terms act on the transfer and on the verify rounds' carries; the posterior samples also rank the
-    candidates at t = 1 after the success rule).
+    uncertainty terms act on the transfer and on the verify rounds' carries); ``rank_by_posterior`` ranks the
+    candidates at t = 1 by their probability of force closure over the ``risk_samples`` after the success rule.
 
     Raises:
         InvalidArgumentError: bad settings, a grasp for another hand, or a source grasp (given, or every planned
@@ -279,20 +279,24 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
                            warm_start=warm_start, hand=hand, progress=progress, table_height=table, **risk)
     settings = {"steps": steps, "method": method, "iters": iters, "final_iters": final_iters, "track": track,
                 "warm_start": warm_start, "seed": seed, "verify_touches": int(verify_touches),
-                "spread_weight": float(spread_weight), "kappa": float(kappa), "risk_samples": int(risk_samples)}
+                "spread_weight": float(spread_weight), "kappa": float(kappa), "risk_samples": int(risk_samples),
+                "rank_by_posterior": bool(rank_by_posterior)}
     return transfer_result(hand, path, trace, x0, src.object, target.object, table, settings, t0, t_plan,
                            planned=planned, failed_plans=failed_plans, physics=physics,
-                           verify_touches=verify_touches, objective_kw=risk, risk_samples=risk_samples)
+                           verify_touches=verify_touches, objective_kw=risk, risk_samples=risk_samples,
+                           rank_by_posterior=rank_by_posterior)
 
 
 def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectModel, target: ObjectModel,
                     table: float | None, settings: dict, t0: float, t_plan: float, *, planned: dict | None = None,
                     failed_plans: list[int] | None = None, physics: bool = True, made_by: str = "transfer",
                     source_made_by: str | None = None, extra: dict | None = None, verify_touches: int = 0,
-                    objective_kw: dict | None = None, risk_samples: int = 0) -> TransferResult:
+                    objective_kw: dict | None = None, risk_samples: int = 0,
+                    rank_by_posterior: bool = False) -> TransferResult:
     """The :class:`TransferResult` of a batch of transfers ``trace`` (from starts ``x0``) along ``path``: the best
-    candidate at t = 1 (successful on the estimate first, then — with ``risk_samples`` K > 0 — the highest
-    probability of force closure over K posterior samples of the estimate, then the highest Q), checked by up to
+    candidate at t = 1 (successful on the estimate first, then — with ``rank_by_posterior`` and ``risk_samples`` K > 0
+    — the highest probability of force closure over K posterior samples of the estimate, then the highest Q; K > 0
+    also reports the final grasp's), checked by up to
     ``verify_touches``
     touches at it (:func:`~graspmoduli.planning.verify_grasp`: the hand closes at the grasp on the real target, the
     estimate is updated and the grasp carried onto it), scored on the true target mesh and, with ``physics``,
@@ -300,7 +304,7 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
     end = trace[-1]
     pq = _posterior(path.end, path.frame.bounds_world(), end.terms.contacts, risk_samples, settings.get("seed", 0))
     chosen, ok_end = best_candidate(end.quality, end.residual, end.penetration,
-                                    None if pq is None else pq.p_force_closure)
+                                    pq.p_force_closure if (pq is not None and rank_by_posterior) else None)
     first = trace[0]
     cand = [{"final_quality": float(end.quality[i]), "estimate_success": bool(ok_end[i]),
              "source_quality": float(first.quality[i]),

@@ -7,6 +7,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+import torch
+
 from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_SPREAD_WEIGHT, GRASP_VERIFY_TOUCHES
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
 from graspmoduli.hands.hand import Hand
@@ -33,56 +36,12 @@ class NoLibraryGraspError(GraspModuliError):
         self.candidates = candidates
 
 
-def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand: str | Hand | None = None,
-          touches: int = 5, seed: int = 0, tries: int = 2, physics: bool = True,
-          verify_touches: int = GRASP_VERIFY_TOUCHES, spread_weight: float = GRASP_SPREAD_WEIGHT,
-          kappa: float = 0.0, risk_samples: int = GRASP_RISK_SAMPLES,
-          progress: Progress | None = None) -> LibraryGraspResult:
-    """A grasp for ``obj`` from a grasp library, in seconds instead of a plan from scratch.
+def _carry_nearest(lib, hand: Hand, rec: Reconstruction, table, tries: int, steps: dict, risk: dict,
+                   progress: Progress | None = None):
+    """Embed ``rec``, rank the prototypes and carry the nearest ones' grasps until one is force closed on the
+    estimate: ``(best (key, Carried, Prototype) or None, records, ranked, time of the ranking)``."""
+    from graspmoduli.library import carry, embed
 
-    The object is seen once and touched ``touches`` times (seed ``seed``; or a given reconstruction is used), its GP
-    mean is embedded (:func:`~graspmoduli.library.embed`) and the library's prototypes ranked by distance. The
-    nearest prototype is rotated onto it, and its grasps (each held in MuJoCo on the prototype) carried as one batch
-    along γ(t) from the prototype's estimate to the object's (:func:`~graspmoduli.library.carry`, with the steps and
-    iterations the library was built with); the best at
-    t = 1 (force closed on the estimate first, then the highest Q) is kept. If none is force closed on the
-    estimate, the next prototype is tried, up to ``tries`` prototypes, and the best of all is returned. ``physics``
-    checks it in MuJoCo on the true mesh (the primary verdict).
-
-    ``verify_touches`` (N > 0): before the grasp is committed the hand closes at it on the real object, up to N
-    times; each disagreement between felt and predicted contacts updates the estimate and carries the grasp onto
-    it (:func:`~graspmoduli.planning.verify_grasp`). ``spread_weight`` and ``kappa``: the objective's uncertainty
-    terms (:class:`~graspmoduli.planning.HandGraspObjective`'s ``w_spread`` and ``kappa``) on the carry and the
-    verify rounds (0: the mean shape's objective). ``risk_samples`` K > 0: each prototype's batch is ranked, after the
-    success rule, by its probability of force closure over K joint posterior samples of the estimate (seed
-    ``seed``; :func:`~graspmoduli.planning.posterior.posterior_quality`), and the final grasp's is reported.
-
-    Args:
-        library: a :class:`~graspmoduli.library.GraspLibrary`, a library folder, or None (the shipped library).
-
-    Raises:
-        LibraryError: the library is missing, of another format version, or empty.
-        NoLibraryGraspError: no tried prototype's grasp stayed force closed once settled on the object's path.
-        InvalidArgumentError: ``tries`` < 1, or a hand the library's grasps are not for.
-    """
-    from graspmoduli.library import GraspLibrary, carry, embed
-    from graspmoduli.library.matching import TRANSFER_SETTINGS
-
-    if int(tries) != tries or tries < 1:
-        raise InvalidArgumentError(f"tries must be a positive integer; received {tries!r}")
-    risk = _risk(verify_touches, spread_weight, kappa, risk_samples)
-    lib = library if isinstance(library, GraspLibrary) else GraspLibrary.load(library)
-    hand = load_hand(hand)
-    lib.prototypes[0].grasps.check_hand(hand)
-    object_model = obj.object if isinstance(obj, Reconstruction) else as_object(obj)
-    check_graspable(object_model)
-    rec = obj if isinstance(obj, Reconstruction) else reconstruct(object_model, touches=touches, seed=seed)
-    table = object_model.table_height
-    built = lib.meta.get("settings", {})  # carry as the build did: its coverage is measured with these
-    steps = {"steps": built.get("steps", TRANSFER_SETTINGS["steps"]),
-             "iters": built.get("transfer_iters", TRANSFER_SETTINGS["iters"]),
-             "final_iters": built.get("final_iters", TRANSFER_SETTINGS["final_iters"])}
-    t0 = time.perf_counter()
     query = embed(rec.surface, rec.observation.points.numpy(), table, yaws=1)
     ranked = lib.rank(query)
     t_rank = time.perf_counter()
@@ -108,6 +67,121 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
             best = (key, c, proto)
         if key is not None and key[0]:
             break
+    return best, tried, ranked, t_rank
+
+
+def _touches_for_the_grasp(lib, hand: Hand, obj: ObjectModel, rule: str, touches: int, seed: int, table, tries: int,
+                           steps: dict, risk: dict):
+    """See the object once, carry the nearest prototypes' grasps onto the view alone, and make ``touches`` probe
+    touches chosen by ``rule`` for that grasp (its contacts, weight 1, and the hand's collision samples within
+    1 cm of the estimate, weight 0.1); the reconstruction with those touches and the touches' record."""
+    import trimesh
+
+    from graspmoduli.exploration import TouchExplorer, make_strategy
+
+    t0 = time.perf_counter()
+    explorer = TouchExplorer(obj, touches=max(int(touches), 1), seed=seed)
+    t_sense = time.perf_counter() - t0
+    first = reconstruct(obj, observation=explorer.observation)
+    best, _, _, _ = _carry_nearest(lib, hand, first, table, tries, steps, risk)
+    record = {"rule": rule, "touches": 0, "first_grasp": None}
+    if best is not None and touches:
+        (_, _), c, proto = best
+        end = c.trace[-1]
+        i, _ = best_candidate(end.quality, end.residual, end.penetration)
+        contacts = end.terms.contacts[i].detach()
+        T, q = hand.split_state(end.x[i : i + 1])
+        samples = hand.collision_samples(hand.clamp_q(q), T, limits="ignore")[0].detach()
+        f, g = first.surface.value_and_gradient(samples)
+        near = samples[(f.abs() / g.norm(dim=-1).clamp_min(1e-12)) < 0.01]
+        explorer.targets = torch.cat([contacts, near]).numpy()
+        explorer.target_weights = np.concatenate([np.ones(len(contacts)), np.full(len(near), 0.1)])
+        explorer.target_truth = trimesh.proximity.closest_point(obj.mesh, contacts.numpy())[0]  # the oracle's only
+        strategy = make_strategy(rule, seed=seed)
+        strategy.reset(seed)
+        for _ in range(int(touches)):
+            explorer.touch(strategy.choose(explorer))
+        record.update(touches=int(touches), touched=list(explorer.touched), misses=explorer.misses,
+                      first_grasp={"prototype": proto.name, "quality": float(end.quality[i])})
+    rec = reconstruct(obj, observation=explorer.observation_with_touches())
+    rec = dataclasses.replace(rec, touches=int(touches), strategy=rule,
+                              timings={**rec.timings, "sense_s": t_sense})
+    return rec, record
+
+
+def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand: str | Hand | None = None,
+          touches: int = 5, seed: int = 0, tries: int = 2, physics: bool = True,
+          verify_touches: int = GRASP_VERIFY_TOUCHES, spread_weight: float = GRASP_SPREAD_WEIGHT,
+          kappa: float = 0.0, risk_samples: int = GRASP_RISK_SAMPLES, rank_by_posterior: bool = False,
+          touch_rule: str = "random", progress: Progress | None = None) -> LibraryGraspResult:
+    """A grasp for ``obj`` from a grasp library, in seconds instead of a plan from scratch.
+
+    The object is seen once and touched ``touches`` times (seed ``seed``; or a given reconstruction is used), its GP
+    mean is embedded (:func:`~graspmoduli.library.embed`) and the library's prototypes ranked by distance. The
+    nearest prototype is rotated onto it, and its grasps (each held in MuJoCo on the prototype) carried as one batch
+    along γ(t) from the prototype's estimate to the object's (:func:`~graspmoduli.library.carry`, with the steps and
+    iterations the library was built with); the best at
+    t = 1 (force closed on the estimate first, then the highest Q) is kept. If none is force closed on the
+    estimate, the next prototype is tried, up to ``tries`` prototypes, and the best of all is returned. ``physics``
+    checks it in MuJoCo on the true mesh (the primary verdict).
+
+    ``verify_touches`` (N > 0): before the grasp is committed the hand closes at it on the real object, up to N
+    times; each disagreement between felt and predicted contacts updates the estimate and carries the grasp onto
+    it (:func:`~graspmoduli.planning.verify_grasp`). ``spread_weight`` and ``kappa``: the objective's uncertainty
+    terms (:class:`~graspmoduli.planning.HandGraspObjective`'s ``w_spread`` and ``kappa``) on the carry and the
+    verify rounds (0: the mean shape's objective). ``risk_samples`` K > 0: the final grasp's probability of force
+    closure and lower Q quantile over K joint posterior samples of the estimate are reported (seed ``seed``;
+    :func:`~graspmoduli.planning.posterior.posterior_quality`); with ``rank_by_posterior`` they also rank each
+    prototype's batch after the success rule (off by default: on the held-out benchmark it held one object fewer).
+
+    ``touch_rule`` chooses the ``touches`` probe touches: ``"random"`` (random approach rays), ``"max_variance"``
+    (the highest posterior variance on the estimate, :class:`~graspmoduli.exploration.MaxVarianceStrategy`), or
+    for the grasp that will be executed — a first grasp is carried onto the view alone and the touches go where they
+    remove the most variance at its contacts (``"grasp_variance"``), or, privileged, where a simulated touch brings
+    the estimate nearest the real surface at them (``"grasp_oracle"``, a reference, not for a robot). The time of
+    that first grasp and of choosing the touches counts after sensing.
+
+    Args:
+        library: a :class:`~graspmoduli.library.GraspLibrary`, a library folder, or None (the shipped library).
+
+    Raises:
+        LibraryError: the library is missing, of another format version, or empty.
+        NoLibraryGraspError: no tried prototype's grasp stayed force closed once settled on the object's path.
+        InvalidArgumentError: ``tries`` < 1, or a hand the library's grasps are not for.
+    """
+    from graspmoduli.library import GraspLibrary
+    from graspmoduli.library.matching import TRANSFER_SETTINGS
+
+    if int(tries) != tries or tries < 1:
+        raise InvalidArgumentError(f"tries must be a positive integer; received {tries!r}")
+    risk = _risk(verify_touches, spread_weight, kappa, risk_samples)
+    lib = library if isinstance(library, GraspLibrary) else GraspLibrary.load(library)
+    hand = load_hand(hand)
+    lib.prototypes[0].grasps.check_hand(hand)
+    object_model = obj.object if isinstance(obj, Reconstruction) else as_object(obj)
+    check_graspable(object_model)
+    rules = ("random", "max_variance", "grasp_variance", "grasp_oracle")
+    if touch_rule not in rules:
+        raise InvalidArgumentError(f"touch_rule must be one of {', '.join(rules)}; received {touch_rule!r}")
+    if isinstance(obj, Reconstruction) and touch_rule != "random":
+        raise InvalidArgumentError("a given reconstruction has its touches already; touch_rule needs an object")
+    rec = obj if isinstance(obj, Reconstruction) else None
+    if rec is None and touch_rule in ("random", "max_variance"):
+        rec = reconstruct(object_model, touches=touches, seed=seed, strategy=touch_rule)
+    table = object_model.table_height
+    built = lib.meta.get("settings", {})  # carry as the build did: its coverage is measured with these
+    steps = {"steps": built.get("steps", TRANSFER_SETTINGS["steps"]),
+             "iters": built.get("transfer_iters", TRANSFER_SETTINGS["iters"]),
+             "final_iters": built.get("final_iters", TRANSFER_SETTINGS["final_iters"])}
+    t_touch = 0.0
+    touch_record = None
+    if touch_rule not in ("random", "max_variance"):  # touches chosen for the grasp: a first grasp on the view alone
+        t_a = time.perf_counter()
+        rec, touch_record = _touches_for_the_grasp(lib, hand, object_model, touch_rule, touches, seed, table, tries,
+                                                   steps, risk)
+        t_touch = time.perf_counter() - t_a - rec.timings.get("sense_s", 0.0)
+    t0 = time.perf_counter()
+    best, tried, ranked, t_rank = _carry_nearest(lib, hand, rec, table, tries, steps, risk, progress)
     if best is None:
         raise NoLibraryGraspError(
             f"no grasp of the {len(tried)} nearest prototypes ({', '.join(r['prototype'] for r in tried)}) stayed "
@@ -118,10 +192,11 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
                          params=proto.object.params, source=f"grasp library {lib.meta.get('name')}")
     settings = {**steps, "method": "lbfgs", "track": True, "warm_start": True, "seed": seed,
                 "verify_touches": int(verify_touches), "spread_weight": float(spread_weight), "kappa": float(kappa),
-                "risk_samples": int(risk_samples)}
+                "risk_samples": int(risk_samples), "rank_by_posterior": bool(rank_by_posterior)}
     result = transfer_result(hand, c.path, c.trace, c.x0, source, object_model, table, settings, t0, 0.0,
                              physics=False, made_by="library", source_made_by="library",
                              verify_touches=verify_touches, objective_kw=risk, risk_samples=risk_samples,
+                             rank_by_posterior=rank_by_posterior,
                              extra={"prototype": proto.name, "library": f"{lib.meta.get('name')} "
                                                                         f"v{lib.meta.get('version')}"})
     t_done = time.perf_counter()
@@ -130,8 +205,9 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     result = dataclasses.replace(result, physics=sim)
     timings = {"sense_s": rec.timings.get("sense_s"), "fit_s": rec.timings.get("fit_s"),
                "embed_and_rank_s": t_rank - t0, "transfers_s": sum(r["seconds"] for r in tried),
-               "after_sensing_s": t_done - t0 + rec.timings.get("fit_s", 0.0), "physics_s": t_phys - t_done,
+               "touch_choice_s": t_touch,
+               "after_sensing_s": t_done - t0 + rec.timings.get("fit_s", 0.0) + t_touch, "physics_s": t_phys - t_done,
                "verify_s": result.timings.get("verify_time_s", 0.0)}
     meta = {"name": lib.meta.get("name"), "version": lib.meta.get("version"), "path": str(lib.path),
             "prototypes": len(lib), "grasps": lib.n_grasps}
-    return LibraryGraspResult(result, rec, meta, proto.name, tried, timings, seed)
+    return LibraryGraspResult(result, rec, meta, proto.name, tried, timings, seed, touch_record)

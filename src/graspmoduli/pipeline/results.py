@@ -701,6 +701,8 @@ class LibraryGraspResult(_Verdicts):
     candidates: list[dict[str, Any]]
     timings: dict[str, float]
     seed: int = 0
+    #: the touches chosen for a first grasp (``touch_rule`` other than random / max_variance), else None
+    touch_choice: dict[str, Any] | None = None
 
     @property
     def grasp(self) -> HandGrasp:
@@ -731,7 +733,10 @@ class LibraryGraspResult(_Verdicts):
                 "transfer": {k: t[k] for k in ("steps", "iters", "final_iters", "final_quality", "final_residual_m",
                                                "final_penetration_m", "source_quality", "verify_touches",
                                                "spread_weight", "kappa")},
-                "verification": t["verification"], "posterior": t["posterior"], "timings": self.timings,
+                "verification": t["verification"], "posterior": t["posterior"],
+                "touches": {"count": self.reconstruction.touches, "rule": self.reconstruction.strategy,
+                            "chosen_for": self.touch_choice},
+                "timings": self.timings,
                 "units": {"distance_cm3": "cm^3 (symmetric difference of the estimated shapes)", "time": "s"}}
 
     def summary(self) -> str:
