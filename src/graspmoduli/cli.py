@@ -190,8 +190,11 @@ def _cmd_deform(args: argparse.Namespace) -> int:
 
 
 def _risk(args: argparse.Namespace) -> dict:
-    return {"verify_touches": args.verify_touches, "spread_weight": args.spread_weight, "kappa": args.kappa,
-            "risk_samples": args.risk_samples, "rank_by_posterior": args.rank_by_risk}
+    out = {"verify_touches": args.verify_touches, "spread_weight": args.spread_weight, "kappa": args.kappa,
+           "risk_samples": args.risk_samples}
+    if hasattr(args, "rank_by_risk"):
+        out["rank_by_posterior"] = args.rank_by_risk
+    return out
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
@@ -229,7 +232,8 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
     lib = gm.GraspLibrary.load(args.library)
     try:
         r = _run("grasp", gm.grasp, obj=_object(args), library=lib, hand=args.hand, touches=args.touches,
-                 seed=args.seed, tries=args.tries, physics=not args.no_physics, **_risk(args))
+                 seed=args.seed, tries=args.tries, physics=not args.no_physics, touch_rule=args.touch_rule,
+                 **_risk(args))
     except NoLibraryGraspError as exc:
         with run_folder(args.out, kind="grasp", seeds={"seed": args.seed}) as tmp:
             write_json(tmp / "metrics.json", {"success": False, "reason": str(exc), "candidates": exc.candidates})
@@ -316,7 +320,8 @@ def _cmd_explore(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------------------------- the parser
-def _risk_options(verify_touches: int, spread_weight: float, risk_samples: int) -> argparse.ArgumentParser:
+def _risk_options(verify_touches: int, spread_weight: float, risk_samples: int, *,
+                  rank: bool = True) -> argparse.ArgumentParser:
     """The uncertainty options (verify touches, the GP's spread in the objective), with these defaults."""
     risk = argparse.ArgumentParser(add_help=False)
     risk.add_argument("--verify-touches", type=_NONNEG_INT, default=verify_touches, metavar="N",
@@ -332,8 +337,9 @@ def _risk_options(verify_touches: int, spread_weight: float, risk_samples: int) 
     risk.add_argument("--risk-samples", type=_NONNEG_INT, default=risk_samples, metavar="K",
                       help="joint posterior samples of the estimate: the grasp's probability of force closure over "
                            f"them is reported (default {risk_samples}; 0: none)")
-    risk.add_argument("--rank-by-risk", action="store_true",
-                      help="rank the candidate grasps by that probability after the success rule (default: by Q)")
+    if rank:
+        risk.add_argument("--rank-by-risk", action="store_true",
+                          help="rank the candidate grasps by that probability after the success rule (default: by Q)")
     return risk
 
 
@@ -363,7 +369,7 @@ def _parents() -> dict[str, argparse.ArgumentParser]:
     pair.add_argument("--source", required=True, help="built-in name or mesh path")
     pair.add_argument("--target", required=True, help="built-in name or mesh path")
     return {"object": obj, "scale": scale, "seed": seed, "out": out, "hand": hand, "touches": touches, "pair": pair,
-            "risk": _risk_options(0, 0.0, 0),
+            "risk": _risk_options(0, 0.0, 0), "risk_plan": _risk_options(0, 0.0, 0, rank=False),
             "risk_grasp": _risk_options(GRASP_VERIFY_TOUCHES, GRASP_SPREAD_WEIGHT, GRASP_RISK_SAMPLES)}
 
 
@@ -394,7 +400,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_reconstruct)
 
     s = sub.add_parser("plan", help="plan a grasp from scratch (simulated annealing; the baseline)",
-                       parents=[P["object"], P["scale"], P["hand"], P["touches"], P["seed"], P["out"], P["risk"]])
+                       parents=[P["object"], P["scale"], P["hand"], P["touches"], P["seed"], P["out"], P["risk_plan"]])
     s.add_argument("--chains", type=_POS_INT, default=16, help="annealing chains (default 16)")
     s.add_argument("--iters", type=_NONNEG_INT, default=100, help="annealing iterations (default 100)")
     s.add_argument("--no-physics", action="store_true",
@@ -425,6 +431,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--library", help="grasp library folder (default: the shipped models/grasp_library)")
     s.add_argument("--tries", type=_POS_INT, default=2,
                    help="prototypes tried, nearest first, until one's grasp is force closed on the estimate (default 2)")
+    s.add_argument("--touch-rule", choices=["random", "max_variance", "grasp_variance", "grasp_oracle"],
+                   default="random",
+                   help="where the --touches probe touches go: random rays (default), the highest posterior variance, "
+                        "where they remove the most variance at a first grasp carried onto the view alone "
+                        "(grasp_variance), or the privileged reference grasp_oracle (uses the true mesh)")
     phys = s.add_mutually_exclusive_group()
     phys.add_argument("--validate", action="store_true",
                       help="check the grasp in MuJoCo on the true mesh (the default; the primary verdict)")

@@ -203,20 +203,21 @@ def save_verify_figure(path: str | Path, panels: Sequence[tuple[str, trimesh.Tri
     and the grasp before the verify touches, after them (the felt contacts in red), and the real object."""
     path = Path(path)
     n = len(panels)
-    fig = plt.figure(figsize=(3.8 * n, 4.2), dpi=110)
+    fig = plt.figure(figsize=(4.2 * n, 4.4), dpi=110)
     allv = np.vstack([m.vertices for _, s, hands, _ in panels for m in (s, *hands)])
     lo, hi = allv.min(0), allv.max(0)
     colors = [(0.7, 0.85, 0.7), (0.6, 0.8, 0.95), (0.85, 0.75, 0.6)]
     for j, (name, surface, hand_meshes, pts) in enumerate(panels):
         ax = fig.add_subplot(1, n, j + 1, projection="3d")
+        ax.computed_zorder = False  # draw in call order: the contacts stay visible over the meshes
         draw_mesh(ax, surface, color=colors[j % len(colors)], alpha=0.8)
         for m in hand_meshes:
             draw_mesh(ax, m, color=(0.72, 0.74, 0.78), alpha=0.45)
         if pts is not None and len(pts):
-            ax.scatter(*np.asarray(pts).T, color="red", s=14, depthshade=False)
+            ax.scatter(*np.asarray(pts).T, color="red", s=40, depthshade=False, zorder=10)
         _set_equal(ax, lo, hi)
         _clean(ax, name)
-    fig.subplots_adjust(left=0.02, right=0.98, top=0.86, bottom=0.02, wspace=0.05)
+    fig.subplots_adjust(left=0.02, right=0.98, top=0.84, bottom=0.02, wspace=0.05)
     return _finish(fig, path, title, tight=False)
 
 

@@ -177,3 +177,54 @@ def test_the_shipped_policy_loads_by_name_and_acts():
         strat.choose(TouchExplorer(make_object("box"), n_directions=24))
     with pytest.raises(InvalidArgumentError, match="received obs of shape"):
         strat.choose(ex, ex.observation_vector()[:-1])
+
+
+def test_grasp_variance_gain_is_the_variance_a_touch_removes():
+    """Naive-vs-fast: the rule's closed-form gain cov(x, p)² / (v(p) + σ²) at the grasp's points equals the drop of
+    the posterior variance there after adding candidate p to a copy of the GP."""
+    import copy
+
+    from graspmoduli.exploration import GraspVarianceStrategy
+
+    ex = TouchExplorer(make_object("box"), seed=1, n_directions=12)
+    c = ex.candidates()
+    targets = c.points[[0, 5]] + 0.01 * c.normals[[0, 5]]
+    ex.targets, ex.target_weights = targets, np.array([1.0, 0.5])
+    k = GraspVarianceStrategy().choose(ex)
+    x = torch.from_numpy(targets)
+    v0 = ex.gp.variance(x).numpy()
+    drops = []
+    for j in range(len(c.points)):
+        gp = copy.deepcopy(ex.gp)
+        gp.add_observations(torch.from_numpy(c.points[j : j + 1]))
+        drops.append(float((np.array([1.0, 0.5]) * (v0 - gp.variance(x).numpy())).sum()))
+    assert k == int(np.argmax(drops))
+    ex.touch(k)
+    assert GraspVarianceStrategy().choose(ex) != k  # a touch already made is not repeated
+    assert make_strategy("grasp_variance").name == "grasp_variance"
+    with pytest.raises(InvalidArgumentError, match="targets"):
+        GraspVarianceStrategy().choose(TouchExplorer(make_object("box"), seed=1, n_directions=4))
+    with pytest.raises(InvalidArgumentError, match="target_truth"):
+        make_strategy("grasp_oracle").choose(ex)
+
+
+def test_grasp_oracle_picks_the_touch_that_fixes_the_estimate_at_the_grasp():
+    import copy
+
+    import trimesh
+
+    ex = TouchExplorer(make_object("box"), seed=1, n_directions=12)
+    truth = trimesh.proximity.closest_point(ex.obj.mesh, ex.candidates().points[[2, 7]])[0]
+    ex.target_truth = truth
+    k = make_strategy("grasp_oracle").choose(ex)
+
+    def err(e):
+        f, g = e.gp.value_and_gradient(torch.from_numpy(truth))
+        return float((f.abs() / g.norm(dim=-1)).mean())
+
+    errs = []
+    for j in range(ex.n_directions):
+        e2 = copy.deepcopy(ex)
+        e2.touch(j)
+        errs.append(err(e2))
+    assert errs[k] == pytest.approx(min(errs), abs=1e-12)

@@ -88,6 +88,24 @@ def test_object_outside_the_hands_range_is_never_a_silent_success(serial_library
 def test_bad_arguments(serial_library):
     with pytest.raises(InvalidArgumentError, match="tries"):
         gm.grasp("box", library=serial_library, tries=0)
+    with pytest.raises(InvalidArgumentError, match="touch_rule"):
+        gm.grasp("box", library=serial_library, touch_rule="nearest")
+    with pytest.raises(InvalidArgumentError, match="verify_touches"):
+        gm.grasp("box", library=serial_library, verify_touches=1.5)
+    with pytest.raises(InvalidArgumentError, match="touches already"):
+        gm.grasp(gm.reconstruct("box", touches=1), library=serial_library, touch_rule="grasp_variance")
+
+
+def test_touches_chosen_for_the_grasp(serial_library):
+    r = gm.grasp(make_object("bottle"), library=serial_library, seed=3, physics=False, touches=3,
+                 touch_rule="grasp_variance", verify_touches=0)
+    t = r.touch_choice
+    assert t["rule"] == "grasp_variance" and t["touches"] == 3 and len(t["touched"]) == 3
+    assert len(set(t["touched"])) == 3  # each touch goes somewhere new for the grasp
+    assert r.reconstruction.strategy == "grasp_variance" and r.reconstruction.touches == 3
+    assert r.reconstruction.observation.n_haptic == 3 - t["misses"]
+    assert r.timings["touch_choice_s"] > 0
+    assert r.to_json()["touches"]["chosen_for"] == t
 
 
 def test_cli_grasp_and_library_info(serial_library, tmp_path, capsys):

@@ -316,6 +316,7 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
     verification, before = None, None
     if verify_touches:
         v, verification = _verify(hand, path.end, last, target, verify_touches, table, objective_kw)
+        verification["true_residual_before_m"] = _true_score(hand, target, last.x, last.terms.contacts[0]).residual_m
         before = (path.end, last)
         path = ShapePath(path.start, v.surface)  # S_1 is now the touched estimate
         last = dataclasses.replace(v.step, t=1.0)

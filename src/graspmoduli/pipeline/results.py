@@ -519,12 +519,14 @@ class TransferResult(_Verdicts):
         T1, q1 = self.hand.split_state(self.trace[-1].x[:1])
         felt = [p for r in self.verification["rounds"] for p in r["felt"] if p is not None]
         v = self.verification
-        res = "" if self.true_mesh is None else f", {self.true_mesh.residual_m * 1000:.1f} mm off"
+        res = "" if self.true_mesh is None else f"\n(contacts {self.true_mesh.residual_m * 1000:.1f} mm off)"
+        was = v.get("true_residual_before_m")
+        was = "" if was is None else f"\n(contacts {was * 1000:.1f} mm off the real object)"
         return save_verify_figure(path, [
-            ("before the touches", extract_level_set(old_surface, resolution=41).mesh, self.hand.meshes(q0, T0), None),
-            (f"after {v['touches']} touch{'es' if v['touches'] != 1 else ''}",
+            (f"the estimate before the touches{was}", extract_level_set(old_surface, resolution=41).mesh, self.hand.meshes(q0, T0), None),
+            (f"after {v['touches']} touch{'es' if v['touches'] != 1 else ''}\n(felt contacts in red)",
              extract_level_set(self.path.end, resolution=41).mesh, self.hand.meshes(q1, T1), np.array(felt)),
-            (f"the real object{res}", self.target.mesh, self.hand.meshes(q1, T1), None)],
+            (f"the real object and the final grasp{res}", self.target.mesh, self.hand.meshes(q1, T1), None)],
             title=f"{self.target.name}: verify touches ({'contacts agreed' if v['agreed'] else 'budget spent'})")
 
 
