@@ -310,6 +310,7 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
              "source_quality": float(first.quality[i]),
              **({} if pq is None else {"p_force_closure": float(pq.p_force_closure[i])})}
             for i in range(end.x.shape[0])]
+    settled = trace[0]  # every candidate, settled on S_0
     trace = [st.select(chosen) for st in trace]
     last = trace[-1]
     ok = bool(ok_end[chosen])
@@ -320,8 +321,20 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
         before = (path.end, last)
         path = ShapePath(path.start, v.surface)  # S_1 is now the touched estimate
         last = dataclasses.replace(v.step, t=1.0)
-        trace = trace + [last]
         ok = bool(succeeded(last.quality, last.residual, last.penetration)[0])
+        verification["recarried"] = False
+        if not ok:  # the carry onto the touched estimate lost the grasp: carry every candidate onto it afresh
+            again = transfer_hand(path, settled.x, np.linspace(0.0, 1.0, int(settings["steps"]) + 1)[1:],
+                                  method=settings.get("method", "lbfgs"), iters=int(settings["iters"]),
+                                  final_iters=int(settings["final_iters"]), track=settings.get("track", True),
+                                  warm_start=settings.get("warm_start", True), hand=hand, table_height=table,
+                                  **(objective_kw or {}))[-1]
+            i, ok_again = best_candidate(again.quality, again.residual, again.penetration)
+            verification["recarried"] = True
+            verification["recarried_success"] = bool(ok_again[i])
+            if ok_again[i]:
+                last, ok = again.select(int(i)), True
+        trace = trace + [last]
     if pq is not None and verification is not None:  # the final grasp on the touched estimate
         pq = _posterior(path.end, path.frame.bounds_world(), last.terms.contacts, risk_samples, settings.get("seed", 0))
         chosen_pq = 0
