@@ -102,3 +102,22 @@ def test_plan_and_transfer_verify_by_touch_and_report_the_posterior(tmp_path):
     assert t.settings["verify_touches"] == 1 and t.settings["risk_samples"] == 4
     with pytest.raises(InvalidArgumentError, match="spread_weight"):
         jobs.plan(make_object("bottle"), spread_weight=-1.0)
+
+
+def test_a_verify_that_loses_force_closure_carries_every_candidate_again(monkeypatch):
+    from graspmoduli.planning import verify as verify_module
+
+    real = verify_module.verify_grasp
+
+    def lost(*args, **kw):  # the touched estimate as measured, but the carry onto it "lost" the grasp
+        v = real(*args, **kw)
+        return dataclasses.replace(v, step=dataclasses.replace(v.step, quality=np.zeros(1)))
+
+    monkeypatch.setattr(jobs, "verify_grasp", lost)
+    t = jobs.transfer(make_object("box"), make_object("bottle"), steps=2, physics=False, verify_touches=1,
+                      candidates=2)
+    v = t.verification
+    assert v["recarried"] is True
+    assert t.estimate_success == v["recarried_success"]
+    if t.estimate_success:  # the fresh carry's grasp, on the touched estimate
+        assert t.trace[-1].quality[0] > 0 and t.trace[-1].t == 1.0
