@@ -37,9 +37,9 @@ from graspmoduli.hands.sdh import FINGERS as FINGER_LINKS
 from graspmoduli.planning.transfer import HandStep, transfer_hand
 from graspmoduli.surfaces.paths import ShapePath
 
-__all__ = ["VERIFY_TOLERANCE", "VerifyRound", "Verified", "verify_grasp"]
+__all__ = ["VERIFY_TOLERANCE", "FingerTouch", "Verified", "VerifyRound", "close_along", "verify_grasp"]
 
-#: metres: felt and predicted contacts closer than this confirm the grasp
+#: metres: a finger whose touch (:attr:`FingerTouch.error`) is within this of the prediction agrees
 VERIFY_TOLERANCE = 0.002
 
 _PROX = {"F1": 1, "F2": 3, "F3": 5}  # the SDH's proximal joint of each finger (distal = +1)
@@ -57,7 +57,7 @@ class VerifyRound:
     added_surface: int  # surface points added to the GP
     added_free: int  # free-space points added
     quality_before: float  # Q on the old estimate
-    quality_after: float | None  # Q on the updated estimate after the carry (None: the round agreed)
+    quality_after: float | None  # Q on the updated estimate after the carry (None: no carry, the round ended it)
     residual_after: float | None
     seconds: float
 
@@ -230,6 +230,8 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
         stalls = [t.stall for t in felt_fingers if t.stall is not None]
         if stalls:
             surf = np.concatenate([surf, np.array(stalls)])
+        if surf.shape[0]:  # the model cube bounds what the GP can take (the object lies well inside it)
+            surf = surf[(gp.frame.to_model(torch.from_numpy(surf)).abs() <= gp.frame.side / 2).all(-1).numpy()]
         free = torch.from_numpy(np.concatenate([t.swept for t in felt_fingers]))
         new = copy.deepcopy(gp)
         n_free = 0
