@@ -4,7 +4,7 @@ Every held-out object of ``bench_grasp.py`` (draws of ``envs/heldout.toml`` and 
 ``models/meshes/ycb``, none used to build the library) is seen once and touched 5 times with the probe (seed 0),
 then grasped by ``graspmoduli.grasp`` in each variant:
 
-  mean            the nearest prototypes' grasps carried onto the mean shape (the shipped default before these);
+  mean            the nearest prototypes' grasps carried onto the mean shape, nothing else;
   spread          + the objective's spread term (contacts drawn to where the surface is known, ``spread_weight``);
   verify          + up to 3 verify touches: the hand closes at the grasp on the real object, the estimate is
                   updated with what it felt and the grasp carried onto the new estimate;

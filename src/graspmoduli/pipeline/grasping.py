@@ -89,8 +89,11 @@ def _posterior(surface, bounds: np.ndarray, contacts: torch.Tensor, samples: int
     return posterior_quality(surface, contacts, z, rho, samples=samples, seed=seed)
 
 
-def _risk(verify_touches: int, spread_weight: float, kappa: float, risk_samples: int = 0) -> dict:
+def _risk(verify_touches: int, spread_weight: float, kappa: float, risk_samples: int = 0,
+          rank_by_posterior: bool = False) -> dict:
     """Check the uncertainty options; the objective's keywords for them."""
+    if rank_by_posterior and not risk_samples:
+        raise InvalidArgumentError("rank_by_posterior needs risk_samples > 0 (the posterior samples it ranks by)")
     for name, v in (("verify_touches", verify_touches), ("risk_samples", risk_samples)):
         if int(v) != v or v < 0:
             raise InvalidArgumentError(f"{name} must be a non-negative integer; received {v!r}")
@@ -153,6 +156,7 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
         step = HandStep(1.0, x.detach(), np.array([q]), terms.signed_quality.detach().numpy(),
                         terms.contact_residual.numpy(), terms.penetration.numpy(), 0.0, terms)
         v, verification = _verify(hand, gp, step, obj, verify_touches, obj.table_height, risk)
+        verification["true_residual_before_m"] = _true_score(hand, obj, x, terms.contacts[0]).residual_m
         x, terms, q, surface = v.step.x, v.step.terms, float(v.step.quality[0]), v.surface
     res, pen = float(terms.contact_residual[0]), float(terms.penetration[0])
     ok = bool(succeeded(q, res, pen))
@@ -205,7 +209,7 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
         InvalidArgumentError: bad settings, a grasp for another hand, or a source grasp (given, or every planned
             one) that is not force closed on the source.
     """
-    risk = _risk(verify_touches, spread_weight, kappa, risk_samples)
+    risk = _risk(verify_touches, spread_weight, kappa, risk_samples, rank_by_posterior)
     if steps < 1:
         raise InvalidArgumentError(f"steps must be >= 1; received {steps}")
     track = method == "lbfgs" if track is None else track
@@ -323,18 +327,20 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
         last = dataclasses.replace(v.step, t=1.0)
         ok = bool(succeeded(last.quality, last.residual, last.penetration)[0])
         verification["recarried"] = False
-        if not ok:  # the carry onto the touched estimate lost the grasp: carry every candidate onto it afresh
+        trace = trace + [last]
+        if not ok:  # the touched estimate lost the grasp (the success rule fails there): carry every candidate afresh
             again = transfer_hand(path, settled.x, np.linspace(0.0, 1.0, int(settings["steps"]) + 1)[1:],
                                   method=settings.get("method", "lbfgs"), iters=int(settings["iters"]),
                                   final_iters=int(settings["final_iters"]), track=settings.get("track", True),
                                   warm_start=settings.get("warm_start", True), hand=hand, table_height=table,
-                                  **(objective_kw or {}))[-1]
-            i, ok_again = best_candidate(again.quality, again.residual, again.penetration)
+                                  **(objective_kw or {}))
+            i, ok_again = best_candidate(again[-1].quality, again[-1].residual, again[-1].penetration)
             verification["recarried"] = True
             verification["recarried_success"] = bool(ok_again[i])
-            if ok_again[i]:
-                last, ok = again.select(int(i)), True
-        trace = trace + [last]
+            if ok_again[i]:  # that candidate's carry along the path to the touched estimate is the result's trace
+                chosen, ok = int(i), True
+                trace = [st.select(chosen) for st in [settled, *again]]
+                last = trace[-1]
     if pq is not None and verification is not None:  # the final grasp on the touched estimate
         pq = _posterior(path.end, path.frame.bounds_world(), last.terms.contacts, risk_samples, settings.get("seed", 0))
         chosen_pq = 0

@@ -154,7 +154,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
 
     if int(tries) != tries or tries < 1:
         raise InvalidArgumentError(f"tries must be a positive integer; received {tries!r}")
-    risk = _risk(verify_touches, spread_weight, kappa, risk_samples)
+    risk = _risk(verify_touches, spread_weight, kappa, risk_samples, rank_by_posterior)
     lib = library if isinstance(library, GraspLibrary) else GraspLibrary.load(library)
     hand = load_hand(hand)
     lib.prototypes[0].grasps.check_hand(hand)
@@ -179,7 +179,8 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         t_a = time.perf_counter()
         rec, touch_record = _touches_for_the_grasp(lib, hand, object_model, touch_rule, touches, seed, table, tries,
                                                    steps, risk)
-        t_touch = time.perf_counter() - t_a - rec.timings.get("sense_s", 0.0)
+        # the first grasp and the choice of the touches; the view and the final fit are counted as usual
+        t_touch = time.perf_counter() - t_a - rec.timings.get("sense_s", 0.0) - rec.timings.get("fit_s", 0.0)
     t0 = time.perf_counter()
     best, tried, ranked, t_rank = _carry_nearest(lib, hand, rec, table, tries, steps, risk, progress)
     if best is None:
