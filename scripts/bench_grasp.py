@@ -95,6 +95,29 @@ def run_one(spec, method: str, seed: int = 0, index: int = 0) -> dict:
     return rec
 
 
+def heldout_specs(draws: int, ycb) -> list[tuple[str, object]]:
+    """The held-out objects: ``draws`` draws of envs/heldout.toml, then the named YCB scans."""
+    return [("heldout", i) for i in range(draws)] + [("ycb", n) for n in ycb]
+
+
+def run_on_ray(fn, jobs: list[tuple], workers: int, desc: str) -> list[dict]:
+    """``fn(*job)`` for every job on a local Ray cluster of ``workers`` CPUs (one CPU per task), with a progress
+    bar; the records in the order they finish."""
+    import ray
+    from tqdm import tqdm
+
+    ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    task = ray.remote(num_cpus=1, max_retries=0)(fn)
+    pending, records = [task.remote(*job) for job in jobs], []
+    with tqdm(total=len(pending), desc=desc) as bar:
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            records.append(ray.get(ready[0]))
+            bar.update()
+    ray.shutdown()
+    return records
+
+
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     if n == 0:
         return (math.nan, math.nan)
@@ -175,21 +198,9 @@ def main() -> None:
         t0 = time.perf_counter()
         GraspLibrary.load()
         loads.append(time.perf_counter() - t0)
-    import ray
-    from tqdm import tqdm
-
-    specs = [("heldout", i) for i in range(args.heldout_draws)] + [("ycb", n) for n in args.ycb]
-    ray.init(num_cpus=args.workers, include_dashboard=False, log_to_driver=False)
-    task = ray.remote(num_cpus=1, max_retries=0)(run_one)
-    refs = [task.remote(s, m, 0, i) for i, s in enumerate(specs) for m in args.methods]
-    records = []
-    with tqdm(total=len(refs), desc="bench_grasp") as bar:
-        pending = list(refs)
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            records.append(ray.get(ready[0]))
-            bar.update()
-    ray.shutdown()
+    specs = heldout_specs(args.heldout_draws, args.ycb)
+    records = run_on_ray(run_one, [(s, m, 0, i) for i, s in enumerate(specs) for m in args.methods], args.workers,
+                         "bench_grasp")
     records.sort(key=lambda r: (r["index"], METHODS.index(r["method"])))
     print(table(records))
     print(f"\nGraspLibrary.load(): median {np.median(loads) * 1000:.0f} ms of 5 (target < 1 s)")

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_grasp import YCB, _label, _object, wilson  # noqa: E402
+from bench_grasp import YCB, _label, _object, heldout_specs, run_on_ray, wilson  # noqa: E402
 
 from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_SPREAD_WEIGHT, GRASP_VERIFY_TOUCHES  # noqa: E402
 
@@ -134,21 +134,9 @@ def main() -> None:
     if args.replot:
         print(table([r for f in args.replot for r in json.loads(f.read_text())["records"]]))
         return
-    import ray
-    from tqdm import tqdm
-
-    specs = [("heldout", i) for i in range(args.heldout_draws)] + [("ycb", n) for n in args.ycb]
-    ray.init(num_cpus=args.workers, include_dashboard=False, log_to_driver=False)
-    task = ray.remote(num_cpus=1, max_retries=0)(run_one)
-    refs = [task.remote(s, v, 0, i) for i, s in enumerate(specs) for v in args.variants]
-    records = []
-    with tqdm(total=len(refs), desc="bench_hold") as bar:
-        pending = list(refs)
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            records.append(ray.get(ready[0]))
-            bar.update()
-    ray.shutdown()
+    specs = heldout_specs(args.heldout_draws, args.ycb)
+    records = run_on_ray(run_one, [(s, v, 0, i) for i, s in enumerate(specs) for v in args.variants], args.workers,
+                         "bench_hold")
     order = list(VARIANTS)
     records.sort(key=lambda r: (r["index"], order.index(r["variant"])))
     print(table(records))

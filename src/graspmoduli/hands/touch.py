@@ -31,7 +31,8 @@ from graspmoduli.sensing.touch import TouchResult, check_rays
 
 __all__ = ["HandContact", "HandTouchResult", "SDHTouch", "palm_frame_along"]
 
-_PROX = {"F1": 1, "F2": 3, "F3": 5}  # q index of each finger's proximal joint (distal = +1)
+#: q index of each SDH finger's proximal joint (its distal joint is the next)
+PROXIMAL_JOINT = {"F1": 1, "F2": 3, "F3": 5}
 
 
 def palm_frame_along(origin: np.ndarray, direction: np.ndarray) -> np.ndarray:
@@ -172,7 +173,7 @@ class SDHTouch:
     def _close(self, hand: SDH, mesh: trimesh.Trimesh, finger: str, q: torch.Tensor, Tt: torch.Tensor):
         prox_link, dist_link = FINGERS[finger]
         pads = [p for p in hand.pads if p.name.startswith(finger)]
-        j = _PROX[finger]
+        j = PROXIMAL_JOINT[finger]
         q = q.clone()
         body = torch.cat([hand.collision_points[prox_link], hand.collision_points[dist_link]])
         n_prox = hand.collision_points[prox_link].shape[0]

@@ -34,6 +34,7 @@ import torch
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.hands.hand import Hand
 from graspmoduli.hands.sdh import FINGERS as FINGER_LINKS
+from graspmoduli.hands.touch import PROXIMAL_JOINT
 from graspmoduli.planning.transfer import HandStep, transfer_hand
 from graspmoduli.surfaces.paths import ShapePath
 
@@ -41,9 +42,6 @@ __all__ = ["VERIFY_TOLERANCE", "FingerTouch", "Verified", "VerifyRound", "close_
 
 #: metres: a finger whose touch (:attr:`FingerTouch.error`) is within this of the prediction agrees
 VERIFY_TOLERANCE = 0.002
-
-_PROX = {"F1": 1, "F2": 3, "F3": 5}  # the SDH's proximal joint of each finger (distal = +1)
-
 
 @dataclass(frozen=True)
 class VerifyRound:
@@ -81,7 +79,6 @@ class Verified:
     step: HandStep  # the grasp on ``surface`` (one element)
     surface: object  # the updated GP (the input one when nothing was added)
     rounds: list[VerifyRound] = field(default_factory=list)
-    steps: list[HandStep] = field(default_factory=list)  # every carry's trace, concatenated
 
     @property
     def agreed(self) -> bool:
@@ -96,7 +93,7 @@ def _opened(q: np.ndarray, fingers, open_by: float, lower: np.ndarray) -> np.nda
     """``q`` with each of ``fingers``' proximal and distal joints opened by ``open_by`` (not past the limits)."""
     q = q.copy()
     for f in fingers:
-        for j in (_PROX[f], _PROX[f] + 1):
+        for j in (PROXIMAL_JOINT[f], PROXIMAL_JOINT[f] + 1):
             q[j] = max(q[j] - open_by, lower[j])
     return q
 
@@ -157,7 +154,7 @@ def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, 
     T = torch.from_numpy(np.asarray(T_world_palm, dtype=float))[None].expand(n, 4, 4)
     out = []
     for f in fingers:
-        j = [_PROX[f], _PROX[f] + 1]
+        j = [PROXIMAL_JOINT[f], PROXIMAL_JOINT[f] + 1]
         qs = np.repeat(q_grasp[None], n, axis=0)
         qs[:, j] = q_open[j] + s[:, None] * (q_grasp[j] - q_open[j])
         qs[:, j] = np.clip(qs[:, j], hand.lower.numpy()[j], hand.upper.numpy()[j])
@@ -209,7 +206,7 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
     inside = _inside_fn(mesh)
     fingers = list(hand.fingers)
     lower = hand.lower.numpy()
-    rounds, steps_all = [], []
+    rounds = []
     current, gp = step, surface
     for r in range(int(touches)):
         t0 = time.perf_counter()
@@ -256,8 +253,7 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
         ts = np.linspace(0.0, 1.0, steps + 1)[1:]
         trace = transfer_hand(path, current.x, ts, iters=iters, final_iters=final_iters, track=True, warm_start=True,
                               hand=hand, table_height=table_height, **objective_kw)
-        steps_all.extend(trace)
         current, gp = trace[-1], new
         rounds.append(VerifyRound(r, pred, felt, err, False, int(surf.shape[0]), n_free, q_before,
                                   float(current.quality[0]), float(current.residual[0]), time.perf_counter() - t0))
-    return Verified(current, gp, rounds, steps_all)
+    return Verified(current, gp, rounds)
