@@ -15,8 +15,9 @@ then grasped by ``graspmoduli.grasp`` in each variant:
                   posterior samples reported (not ranking); the 5 probe touches at random;
   default, R touches   the 5 probe touches chosen by rule R instead: max_variance (the highest posterior variance
                   on the estimate), grasp_variance (where they remove the most variance at a first grasp's points,
-                  carried onto the view alone), grasp_oracle (privileged: where a simulated touch brings the
-                  estimate nearest the real surface at that grasp's contacts; the headroom of any rule).
+                  carried onto the view alone), grasp_ppo (the policy trained for that task in the touch
+                  environment, models/policies/grasp_ppo.zip), grasp_oracle (privileged: where a simulated touch
+                  brings the estimate nearest the real surface at that grasp's contacts; the headroom of any rule).
 
 Columns: physics pass rate in MuJoCo on the true mesh (Wilson 95 % interval), median true-mesh contact residual
 and Q, touches used (5 probe touches + the verify touches), median wall time after sensing (GP fit, ranking,
@@ -50,7 +51,7 @@ VARIANTS = {"mean": OFF, "spread": {**OFF, "spread_weight": GRASP_SPREAD_WEIGHT}
                                 "risk_samples": GRASP_RISK_SAMPLES, "rank_by_posterior": True},
             "default": {"spread_weight": GRASP_SPREAD_WEIGHT, "verify_touches": GRASP_VERIFY_TOUCHES,
                         "risk_samples": GRASP_RISK_SAMPLES}}
-for _rule in ("max_variance", "grasp_variance", "grasp_oracle"):
+for _rule in ("max_variance", "grasp_variance", "grasp_ppo", "grasp_oracle"):
     VARIANTS[f"default, {_rule} touches"] = {**VARIANTS["default"], "touch_rule": _rule}
 
 

@@ -431,11 +431,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--library", help="grasp library folder (default: the shipped models/grasp_library)")
     s.add_argument("--tries", type=_POS_INT, default=2,
                    help="prototypes tried, nearest first, until one's grasp is force closed on the estimate (default 2)")
-    s.add_argument("--touch-rule", choices=["random", "max_variance", "grasp_variance", "grasp_oracle"],
-                   default="random",
-                   help="where the --touches probe touches go: random rays (default), the highest posterior variance, "
-                        "where they remove the most variance at a first grasp carried onto the view alone "
-                        "(grasp_variance), or the privileged reference grasp_oracle (uses the true mesh)")
+    s.add_argument("--touch-rule", default="random", metavar="RULE",
+                   help="where the --touches probe touches go: random rays (default), max_variance (the highest "
+                        "posterior variance), or for a first grasp carried onto the view alone: grasp_variance (where "
+                        "they remove the most variance at its points), grasp_ppo (the shipped policy trained for that "
+                        "task; or a policy .zip trained with --task grasp), grasp_oracle (privileged reference: uses "
+                        "the true mesh)")
     phys = s.add_mutually_exclusive_group()
     phys.add_argument("--validate", action="store_true",
                       help="check the grasp in MuJoCo on the true mesh (the default; the primary verdict)")

@@ -131,3 +131,49 @@ def test_tiny_ppo_run_learns_and_the_policy_loads(tmp_path, monkeypatch):
 
     logits = model.policy.mlp_extractor.forward_actor(torch.as_tensor(obs)[None])
     assert logits.shape == (1, 48)
+
+
+@pytest.mark.slow
+def test_grasp_task_episode_reward_reuse_and_seeds(tmp_path):
+    """The grasp task: the explorer is aimed at the library's first grasp on the view; the observation is the
+    explorer's grasp-task vector; the reward is the grasp error's decrease over its start value (at least 1 mm); a
+    start is reused only by unseeded resets; the same seed gives the same start; a grasp-task policy acts on it."""
+    from stable_baselines3 import PPO
+
+    from graspmoduli.exploration import make_strategy, observation_size
+    from graspmoduli.exploration.policy import CandidateScorerPolicy
+
+    env = HapticExplorationEnv(object_set="heldout", task="grasp", touches=2, reuse_starts=2)
+    assert env.observation_space.shape == (observation_size(48, "grasp"),)
+    obs0, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs0) and np.array_equal(obs0, env.explorer.observation_vector("grasp"))
+    assert info["prototype"] and info["grasp_error_m"] == pytest.approx(env.explorer.grasp_error())
+    assert env.explorer.n_contacts >= 2 and env.explorer.target_truth.shape == (env.explorer.n_contacts, 3)
+    e0 = e = info["grasp_error_m"]
+    for a in (int(np.argmax(env.explorer.grasp_gain())), 11):
+        obs, r, term, _, info = env.step(a)
+        assert r == pytest.approx((e - info["grasp_error_m"]) / max(e0, 1e-3), rel=1e-9, abs=1e-12)
+        e = info["grasp_error_m"]
+    assert term
+    obs1, info1 = env.reset()  # reused: the same start, untouched
+    assert np.array_equal(obs1, obs0) and info1["grasp_error_m"] == e0 and env.explorer.touched == []
+    again = HapticExplorationEnv(object_set="heldout", task="grasp", touches=2)
+    assert np.array_equal(again.reset(seed=3)[0], obs0)  # the same seed, the same start
+
+    model = PPO(CandidateScorerPolicy, env, policy_kwargs={"per_candidate": 6}, n_steps=8, batch_size=8,
+                n_epochs=1, seed=0, device="cpu")
+    path = tmp_path / "grasp_tiny.zip"
+    model.save(str(path))
+    strat = make_strategy(path)
+    assert strat.task == "grasp" and make_strategy("touch_ppo").task == "shape"
+    a = strat.choose(again.explorer)
+    assert 0 <= a < 48 and a == strat.choose(again.explorer, again.explorer.observation_vector("grasp"))
+
+
+def test_grasp_task_bad_input():
+    with pytest.raises(InvalidArgumentError, match="task"):
+        HapticExplorationEnv(task="grip")
+    with pytest.raises(InvalidArgumentError, match="grasp error"):
+        HapticExplorationEnv(task="grasp", reward="variance")
+    with pytest.raises(InvalidArgumentError, match="reuse_starts"):
+        HapticExplorationEnv(reuse_starts=0)

@@ -228,3 +228,47 @@ def test_grasp_oracle_picks_the_touch_that_fixes_the_estimate_at_the_grasp():
         e2.touch(j)
         errs.append(err(e2))
     assert errs[k] == pytest.approx(min(errs), abs=1e-12)
+
+
+def test_aim_and_the_grasp_tasks_observation():
+    """``aim`` sets the grasp's points; the grasp task's observation is the shape task's 4 features per candidate
+    followed by the normalised variance gain (−1 once touched) and the nearness to the grasp's nearest contact."""
+    ex = TouchExplorer(make_object("box"), seed=1, n_directions=12, touches=3)
+    with pytest.raises(InvalidArgumentError, match="targets"):
+        ex.observation_vector("grasp")
+    with pytest.raises(InvalidArgumentError, match="task"):
+        ex.observation_vector("grip")
+    c = ex.candidates()
+    contacts = c.points[[1, 6]] + 0.002 * c.normals[[1, 6]]
+    near = c.points[[3]] + 0.005 * c.normals[[3]]
+    ex.aim(contacts, near)
+    assert np.array_equal(ex.target_weights, [1.0, 1.0, 0.1]) and ex.target_truth is None
+    with pytest.raises(InvalidArgumentError, match="target_truth"):
+        ex.grasp_error()
+    obs = ex.observation_vector("grasp")
+    assert obs.shape == (observation_size(12, "grasp"),) == (6 * 12 + 2,)
+    per = obs[:-2].reshape(12, 6)
+    assert np.array_equal(per[:, :4].ravel(), ex.observation_vector()[:-2])
+    gain = ex.grasp_gain()
+    assert per[:, 4] == pytest.approx((gain / gain.max()).astype(np.float32), abs=1e-6) and per[:, 4].max() == 1.0
+    d = np.linalg.norm(c.points[:, None] - contacts[None], axis=-1).min(axis=1)
+    assert per[:, 5] == pytest.approx(np.exp(-d / 0.02).astype(np.float32), abs=1e-6)
+    k = int(np.argmax(gain))
+    ex.touch(k)
+    assert ex.observation_vector("grasp")[:-2].reshape(12, 6)[k, 4] == -1.0  # touched already
+    with pytest.raises(InvalidArgumentError, match="contact"):
+        ex.aim(np.zeros((0, 3)))
+
+
+def test_grasp_error_is_the_first_order_distance_at_the_true_points():
+    """Closed form: on a GP fitted to a sphere, the grasp error at points on the true sphere is mean |m| / |∇m|;
+    points moved 1 cm out along the normal read about 1 cm more."""
+    ex = TouchExplorer(make_object("sphere"), seed=2, n_directions=8)
+    c = ex.candidates()
+    truth = c.points[:3]
+    ex.aim(truth, truth=truth)
+    f, g = ex.gp.value_and_gradient(torch.from_numpy(truth))
+    assert ex.grasp_error() == pytest.approx(float((f.abs() / g.norm(dim=-1)).mean()), rel=1e-12)
+    assert ex.grasp_error() < 1e-3  # the candidate points are on the estimate's surface
+    ex.aim(truth, truth=truth + 0.01 * c.normals[:3])
+    assert ex.grasp_error() == pytest.approx(0.01, abs=0.002)

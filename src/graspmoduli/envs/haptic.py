@@ -18,19 +18,34 @@ equal-area directions from the visual cloud's centre, approached along the GP no
 
 ## Observation Space
 
-``Box(-5, 5, (4·D + 2,), float32)``: for each candidate k, in direction order,
+``Box(-5, 5, (F·D + 2,), float32)``, F = 4 (shape task) or 6 (grasp task): for each candidate k, in direction order,
 ``[|p_k − c| / s_max, log10(v_k) / 2, n_k · u_k, exp(−d_k / 1 cm)]`` — the predicted surface radius
 along u_k (fraction of the ray length s_max), the log posterior variance at p_k, how squarely the GP
 normal faces the approach direction, and the proximity d_k of p_k to the nearest touch made so far;
-then ``[touches left / touches, misses / touches]``. Values are clipped to [−5, 5]. The vector is
+then ``[touches left / touches, misses / touches]``; the grasp task's two more per candidate come after the four. Values are clipped to [−5, 5]. The vector is
 :meth:`TouchExplorer.observation_vector() <graspmoduli.exploration.TouchExplorer.observation_vector>`.
+
+## Tasks
+
+``task="shape"`` (default): the touches serve the whole shape. ``task="grasp"``: they serve one grasp. At reset,
+after the view, the nearest prototypes of the grasp library (the shipped ``models/grasp_library`` or
+``library=``) are carried onto the view's estimate, as ``graspmoduli grasp`` does for its first grasp, and the
+explorer is aimed at the best one (:meth:`~graspmoduli.exploration.TouchExplorer.aim`: its contacts and the hand's
+collision samples within 1 cm of the estimate). The observation then has 6 features per candidate (the two more:
+the variance its touch removes at the grasp's points over the largest, and its nearness to the grasp's nearest
+contact). An object none of whose prototypes' grasps settles is redrawn (at most 10 draws per reset). A start
+with its first grasp costs seconds (the carry), a touch ~0.02 s; ``reuse_starts=R`` lets a start made by a
+``reset()`` without a seed serve R episodes (a copy each time) — for training; a seeded reset always draws afresh.
 
 ## Rewards
 
 ``reward="shape"`` (default, privileged: simulation only): the decrease of the proxy shape error
 (:meth:`~graspmoduli.exploration.TouchExplorer.proxy_error`, metres) divided by its value before the
 first touch, so an episode's return is the fraction of the initial error removed. ``reward="variance"``
-(no ground truth): the same with the mean candidate variance. Evaluation (``graspmoduli explore``)
+(no ground truth): the same with the mean candidate variance. ``task="grasp"`` (privileged): the decrease of the
+grasp error (:meth:`~graspmoduli.exploration.TouchExplorer.grasp_error`: how far the estimate's surface is,
+to first order, from the real surface points nearest the grasp's contacts — where the grasp carried onto the
+touched estimate will put its contacts) over its value before the first touch (at least 1 mm). Evaluation (``graspmoduli explore``)
 reports the Chamfer distance, never the proxy.
 
 ## Starting State
@@ -48,19 +63,21 @@ The episode terminates after ``touches`` steps (default 10). There is no truncat
 ## Arguments
 
 ``gymnasium.make("graspmoduli/HapticExploration-v0", object_set="train", touches=10, n_directions=48,
-sensor="probe", reward="shape", n_visual=200, kernel="thin_plate")``; ``object_set`` is a shipped
+sensor="probe", reward="shape", n_visual=200, kernel="thin_plate", task="shape", library=None, reuse_starts=1)``; ``object_set`` is a shipped
 name (``"train"``, ``"heldout"``), a TOML path, or an :class:`~graspmoduli.exploration.ObjectSet`;
 ``sensor`` is ``"probe"`` (a point probe) or ``"sdh"`` (the hand closes its fingers; slower).
-``info`` has ``object``, ``proxy_error_m``, ``variance_error``, ``hit``, ``contacts`` and, with
+``info`` has ``object``, ``proxy_error_m``, ``variance_error``, ``hit``, ``contacts`` (the grasp task also
+``grasp_error_m`` and ``prototype``) and, with
 ``chamfer=True`` given to ``make``, ``chamfer_m`` after every step (slow: marching cubes).
 
 ## Version History
 
-* v0: initial version.
+* v0: initial version; the ``task`` argument (``"grasp"``) added without changing the shape task.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import ClassVar
 
@@ -68,7 +85,7 @@ import gymnasium as gym
 import numpy as np
 
 from graspmoduli.errors import InvalidArgumentError
-from graspmoduli.exploration.explorer import OBSERVATION_CLIP, TouchExplorer, observation_size, start_episode
+from graspmoduli.exploration.explorer import OBSERVATION_CLIP, TASKS, TouchExplorer, observation_size, start_episode
 from graspmoduli.exploration.object_sets import ObjectSet, load_object_set
 
 __all__ = ["HapticExplorationEnv"]
@@ -81,11 +98,18 @@ class HapticExplorationEnv(gym.Env):
 
     def __init__(self, object_set: str | ObjectSet = "train", *, touches: int = 10, n_directions: int = 48,
                  sensor: str = "probe", reward: str = "shape", n_visual: int = 200, kernel: str = "thin_plate",
-                 chamfer: bool = False, render_mode: str | None = None) -> None:
+                 chamfer: bool = False, render_mode: str | None = None, task: str = "shape", library=None,
+                 reuse_starts: int = 1) -> None:
         if int(touches) != touches or touches < 1:
             raise InvalidArgumentError(f"touches must be a positive integer; received {touches!r}")
-        if reward not in ("shape", "variance"):
+        if task not in TASKS:
+            raise InvalidArgumentError(f"task must be one of {', '.join(TASKS)}; received {task!r}")
+        if task == "shape" and reward not in ("shape", "variance"):
             raise InvalidArgumentError(f"reward must be 'shape' or 'variance'; received {reward!r}")
+        if task == "grasp":
+            if reward not in ("shape", "grasp"):  # "shape" is the argument's default
+                raise InvalidArgumentError(f"the grasp task's reward is the grasp error; received reward={reward!r}")
+            reward = "grasp"
         from graspmoduli.hands.registry import HANDS
 
         if sensor != "probe" and sensor not in HANDS:
@@ -99,8 +123,20 @@ class HapticExplorationEnv(gym.Env):
         self.with_chamfer = bool(chamfer)
         self.render_mode = None
         self.action_space = gym.spaces.Discrete(self.n_directions)
+        self.task = task
+        if int(reuse_starts) != reuse_starts or reuse_starts < 1:
+            raise InvalidArgumentError(f"reuse_starts must be a positive integer; received {reuse_starts!r}")
+        self.reuse_starts, self._start, self._uses = int(reuse_starts), None, 0
         self.observation_space = gym.spaces.Box(-OBSERVATION_CLIP, OBSERVATION_CLIP,
-                                                shape=(observation_size(self.n_directions),), dtype=np.float32)
+                                                shape=(observation_size(self.n_directions, task),), dtype=np.float32)
+        self._library, self._hand, self._first = library, None, None
+        if task == "grasp":
+            from graspmoduli.hands.registry import load_hand
+            from graspmoduli.library import GraspLibrary
+
+            self._library = library if isinstance(library, GraspLibrary) else GraspLibrary.load(library)
+            self._hand = load_hand(None)
+            self._library.prototypes[0].grasps.check_hand(self._hand)
         self.explorer: TouchExplorer | None = None
         self._steps = 0
         self._e0 = self._e = 1.0
@@ -109,12 +145,26 @@ class HapticExplorationEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         obj = options.get("object") if options else None  # a given ObjectModel, as it is (no pose drawn)
-        self.explorer = start_episode(self.objects, self.np_random, obj=obj, touches=self.touches,
-                                      n_directions=self.n_directions, sensor=self.sensor, n_visual=self.n_visual,
-                                      kernel=self.kernel)
+        if seed is None and obj is None and self._start is not None and self._uses < self.reuse_starts:
+            self._uses += 1
+            self.explorer, self._first = copy.deepcopy(self._start)
+            self._steps = 0
+            self._e0 = self._e = self._error()
+            return self.explorer.observation_vector(self.task), self._info(hit=None, contacts=0)
+        for _ in range(10 if self.task == "grasp" and obj is None else 1):
+            self.explorer = start_episode(self.objects, self.np_random, obj=obj, touches=self.touches,
+                                          n_directions=self.n_directions, sensor=self.sensor, n_visual=self.n_visual,
+                                          kernel=self.kernel)
+            if self.task == "shape" or self._aim():
+                break
+        else:
+            raise InvalidArgumentError(f"no prototype's grasp settled on {self.explorer.obj.name}'s estimate"
+                                       + ("" if obj is None else " (the given object)") + "; the grasp task needs one")
+        if self.reuse_starts > 1:
+            self._start, self._uses = copy.deepcopy((self.explorer, self._first)), 1
         self._steps = 0
         self._e0 = self._e = self._error()
-        return self.explorer.observation_vector(), self._info(hit=None, contacts=0)
+        return self.explorer.observation_vector(self.task), self._info(hit=None, contacts=0)
 
     def step(self, action):
         if self.explorer is None:
@@ -128,21 +178,46 @@ class HapticExplorationEnv(gym.Env):
         res = self.explorer.touch(int(a.reshape(())))
         self._steps += 1
         e = self._error()
-        reward = (self._e - e) / max(self._e0, 1e-12)
+        reward = (self._e - e) / max(self._e0, 1e-3 if self.task == "grasp" else 1e-12)
         self._e = e
         terminated = self._steps >= self.touches
-        return (self.explorer.observation_vector(), float(reward), terminated, False,
+        return (self.explorer.observation_vector(self.task), float(reward), terminated, False,
                 self._info(hit=res["hit"], contacts=len(res["contacts"])))
 
     # ------------------------------------------------------------------ helpers
+    def _aim(self) -> bool:
+        """The grasp task: carry the nearest prototypes' grasps onto the view's estimate and aim the explorer at the
+        best; False when none settled."""
+        import trimesh
+
+        from graspmoduli.library.matching import TRANSFER_SETTINGS, carry_nearest, grasp_points
+
+        ex, lib = self.explorer, self._library
+        built = lib.meta.get("settings", {})
+        steps = {"steps": built.get("steps", TRANSFER_SETTINGS["steps"]),
+                 "iters": built.get("transfer_iters", TRANSFER_SETTINGS["iters"]),
+                 "final_iters": built.get("final_iters", TRANSFER_SETTINGS["final_iters"])}
+        best, _, _, _ = carry_nearest(lib, self._hand, ex.gp, ex.observation, ex.obj.table_height, 2, steps)
+        if best is None:
+            return False
+        _, carried, proto = best
+        contacts, near, quality = grasp_points(self._hand, carried, ex.gp)
+        ex.aim(contacts, near, truth=trimesh.proximity.closest_point(ex.obj.mesh, contacts)[0])
+        self._first = {"prototype": proto.name, "quality": quality}
+        return True
+
     def _error(self) -> float:
         ex = self.explorer
+        if self.reward_mode == "grasp":
+            return ex.grasp_error()
         return ex.proxy_error() if self.reward_mode == "shape" else ex.variance_error()
 
     def _info(self, *, hit, contacts: int) -> dict:
         ex = self.explorer
         info = {"object": ex.obj.name, "proxy_error_m": self._e if self.reward_mode == "shape" else math.nan,
                 "variance_error": ex.variance_error(), "hit": hit, "contacts": contacts, "step": self._steps}
+        if self.task == "grasp":
+            info.update(grasp_error_m=self._e, prototype=self._first["prototype"])
         if self.with_chamfer:
             info["chamfer_m"] = ex.chamfer()
         return info

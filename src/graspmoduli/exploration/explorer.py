@@ -30,7 +30,11 @@ mean posterior variance over the D candidate points.
 environment (:mod:`graspmoduli.envs.haptic`) returns and a learned strategy reads: for each candidate k,
 in direction order, ``[|p_k − c| / s_max, log10(v_k) / 2, n_k · u_k, exp(−d_k / 1 cm)]`` (d_k the
 distance from p_k to the nearest contact so far; 0 before the first), then ``[touches left / touches,
-misses / touches]`` for the episode's budget of ``touches``; clipped to [−5, 5].
+misses / touches]`` for the episode's budget of ``touches``; clipped to [−5, 5]. For the grasp task
+(``observation_vector("grasp")``, the explorer aimed at a grasp by :meth:`TouchExplorer.aim`) each candidate has
+two more: ``[g_k / max_j g_j, exp(−d'_k / 2 cm)]``, g_k the posterior variance its touch removes at the grasp's
+points (:meth:`TouchExplorer.grasp_gain`; −1 for a candidate touched already) and d'_k the distance from p_k to
+the grasp's nearest contact.
 
 **Episodes.** :func:`start_episode` draws an object and pose from an
 :class:`~graspmoduli.exploration.ObjectSet` with a numpy Generator, then the episode seed, and builds the
@@ -64,6 +68,8 @@ __all__ = [
     "Candidates",
     "TouchExplorer",
     "candidate_directions",
+    "PER_CANDIDATE",
+    "TASKS",
     "observation_size",
     "start_episode",
 ]
@@ -83,9 +89,19 @@ def candidate_directions(n: int, min_elevation_deg: float = -10.0) -> np.ndarray
     return fibonacci_sphere(int(n), z_min=math.sin(math.radians(min_elevation_deg))).numpy()
 
 
-def observation_size(n_directions: int) -> int:
-    """Length 4·D + 2 of :meth:`TouchExplorer.observation_vector` for D = ``n_directions`` candidates."""
-    return 4 * int(n_directions) + 2
+TASKS = ("shape", "grasp")
+"""What an episode's touches serve: the whole shape, or the grasp the explorer is aimed at (:meth:`TouchExplorer.aim`)."""
+
+PER_CANDIDATE = {"shape": 4, "grasp": 6}
+"""Features per candidate in :meth:`TouchExplorer.observation_vector` for each task."""
+
+
+def observation_size(n_directions: int, task: str = "shape") -> int:
+    """Length F·D + 2 of :meth:`TouchExplorer.observation_vector` for D = ``n_directions`` candidates (F = 4 for
+    the shape task, 6 for the grasp task)."""
+    if task not in PER_CANDIDATE:
+        raise InvalidArgumentError(f"task must be one of {', '.join(TASKS)}; received {task!r}")
+    return PER_CANDIDATE[task] * int(n_directions) + 2
 
 
 @dataclass(frozen=True)
@@ -192,9 +208,15 @@ class TouchExplorer:
         n = np.where(norm > 1e-12, g / np.maximum(norm, 1e-12), self.directions)
         return Candidates(points=p, normals=n, variance=r["variance"].numpy(), radius=s, hit=hit)
 
-    def observation_vector(self) -> np.ndarray:
-        """``(4·D + 2,)`` float32: the per-candidate features and the two budget features (module
-        docstring), clipped to ±:data:`OBSERVATION_CLIP`; what the environment returns as its observation."""
+    def observation_vector(self, task: str = "shape") -> np.ndarray:
+        """``(F·D + 2,)`` float32: the per-candidate features and the two budget features (module
+        docstring), clipped to ±:data:`OBSERVATION_CLIP`; what the environment returns as its observation.
+
+        ``task="grasp"`` (the explorer aimed at a grasp, :meth:`aim`) adds two features per candidate after the
+        four: its touch's variance reduction at the grasp's points over the largest one (:meth:`grasp_gain`),
+        and ``exp(−d / 2 cm)`` for the distance d from p_k to the grasp's nearest contact."""
+        if task not in PER_CANDIDATE:
+            raise InvalidArgumentError(f"task must be one of {', '.join(TASKS)}; received {task!r}")
         c = self.candidates()
         if self.haptic:
             h = np.asarray(self.haptic)  # (H, 3)
@@ -202,10 +224,65 @@ class TouchExplorer:
             near = np.exp(-d / 0.01)
         else:
             near = np.zeros(len(c.points))
-        feats = np.stack([c.radius / self.ray_length, np.log10(np.maximum(c.variance, 1e-12)) / 2,
-                          np.einsum("ij,ij->i", c.normals, self.directions), near], axis=1).ravel()  # (4D,)
+        cols = [c.radius / self.ray_length, np.log10(np.maximum(c.variance, 1e-12)) / 2,
+                np.einsum("ij,ij->i", c.normals, self.directions), near]
+        if task == "grasp":
+            gain = self.grasp_gain()
+            fresh = np.isfinite(gain)
+            top = gain[fresh].max() if fresh.any() else 0.0
+            contacts = self._aim_points()[: self.n_contacts]
+            dc = np.linalg.norm(c.points[:, None, :] - contacts[None], axis=-1).min(axis=1)
+            cols += [np.where(fresh, gain / top if top > 0 else 0.0, -1.0), np.exp(-dc / 0.02)]
+        feats = np.stack(cols, axis=1).ravel()  # (F·D,)
         extra = [(self.touches - len(self.touched)) / self.touches, self.misses / self.touches]
         return np.clip(np.concatenate([feats, extra]), -OBSERVATION_CLIP, OBSERVATION_CLIP).astype(np.float32)
+
+    # ------------------------------------------------------------------ aimed at a grasp
+    def aim(self, contacts: np.ndarray, near: np.ndarray | None = None, truth: np.ndarray | None = None) -> None:
+        """Aim the touches at a grasp: its ``contacts`` ``(K, 3)`` (weight 1) and the hand's collision samples
+        ``near`` the surface ``(M, 3)`` (weight 0.1), world frame; ``truth`` ``(K, 3)``, the real surface points
+        nearest the contacts, is privileged (the grasp oracle's and the grasp task's reward only)."""
+        contacts = np.asarray(contacts, dtype=float).reshape(-1, 3)
+        near = np.zeros((0, 3)) if near is None else np.asarray(near, dtype=float).reshape(-1, 3)
+        if not len(contacts):
+            raise InvalidArgumentError("aim needs at least one contact of the grasp")
+        self.targets = np.concatenate([contacts, near])
+        self.target_weights = np.concatenate([np.ones(len(contacts)), np.full(len(near), 0.1)])
+        self.n_contacts = len(contacts)
+        self.target_truth = None if truth is None else np.asarray(truth, dtype=float).reshape(-1, 3)
+
+    def _aim_points(self) -> np.ndarray:
+        x = getattr(self, "targets", None)
+        if x is None or not len(x):
+            raise InvalidArgumentError("a grasp-targeted touch rule needs the explorer's targets: aim it at a grasp "
+                                       "first (TouchExplorer.aim)")
+        return np.asarray(x, dtype=float)
+
+    def grasp_gain(self) -> np.ndarray:
+        """``(D,)`` the posterior variance each candidate's touch removes at the grasp's points (weighted sum over
+        :meth:`aim`'s targets): ``cov(x, p_k)² / (v(p_k) + σ²)``, the rank-1 update of the GP, exact for one noisy
+        point; no ground truth. Candidates already touched score −inf."""
+        x = self._aim_points()
+        c = self.candidates()
+        _, cov = self.gp.posterior_covariance(torch.from_numpy(np.concatenate([x, c.points])))
+        M = x.shape[0]
+        cross, vp = cov[:M, M:].numpy(), np.diagonal(cov.numpy())[M:]
+        w = getattr(self, "target_weights", None)
+        w = np.ones(M) if w is None else np.asarray(w, dtype=float)
+        gain = (w[:, None] * cross**2).sum(0) / (vp + self.gp.noise)
+        gain[np.asarray(self.touched, dtype=int)] = -np.inf  # a touch already made teaches little more
+        return gain
+
+    def grasp_error(self, gp: GPImplicitSurface | None = None) -> float:
+        """Privileged: the mean first-order distance ``|m(y)| / |∇m(y)|`` (metres) of the current GP's (or ``gp``'s)
+        surface at the real surface points ``y`` nearest the grasp's contacts (:meth:`aim`'s ``truth``) — how far
+        the estimate is from the real object where the grasp will touch it."""
+        truth = getattr(self, "target_truth", None)
+        if truth is None:
+            raise InvalidArgumentError("the grasp error needs the explorer's target_truth (the real surface points "
+                                       "nearest the grasp's contacts; aim(..., truth=...))")
+        f, g = (gp or self.gp).value_and_gradient(torch.from_numpy(truth))
+        return float((f.abs() / g.norm(dim=-1).clamp_min(1e-12)).mean())
 
     # ------------------------------------------------------------------ touching
     def touch(self, k: int) -> dict:

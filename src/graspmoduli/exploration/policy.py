@@ -1,13 +1,14 @@
 """A permutation-aware actor-critic for the touch environment (stable-baselines3 policy class).
 
-The environment's observation is D blocks of 4 per-candidate features plus 2 global ones. A plain MLP
+The environment's observation is D blocks of F per-candidate features (4 for the shape task, 6 for the grasp
+task) plus 2 global ones. A plain MLP
 would have to learn D separate "look at block k → score action k" mappings. Here one small network
 scores every candidate from its own features, its fixed approach direction u_k (a buffer: the
 environment's candidate directions) and the global features; the D scores are the action logits. The
 critic mean-pools the per-candidate hidden features. Same scorer for every k, so whatever rule it learns
 (e.g. max-variance, or something better) applies to all candidates alike.
 
-Use with ``PPO(CandidateScorerPolicy, env, policy_kwargs={"n_directions": D})``; ``PPO.load`` finds the
+Use with ``PPO(CandidateScorerPolicy, env, policy_kwargs={"n_directions": D, "per_candidate": F})``; ``PPO.load`` finds the
 class by its import path.
 """
 
@@ -21,18 +22,18 @@ from graspmoduli.exploration.explorer import candidate_directions
 
 __all__ = ["CandidateScorer", "CandidateScorerPolicy"]
 
-_PER = 4  # per-candidate features in the observation
 _GLOBAL = 2
 
 
 class CandidateScorer(nn.Module):
-    """``features (B, 4D+2)`` → ``(logits (B, D), value latent (B, hidden))``."""
+    """``features (B, F·D+2)`` → ``(logits (B, D), value latent (B, hidden))``; F = ``per_candidate`` features
+    per candidate (4 for the shape task, 6 for the grasp task)."""
 
-    def __init__(self, n_directions: int, hidden: int = 64) -> None:
+    def __init__(self, n_directions: int, hidden: int = 64, per_candidate: int = 4) -> None:
         super().__init__()
-        self.n = int(n_directions)
+        self.n, self.per = int(n_directions), int(per_candidate)
         self.register_buffer("dirs", torch.as_tensor(candidate_directions(self.n), dtype=torch.float32))
-        d_in = _PER + 3 + _GLOBAL
+        d_in = self.per + 3 + _GLOBAL
         self.body = nn.Sequential(nn.Linear(d_in, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh())
         self.score = nn.Linear(hidden, 1)
         self.critic = nn.Sequential(nn.Linear(hidden + _GLOBAL, hidden), nn.Tanh())
@@ -41,8 +42,8 @@ class CandidateScorer(nn.Module):
 
     def _hidden(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         B = x.shape[0]
-        per = x[:, : _PER * self.n].reshape(B, self.n, _PER)
-        g = x[:, _PER * self.n :]
+        per = x[:, : self.per * self.n].reshape(B, self.n, self.per)
+        g = x[:, self.per * self.n :]
         inp = torch.cat([per, self.dirs.expand(B, -1, -1), g[:, None, :].expand(-1, self.n, -1)], dim=-1)
         return self.body(inp), g
 
@@ -62,12 +63,12 @@ class CandidateScorer(nn.Module):
 class CandidateScorerPolicy(ActorCriticPolicy):
     """:class:`ActorCriticPolicy` whose action logits are the :class:`CandidateScorer`'s scores."""
 
-    def __init__(self, *args, n_directions: int = 48, hidden: int = 64, **kwargs) -> None:
-        self._n_directions, self._hidden = int(n_directions), int(hidden)
+    def __init__(self, *args, n_directions: int = 48, hidden: int = 64, per_candidate: int = 4, **kwargs) -> None:
+        self._n_directions, self._hidden, self._per = int(n_directions), int(hidden), int(per_candidate)
         super().__init__(*args, **kwargs)
 
     def _build_mlp_extractor(self) -> None:
-        self.mlp_extractor = CandidateScorer(self._n_directions, self._hidden)
+        self.mlp_extractor = CandidateScorer(self._n_directions, self._hidden, self._per)
 
     def _build(self, lr_schedule) -> None:
         super()._build(lr_schedule)
@@ -76,5 +77,5 @@ class CandidateScorerPolicy(ActorCriticPolicy):
 
     def _get_constructor_parameters(self) -> dict:
         data = super()._get_constructor_parameters()
-        data.update(n_directions=self._n_directions, hidden=self._hidden)
+        data.update(n_directions=self._n_directions, hidden=self._hidden, per_candidate=self._per)
         return data

@@ -98,19 +98,7 @@ class GraspVarianceStrategy:
         pass
 
     def choose(self, explorer: TouchExplorer, obs: np.ndarray | None = None) -> int:
-        import torch
-
-        x = _targets(explorer)
-        c = explorer.candidates()
-        p = torch.from_numpy(np.concatenate([x, c.points]))
-        _, cov = explorer.gp.posterior_covariance(p)
-        M = x.shape[0]
-        cross, vp = cov[:M, M:].numpy(), np.diagonal(cov.numpy())[M:]
-        w = getattr(explorer, "target_weights", None)
-        w = np.ones(M) if w is None else np.asarray(w, dtype=float)
-        gain = (w[:, None] * cross**2).sum(0) / (vp + explorer.gp.noise)
-        gain[np.asarray(explorer.touched, dtype=int)] = -np.inf  # a touch already made teaches little more
-        return int(np.argmax(gain))
+        return int(np.argmax(explorer.grasp_gain()))
 
 
 class GraspOracleStrategy:
@@ -130,35 +118,18 @@ class GraspOracleStrategy:
 
         import torch
 
-        truth = getattr(explorer, "target_truth", None)
-        if truth is None:
-            raise InvalidArgumentError("the grasp oracle needs the explorer's target_truth (the real surface points "
-                                       "nearest the grasp's contacts)")
         from graspmoduli.sensing import ProbeTouch
 
         c = explorer.candidates()
+        out = np.full(len(c.points), explorer.grasp_error())
         res = ProbeTouch().reach(explorer.obj.mesh, c.points, -c.normals, standoff=explorer.standoff)
         ok = res.hit.copy()
         ok[ok] = explorer._in_cube(res.points[ok])
-        t = torch.from_numpy(np.asarray(truth, dtype=float))
-
-        def err(gp) -> float:
-            f, g = gp.value_and_gradient(t)
-            return float((f.abs() / g.norm(dim=-1).clamp_min(1e-12)).mean())
-
-        out = np.full(len(c.points), err(explorer.gp))
         for k in np.flatnonzero(ok):
             gp = copy.deepcopy(explorer.gp)
             gp.add_observations(torch.from_numpy(res.points[k : k + 1]))
-            out[k] = err(gp)
+            out[k] = explorer.grasp_error(gp)
         return int(np.argmin(out))
-
-
-def _targets(explorer: TouchExplorer) -> np.ndarray:
-    x = getattr(explorer, "targets", None)
-    if x is None or not len(x):
-        raise InvalidArgumentError("a grasp-targeted touch rule needs the explorer's targets (the grasp's points)")
-    return np.asarray(x, dtype=float)
 
 
 class PolicyStrategy:
@@ -179,21 +150,34 @@ class PolicyStrategy:
     def reset(self, seed: int | None = None) -> None:
         pass
 
+    @property
+    def n_directions(self) -> int:
+        """D, the number of candidates the policy was trained with."""
+        return int(self.model.policy.mlp_extractor.n) if hasattr(self.model.policy.mlp_extractor, "n") else \
+            (int(self.model.observation_space.shape[0]) - 2) // 4
+
+    @property
+    def task(self) -> str:
+        """``"shape"`` or ``"grasp"``: the environment task the policy was trained for (from its observation size:
+        the grasp task's observation has 6 features per candidate, the shape task's 4)."""
+        size = int(self.model.observation_space.shape[0])
+        return "grasp" if size == observation_size(self.n_directions, "grasp") else "shape"
+
     def choose(self, explorer: TouchExplorer, obs: np.ndarray | None = None) -> int:
-        """The policy's deterministic action on ``obs`` (``explorer.observation_vector()`` when None).
+        """The policy's deterministic action on ``obs`` (``explorer.observation_vector(policy.task)`` when None).
 
         Raises:
             InvalidArgumentError: the policy was trained for another observation size than the
                 explorer's (another number of candidates), or ``obs`` has another shape.
         """
         expected = tuple(self.model.observation_space.shape)
-        got = (observation_size(explorer.n_directions),)
+        got = (observation_size(explorer.n_directions, self.task),)
         if expected != got:
             raise InvalidArgumentError(
                 f"policy {self.name!r} expects observations of shape {expected}; the explorer gives {got} "
                 f"({explorer.n_directions} candidates: different n_directions?)")
         if obs is None:
-            obs = explorer.observation_vector()
+            obs = explorer.observation_vector(self.task)
         elif np.shape(obs) != expected:
             raise InvalidArgumentError(
                 f"policy {self.name!r} expects observations of shape {expected}; received obs of shape {np.shape(obs)}")
@@ -203,8 +187,9 @@ class PolicyStrategy:
 
 def make_strategy(spec: str | Path, seed: int | None = 0) -> TouchStrategy:
     """``"random"``, ``"max_variance"``, ``"oracle"`` (privileged reference), ``"grasp_variance"`` and
-    ``"grasp_oracle"`` (for a grasp: they read the explorer's ``targets`` / ``target_truth``), a path to an SB3 policy
-    ``.zip``, or ``"touch_ppo"`` / ``"touch_ppo.zip"`` for the shipped policy (``models/policies/``).
+    ``"grasp_oracle"`` (for a grasp: they read what :meth:`TouchExplorer.aim` set), a path to an SB3 policy
+    ``.zip``, or ``"touch_ppo"`` / ``"grasp_ppo"`` (or with ``.zip``) for the shipped policies (``models/policies/``;
+    ``grasp_ppo`` was trained for the grasp task and reads an explorer aimed at a grasp, :meth:`TouchExplorer.aim`).
 
     Raises:
         InvalidArgumentError: anything else, or a policy file that cannot be loaded.
@@ -220,7 +205,7 @@ def make_strategy(spec: str | Path, seed: int | None = 0) -> TouchStrategy:
         return GraspVarianceStrategy()
     if s == "grasp_oracle":
         return GraspOracleStrategy()
-    if s == "touch_ppo" or s.endswith(".zip") or Path(s).exists():
+    if s in ("touch_ppo", "grasp_ppo") or s.endswith(".zip") or Path(s).exists():
         p = Path(s if s.endswith(".zip") or Path(s).exists() else s + ".zip")
         if not p.exists():  # the shipped policy, also from an installed wheel: models/policies/<name>
             from graspmoduli._resources import data_path

@@ -3,19 +3,21 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from graspmoduli.hands.hand import Hand
-from graspmoduli.library.embedding import Embedding
+from graspmoduli.library.embedding import Embedding, embed
 from graspmoduli.library.store import Prototype
+from graspmoduli.planning.criteria import best_candidate
 from graspmoduli.planning.transfer import HandStep, transfer_hand
 from graspmoduli.sensing.observation import Observation
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 
-__all__ = ["TRANSFER_SETTINGS", "Carried", "carry"]
+__all__ = ["TRANSFER_SETTINGS", "Carried", "carry", "carry_nearest", "grasp_points"]
 
 #: the library's transfer: a near prototype's path is short, so few steps
 TRANSFER_SETTINGS = {"steps": 5, "iters": 20, "final_iters": 40}
@@ -54,3 +56,53 @@ def carry(hand: Hand, proto: Prototype, query: Embedding, yaw_row: int, target: 
     trace = [first] + transfer_hand(path, first.x, ts[1:], iters=iters, final_iters=final_iters, track=True,
                                     warm_start=True, hand=hand, table_height=table_height, **objective_kw)
     return Carried(T, path, x0, trace, time.perf_counter() - t0)
+
+
+def carry_nearest(lib, hand: Hand, surface, observation: Observation, table_height: float | None, tries: int,
+                  steps: dict | None = None, objective_kw: dict | None = None,
+                  progress: Callable[[int, int, str], None] | None = None):
+    """Embed the estimate ``surface`` (fitted to ``observation``), rank ``lib``'s prototypes and carry the nearest
+    ones' grasps until one is force closed on the estimate, up to ``tries`` prototypes:
+    ``(best (key, Carried, Prototype) or None, one record per prototype tried, the ranking, the time it was done)``;
+    ``key`` is ``(force closed on the estimate, Q)`` of the batch's best grasp at t = 1 (``best_candidate``)."""
+    steps = steps or {}
+    objective_kw = objective_kw or {}
+    query = embed(surface, observation.points.numpy(), table_height, yaws=1)
+    ranked = lib.rank(query)
+    t_rank = time.perf_counter()
+    tried, best = [], None
+    for n, (idx, dist, j) in enumerate(ranked[: int(tries)]):
+        proto = lib.prototypes[idx]
+        if progress is not None:
+            progress(n, int(tries), f"carrying {proto.name}'s grasps")
+        c = carry(hand, proto, query, j, observation, table_height=table_height, **steps, **objective_kw)
+        record = {"prototype": proto.name, "distance_cm3": dist, "yaw_deg": 360.0 * j / len(proto.embedding.bits),
+                  "grasps": len(proto.grasps), "settled_force_closed": len(c.trace[0].quality) if c.trace else 0,
+                  "seconds": c.seconds}
+        key = None
+        if c.trace:
+            end = c.trace[-1]
+            i, ok = best_candidate(end.quality, end.residual, end.penetration)
+            record.update(estimate_success=bool(ok.any()), quality=float(end.quality.max()))
+            key = (bool(ok[i]), float(end.quality[i]))
+        else:
+            record.update(estimate_success=False, quality=0.0)
+        tried.append(record)
+        if key is not None and (best is None or key > best[0]):
+            best = (key, c, proto)
+        if key is not None and key[0]:
+            break
+    return best, tried, ranked, t_rank
+
+
+def grasp_points(hand: Hand, carried: Carried, surface, near: float = 0.01) -> tuple[np.ndarray, np.ndarray, float]:
+    """The best grasp of a carried batch at t = 1 (``best_candidate``) as touch targets: its contacts ``(K, 3)``, the
+    hand's collision samples within ``near`` metres of ``surface`` ``(M, 3)`` (world frame), and its Q."""
+    end = carried.trace[-1]
+    i, _ = best_candidate(end.quality, end.residual, end.penetration)
+    contacts = end.terms.contacts[i].detach()
+    T, q = hand.split_state(end.x[i : i + 1])
+    samples = hand.collision_samples(hand.clamp_q(q), T, limits="ignore")[0].detach()
+    f, g = surface.value_and_gradient(samples)
+    close = samples[(f.abs() / g.norm(dim=-1).clamp_min(1e-12)) < near]
+    return contacts.numpy(), close.numpy(), float(end.quality[i])

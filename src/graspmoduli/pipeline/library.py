@@ -7,8 +7,6 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-import torch
 
 from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_SPREAD_WEIGHT, GRASP_VERIFY_TOUCHES
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
@@ -18,7 +16,8 @@ from graspmoduli.objects.model import ObjectModel
 from graspmoduli.pipeline.grasping import _physics, _risk, transfer_result
 from graspmoduli.pipeline.results import LibraryGraspResult, Reconstruction
 from graspmoduli.pipeline.sensing import as_object, reconstruct
-from graspmoduli.planning.criteria import best_candidate, check_graspable
+from graspmoduli.library.matching import carry_nearest, grasp_points
+from graspmoduli.planning.criteria import check_graspable
 
 __all__ = ["NoLibraryGraspError", "grasp"]
 
@@ -36,75 +35,32 @@ class NoLibraryGraspError(GraspModuliError):
         self.candidates = candidates
 
 
-def _carry_nearest(lib, hand: Hand, rec: Reconstruction, table, tries: int, steps: dict, risk: dict,
-                   progress: Progress | None = None):
-    """Embed ``rec``, rank the prototypes and carry the nearest ones' grasps until one is force closed on the
-    estimate: ``(best (key, Carried, Prototype) or None, records, ranked, time of the ranking)``."""
-    from graspmoduli.library import carry, embed
-
-    query = embed(rec.surface, rec.observation.points.numpy(), table, yaws=1)
-    ranked = lib.rank(query)
-    t_rank = time.perf_counter()
-    tried, best = [], None
-    for n, (idx, dist, j) in enumerate(ranked[: int(tries)]):
-        proto = lib.prototypes[idx]
-        if progress is not None:
-            progress(n, int(tries), f"carrying {proto.name}'s grasps")
-        c = carry(hand, proto, query, j, rec.observation, table_height=table, **steps, **risk)
-        record = {"prototype": proto.name, "distance_cm3": dist, "yaw_deg": 360.0 * j / len(proto.embedding.bits),
-                  "grasps": len(proto.grasps), "settled_force_closed": len(c.trace[0].quality) if c.trace else 0,
-                  "seconds": c.seconds}
-        key = None
-        if c.trace:
-            end = c.trace[-1]
-            i, ok = best_candidate(end.quality, end.residual, end.penetration)
-            record.update(estimate_success=bool(ok.any()), quality=float(end.quality.max()))
-            key = (bool(ok[i]), float(end.quality[i]))
-        else:
-            record.update(estimate_success=False, quality=0.0)
-        tried.append(record)
-        if key is not None and (best is None or key > best[0]):
-            best = (key, c, proto)
-        if key is not None and key[0]:
-            break
-    return best, tried, ranked, t_rank
-
-
-def _touches_for_the_grasp(lib, hand: Hand, obj: ObjectModel, rule: str, touches: int, seed: int, table, tries: int,
+def _touches_for_the_grasp(lib, hand: Hand, obj: ObjectModel, strategy, touches: int, seed: int, table, tries: int,
                            steps: dict, risk: dict):
     """See the object once, carry the nearest prototypes' grasps onto the view alone, and make ``touches`` probe
     touches chosen by ``rule`` for that grasp (its contacts, weight 1, and the hand's collision samples within
     1 cm of the estimate, weight 0.1); the reconstruction with those touches and the touches' record."""
     import trimesh
 
-    from graspmoduli.exploration import TouchExplorer, make_strategy
+    from graspmoduli.exploration import TouchExplorer
 
     t0 = time.perf_counter()
     explorer = TouchExplorer(obj, touches=max(int(touches), 1), seed=seed)
     t_sense = time.perf_counter() - t0
     first = reconstruct(obj, observation=explorer.observation)
-    best, _, _, _ = _carry_nearest(lib, hand, first, table, tries, steps, risk)
-    record = {"rule": rule, "touches": 0, "first_grasp": None}
+    best, _, _, _ = carry_nearest(lib, hand, first.surface, first.observation, table, tries, steps, risk)
+    record = {"rule": strategy.name, "touches": 0, "first_grasp": None}
     if best is not None and touches:
-        (_, _), c, proto = best
-        end = c.trace[-1]
-        i, _ = best_candidate(end.quality, end.residual, end.penetration)
-        contacts = end.terms.contacts[i].detach()
-        T, q = hand.split_state(end.x[i : i + 1])
-        samples = hand.collision_samples(hand.clamp_q(q), T, limits="ignore")[0].detach()
-        f, g = first.surface.value_and_gradient(samples)
-        near = samples[(f.abs() / g.norm(dim=-1).clamp_min(1e-12)) < 0.01]
-        explorer.targets = torch.cat([contacts, near]).numpy()
-        explorer.target_weights = np.concatenate([np.ones(len(contacts)), np.full(len(near), 0.1)])
-        explorer.target_truth = trimesh.proximity.closest_point(obj.mesh, contacts.numpy())[0]  # the oracle's only
-        strategy = make_strategy(rule, seed=seed)
+        _, c, proto = best
+        contacts, near, quality = grasp_points(hand, c, first.surface)
+        explorer.aim(contacts, near, truth=trimesh.proximity.closest_point(obj.mesh, contacts)[0])  # truth: oracle's only
         strategy.reset(seed)
         for _ in range(int(touches)):
             explorer.touch(strategy.choose(explorer))
         record.update(touches=int(touches), touched=list(explorer.touched), misses=explorer.misses,
-                      first_grasp={"prototype": proto.name, "quality": float(end.quality[i])})
+                      first_grasp={"prototype": proto.name, "quality": quality})
     rec = reconstruct(obj, observation=explorer.observation_with_touches())
-    rec = dataclasses.replace(rec, touches=int(touches), strategy=rule,
+    rec = dataclasses.replace(rec, touches=int(touches), strategy=strategy.name,
                               timings={**rec.timings, "sense_s": t_sense})
     return rec, record
 
@@ -138,8 +94,9 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     (the highest posterior variance on the estimate, :class:`~graspmoduli.exploration.MaxVarianceStrategy`), or
     for the grasp that will be executed — a first grasp is carried onto the view alone and the touches go where they
     remove the most variance at its contacts (``"grasp_variance"``), or, privileged, where a simulated touch brings
-    the estimate nearest the real surface at them (``"grasp_oracle"``, a reference, not for a robot). The time of
-    that first grasp and of choosing the touches counts after sensing.
+    the estimate nearest the real surface at them (``"grasp_oracle"``, a reference, not for a robot), or where a
+    policy trained for that task in the touch environment (``task="grasp"``) sends them (``"grasp_ppo"``, the shipped
+    one, or a policy ``.zip``). The time of that first grasp and of choosing the touches counts after sensing.
 
     Args:
         library: a :class:`~graspmoduli.library.GraspLibrary`, a library folder, or None (the shipped library).
@@ -147,7 +104,8 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     Raises:
         LibraryError: the library is missing, of another format version, or empty.
         NoLibraryGraspError: no tried prototype's grasp stayed force closed once settled on the object's path.
-        InvalidArgumentError: ``tries`` < 1, or a hand the library's grasps are not for.
+        InvalidArgumentError: ``tries`` < 1, a hand the library's grasps are not for, or an unknown touch rule (or a
+            policy file that cannot be loaded, or one trained for the shape task).
     """
     from graspmoduli.library import GraspLibrary
     from graspmoduli.library.matching import TRANSFER_SETTINGS
@@ -160,11 +118,21 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     lib.prototypes[0].grasps.check_hand(hand)
     object_model = obj.object if isinstance(obj, Reconstruction) else as_object(obj)
     check_graspable(object_model)
-    rules = ("random", "max_variance", "grasp_variance", "grasp_oracle")
-    if touch_rule not in rules:
-        raise InvalidArgumentError(f"touch_rule must be one of {', '.join(rules)}; received {touch_rule!r}")
+    rules = ("random", "max_variance", "grasp_variance", "grasp_oracle", "grasp_ppo")
+    touch_rule = str(touch_rule)
+    if touch_rule not in rules and not touch_rule.endswith(".zip"):
+        raise InvalidArgumentError(f"touch_rule must be one of {', '.join(rules)} or a policy .zip trained for the "
+                                   f"grasp task; received {touch_rule!r}")
     if isinstance(obj, Reconstruction) and touch_rule != "random":
         raise InvalidArgumentError("a given reconstruction has its touches already; touch_rule needs an object")
+    strategy = None
+    if touch_rule not in ("random", "max_variance"):  # touches for the grasp: the rule or policy, before any sensing
+        from graspmoduli.exploration import make_strategy
+
+        strategy = make_strategy(touch_rule, seed=seed)
+        if getattr(strategy, "task", "grasp") != "grasp":
+            raise InvalidArgumentError(f"touch rule {touch_rule!r} is a policy for the shape task, not for a grasp; "
+                                       "use grasp_ppo or a policy trained with --task grasp")
     rec = obj if isinstance(obj, Reconstruction) else None
     if rec is None and touch_rule in ("random", "max_variance"):
         rec = reconstruct(object_model, touches=touches, seed=seed, strategy=touch_rule)
@@ -175,14 +143,15 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
              "final_iters": built.get("final_iters", TRANSFER_SETTINGS["final_iters"])}
     t_touch = 0.0
     touch_record = None
-    if touch_rule not in ("random", "max_variance"):  # touches chosen for the grasp: a first grasp on the view alone
+    if strategy is not None:  # touches chosen for the grasp: a first grasp on the view alone
         t_a = time.perf_counter()
-        rec, touch_record = _touches_for_the_grasp(lib, hand, object_model, touch_rule, touches, seed, table, tries,
+        rec, touch_record = _touches_for_the_grasp(lib, hand, object_model, strategy, touches, seed, table, tries,
                                                    steps, risk)
         # the first grasp and the choice of the touches; the view and the final fit are counted as usual
         t_touch = time.perf_counter() - t_a - rec.timings.get("sense_s", 0.0) - rec.timings.get("fit_s", 0.0)
     t0 = time.perf_counter()
-    best, tried, ranked, t_rank = _carry_nearest(lib, hand, rec, table, tries, steps, risk, progress)
+    best, tried, ranked, t_rank = carry_nearest(lib, hand, rec.surface, rec.observation, table, tries, steps, risk,
+                                                progress)
     if best is None:
         raise NoLibraryGraspError(
             f"no grasp of the {len(tried)} nearest prototypes ({', '.join(r['prototype'] for r in tried)}) stayed "
