@@ -38,25 +38,29 @@ def bootstrap(x: np.ndarray, n: int = 4000, seed: int = 0) -> tuple[float, float
     return float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
 
 
-def run(specs, rules: dict, touches: int) -> list[dict]:
+def run(specs, rules: dict, touches: int, object_set: str = "heldout") -> list[dict]:
     import torch
 
     from graspmoduli.envs.haptic import HapticExplorationEnv
 
     torch.set_num_threads(1)
-    env = HapticExplorationEnv("heldout", task="grasp", touches=touches)
+    env = HapticExplorationEnv(object_set, task="grasp", touches=touches)
     records = []
     for i, spec in enumerate(specs):
-        obj = _object(spec)
+        obj = None if spec[0] == "draw" else _object(spec)
+        label = f"{object_set}{spec[1]}" if obj is None else _label(spec, obj)
         t0 = time.perf_counter()
-        try:
-            _, info = env.reset(seed=1000 + i, options={"object": obj})
+        try:  # a draw of the object set: the environment's own (seeds 5000 + i, none used in training)
+            _, info = (env.reset(seed=5000 + spec[1]) if obj is None else
+                       env.reset(seed=1000 + i, options={"object": obj}))
         except Exception as exc:  # noqa: BLE001 - an object without a first grasp is a row, not a lost run
-            records.append({"object": _label(spec, obj), "error": f"{type(exc).__name__}: {exc}"})
-            print(f"{_label(spec, obj)}: no start ({exc})", flush=True)
+            records.append({"object": label, "error": f"{type(exc).__name__}: {exc}"})
+            print(f"{label}: no start ({exc})", flush=True)
             continue
         start = env.explorer
-        rec = {"object": _label(spec, obj), "prototype": info["prototype"], "start_s": time.perf_counter() - t0,
+        if obj is None:
+            label += f":{info['object']}"
+        rec = {"object": label, "prototype": info["prototype"], "start_s": time.perf_counter() - t0,
                "errors_m": {}}
         for name, strategy in rules.items():
             ex = copy.deepcopy(start)
@@ -101,6 +105,9 @@ def main() -> None:
     ap.add_argument("--heldout-draws", type=int, default=30, help="objects drawn from envs/heldout.toml")
     ap.add_argument("--ycb", nargs="*", default=YCB, help="YCB scans (models/meshes/ycb)")
     ap.add_argument("--touches", type=int, default=5)
+    ap.add_argument("--validation", type=int, default=0,
+                    help="instead: this many fresh draws of the training set (envs/train.toml; environment seeds "
+                         "5000 + i), to choose between policies or checkpoints without the held-out objects")
     ap.add_argument("--policy", nargs="*", default=[], help="policy .zip files trained for the grasp task")
     ap.add_argument("--json", type=Path, help="write every record here")
     ap.add_argument("--replot", type=Path, help="print the table from a --json file")
@@ -116,8 +123,11 @@ def main() -> None:
         if s.task != "grasp":
             raise SystemExit(f"eval_grasp_touches: {p} is a policy for the shape task")
         rules[s.name] = s
-    specs = [("heldout", i) for i in range(args.heldout_draws)] + [("ycb", n) for n in args.ycb]
-    records = run(specs, rules, args.touches)
+    if args.validation:
+        records = run([("draw", i) for i in range(args.validation)], rules, args.touches, "train")
+    else:
+        specs = [("heldout", i) for i in range(args.heldout_draws)] + [("ycb", n) for n in args.ycb]
+        records = run(specs, rules, args.touches)
     print(table(records))
     if args.json:
         args.json.write_text(json.dumps({"records": records, "touches": args.touches, "policies": args.policy,

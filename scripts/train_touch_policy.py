@@ -114,7 +114,7 @@ def main() -> None:
     record = {"algorithm": "PPO (stable-baselines3)", "policy": "CandidateScorerPolicy", "timesteps": model.num_timesteps,
               "n_envs": a.n_envs, "seed": a.seed, "object_set": a.object_set, "touches": a.touches,
               "n_directions": a.n_directions, "reward": a.reward, "sensor": a.sensor, "task": a.task,
-              "reuse_starts": a.reuse_starts, "wall_s": wall,
+              "reuse_starts": a.reuse_starts, "resumed_from": a.resume, "wall_s": wall,
               "steps_per_s": a.timesteps / wall, "hyperparameters": {
                   "n_steps": model.n_steps, "batch_size": model.batch_size, "n_epochs": model.n_epochs,
                   "gamma": model.gamma, "gae_lambda": model.gae_lambda, "learning_rate": 3e-4, "ent_coef": model.ent_coef}}

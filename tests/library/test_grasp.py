@@ -94,6 +94,10 @@ def test_bad_arguments(serial_library):
         gm.grasp("box", library=serial_library, verify_touches=1.5)
     with pytest.raises(InvalidArgumentError, match="touches already"):
         gm.grasp(gm.reconstruct("box", touches=1), library=serial_library, touch_rule="grasp_variance")
+    with pytest.raises(InvalidArgumentError, match="shape task"):  # refused before any sensing
+        gm.grasp("box", library=serial_library, touch_rule="touch_ppo.zip")
+    with pytest.raises(InvalidArgumentError, match="not found"):
+        gm.grasp("box", library=serial_library, touch_rule="no_such_policy.zip")
 
 
 def test_touches_chosen_for_the_grasp(serial_library):
@@ -106,6 +110,10 @@ def test_touches_chosen_for_the_grasp(serial_library):
     assert r.reconstruction.observation.n_haptic == 3 - t["misses"]
     assert r.timings["touch_choice_s"] > 0
     assert r.to_json()["touches"]["chosen_for"] == t
+    p = gm.grasp(make_object("bottle"), library=serial_library, seed=3, physics=False, touches=2,
+                 touch_rule="grasp_ppo", verify_touches=0)  # the shipped policy trained for the grasp task
+    assert p.touch_choice["rule"] == "grasp_ppo" and len(p.touch_choice["touched"]) == 2
+    assert p.reconstruction.strategy == "grasp_ppo"
 
 
 def test_cli_grasp_and_library_info(serial_library, tmp_path, capsys):
