@@ -13,8 +13,8 @@ per candidate, each start reused for ``--reuse-starts`` episodes (a start costs 
 
 Run:  python scripts/train_touch_policy.py --timesteps 150000 --out runs/touch_ppo     (~30 min, 2-core CPU)
 Then: graspmoduli explore --strategy random max_variance models/policies/touch_ppo.zip --objects heldout
-Grasp task: python scripts/train_touch_policy.py --task grasp --touches 5 --reuse-starts 4 --timesteps 12000 \
-              --n-steps 128 --batch-size 64 --out runs/grasp_ppo --save models/policies/grasp_ppo.zip   (~45 min)
+Grasp task: python scripts/train_touch_policy.py --task grasp --touches 5 --reuse-starts 8 --timesteps 30720 \
+              --n-steps 128 --batch-size 64 --out runs/grasp_ppo --save models/policies/grasp_ppo.zip   (~40 min)
 Then: python scripts/eval_grasp_touches.py --policy models/policies/grasp_ppo.zip
 """
 
@@ -26,8 +26,8 @@ import time
 from pathlib import Path
 
 
-def make_env(rank: int, seed: int, object_set: str, touches: int, n_directions: int, reward: str,
-             sensor: str = "probe", task: str = "shape", reuse_starts: int = 1):
+def make_env(rank: int, seed: int, object_set: str, touches: int, n_directions: int, reward: str | None,
+             sensor: str = "probe", task: str = "shape", reuse_starts: int = 1, spread_weight: float = 0.01):
     def _init():
         import torch
 
@@ -38,7 +38,8 @@ def make_env(rank: int, seed: int, object_set: str, touches: int, n_directions: 
         import graspmoduli.envs  # noqa: F401  (registers the env)
 
         env = gym.make("graspmoduli/HapticExploration-v0", object_set=object_set, touches=touches,
-                       n_directions=n_directions, reward=reward, sensor=sensor, task=task, reuse_starts=reuse_starts)
+                       n_directions=n_directions, reward=reward, sensor=sensor, task=task, reuse_starts=reuse_starts,
+                       **({"spread_weight": spread_weight} if task == "grasp" else {}))
         env = Monitor(env)
         env.reset(seed=seed + 1000 * rank)
         return env
@@ -54,10 +55,13 @@ def main() -> None:
     ap.add_argument("--object-set", default="train")
     ap.add_argument("--touches", type=int, default=10)
     ap.add_argument("--n-directions", type=int, default=48)
-    ap.add_argument("--reward", choices=["shape", "variance"], default="shape")
+    ap.add_argument("--reward", choices=["shape", "variance"], default=None,
+                    help="the shape task's reward (default shape); the grasp task has its own")
     ap.add_argument("--task", choices=["shape", "grasp"], default="shape",
                     help="what the touches serve: the whole shape, or the grasp the library carries onto the view")
     ap.add_argument("--reuse-starts", type=int, default=1, help="episodes per drawn start (the grasp task's are slow)")
+    ap.add_argument("--spread-weight", type=float, default=0.01,
+                    help="the grasp task's first grasp: the carry's spread term (default grasp's, 0.01)")
     ap.add_argument("--n-steps", type=int, default=256, help="PPO rollout steps per environment")
     ap.add_argument("--batch-size", type=int, default=128)
     ap.add_argument("--sensor", choices=["probe", "sdh"], default="probe",
@@ -81,10 +85,11 @@ def main() -> None:
     torch.set_num_threads(1)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    if a.task == "grasp":
-        a.reward = "grasp"
-    fns = [make_env(i, a.seed, a.object_set, a.touches, a.n_directions, a.reward, a.sensor, a.task, a.reuse_starts)
-           for i in range(a.n_envs)]
+    if a.task == "grasp" and a.reward is not None:
+        raise SystemExit("train_touch_policy: the grasp task's reward is its own (the grasp error); omit --reward")
+    a.reward = a.reward or ("shape" if a.task == "shape" else "grasp")
+    fns = [make_env(i, a.seed, a.object_set, a.touches, a.n_directions, a.reward, a.sensor, a.task, a.reuse_starts,
+                    a.spread_weight) for i in range(a.n_envs)]
     venv = SubprocVecEnv(fns, start_method="fork") if a.n_envs > 1 else DummyVecEnv(fns)
     venv.seed(a.seed)
     try:
@@ -114,7 +119,8 @@ def main() -> None:
     record = {"algorithm": "PPO (stable-baselines3)", "policy": "CandidateScorerPolicy", "timesteps": model.num_timesteps,
               "n_envs": a.n_envs, "seed": a.seed, "object_set": a.object_set, "touches": a.touches,
               "n_directions": a.n_directions, "reward": a.reward, "sensor": a.sensor, "task": a.task,
-              "reuse_starts": a.reuse_starts, "resumed_from": a.resume, "wall_s": wall,
+              "reuse_starts": a.reuse_starts, "spread_weight": a.spread_weight if a.task == "grasp" else None,
+              "resumed_from": a.resume, "timesteps_this_run": a.timesteps, "wall_s_this_run": wall,
               "steps_per_s": a.timesteps / wall, "hyperparameters": {
                   "n_steps": model.n_steps, "batch_size": model.batch_size, "n_epochs": model.n_epochs,
                   "gamma": model.gamma, "gae_lambda": model.gae_lambda, "learning_rate": 3e-4, "ent_coef": model.ent_coef}}

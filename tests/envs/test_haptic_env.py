@@ -157,6 +157,7 @@ def test_grasp_task_episode_reward_reuse_and_seeds(tmp_path):
     assert term
     obs1, info1 = env.reset()  # reused: the same start, untouched
     assert np.array_equal(obs1, obs0) and info1["grasp_error_m"] == e0 and env.explorer.touched == []
+    assert env.reset()[1]["grasp_error_m"] != e0  # two uses: the next start is drawn afresh
     again = HapticExplorationEnv(object_set="heldout", task="grasp", touches=2)
     assert np.array_equal(again.reset(seed=3)[0], obs0)  # the same seed, the same start
 
@@ -177,3 +178,18 @@ def test_grasp_task_bad_input():
         HapticExplorationEnv(task="grasp", reward="variance")
     with pytest.raises(InvalidArgumentError, match="reuse_starts"):
         HapticExplorationEnv(reuse_starts=0)
+    with pytest.raises(InvalidArgumentError, match="spread_weight"):
+        HapticExplorationEnv(task="grasp", spread_weight=-1.0)
+    from stable_baselines3 import PPO
+
+    from graspmoduli.exploration.policy import CandidateScorerPolicy
+
+    with pytest.raises(InvalidArgumentError, match="per_candidate"):  # a grasp-task env needs 6 features
+        PPO(CandidateScorerPolicy, HapticExplorationEnv(touches=2), policy_kwargs={"per_candidate": 6}, device="cpu")
+    from graspmoduli.exploration import make_strategy
+    from graspmoduli.exploration.strategies import refuse_grasp_rules
+
+    for rule in ("grasp_variance", "grasp_ppo"):
+        with pytest.raises(InvalidArgumentError, match="--touch-rule"):
+            refuse_grasp_rules(make_strategy(rule), "explore")
+    refuse_grasp_rules(make_strategy("touch_ppo"), "explore")

@@ -189,7 +189,7 @@ def test_grasp_variance_gain_is_the_variance_a_touch_removes():
     ex = TouchExplorer(make_object("box"), seed=1, n_directions=12)
     c = ex.candidates()
     targets = c.points[[0, 5]] + 0.01 * c.normals[[0, 5]]
-    ex.targets, ex.target_weights = targets, np.array([1.0, 0.5])
+    ex.aim(targets[:1], targets[1:])  # a contact (weight 1) and a collision sample near the surface (weight 0.1)
     k = GraspVarianceStrategy().choose(ex)
     x = torch.from_numpy(targets)
     v0 = ex.gp.variance(x).numpy()
@@ -197,7 +197,7 @@ def test_grasp_variance_gain_is_the_variance_a_touch_removes():
     for j in range(len(c.points)):
         gp = copy.deepcopy(ex.gp)
         gp.add_observations(torch.from_numpy(c.points[j : j + 1]))
-        drops.append(float((np.array([1.0, 0.5]) * (v0 - gp.variance(x).numpy())).sum()))
+        drops.append(float((np.array([1.0, 0.1]) * (v0 - gp.variance(x).numpy())).sum()))
     assert k == int(np.argmax(drops))
     ex.touch(k)
     assert GraspVarianceStrategy().choose(ex) != k  # a touch already made is not repeated
@@ -215,7 +215,7 @@ def test_grasp_oracle_picks_the_touch_that_fixes_the_estimate_at_the_grasp():
 
     ex = TouchExplorer(make_object("box"), seed=1, n_directions=12)
     truth = trimesh.proximity.closest_point(ex.obj.mesh, ex.candidates().points[[2, 7]])[0]
-    ex.target_truth = truth
+    ex.aim(truth, truth=truth)
     k = make_strategy("grasp_oracle").choose(ex)
 
     def err(e):
@@ -258,6 +258,8 @@ def test_aim_and_the_grasp_tasks_observation():
     assert ex.observation_vector("grasp")[:-2].reshape(12, 6)[k, 4] == -1.0  # touched already
     with pytest.raises(InvalidArgumentError, match="contact"):
         ex.aim(np.zeros((0, 3)))
+    with pytest.raises(InvalidArgumentError, match="one real surface point per contact"):
+        ex.aim(contacts, truth=contacts[:1])
 
 
 def test_grasp_error_is_the_first_order_distance_at_the_true_points():

@@ -85,7 +85,7 @@ def test_object_outside_the_hands_range_is_never_a_silent_success(serial_library
     assert any(issubclass(w.category, GraspabilityWarning) for w in caught)
 
 
-def test_bad_arguments(serial_library):
+def test_bad_arguments(serial_library, monkeypatch):
     with pytest.raises(InvalidArgumentError, match="tries"):
         gm.grasp("box", library=serial_library, tries=0)
     with pytest.raises(InvalidArgumentError, match="touch_rule"):
@@ -94,6 +94,12 @@ def test_bad_arguments(serial_library):
         gm.grasp("box", library=serial_library, verify_touches=1.5)
     with pytest.raises(InvalidArgumentError, match="touches already"):
         gm.grasp(gm.reconstruct("box", touches=1), library=serial_library, touch_rule="grasp_variance")
+    import graspmoduli.pipeline.library as pl
+
+    def no_sensing(*a, **k):
+        raise AssertionError("sensed before the touch rule was checked")
+
+    monkeypatch.setattr(pl, "reconstruct", no_sensing)
     with pytest.raises(InvalidArgumentError, match="shape task"):  # refused before any sensing
         gm.grasp("box", library=serial_library, touch_rule="touch_ppo.zip")
     with pytest.raises(InvalidArgumentError, match="not found"):

@@ -33,13 +33,15 @@ after the view, the nearest prototypes of the grasp library (the shipped ``model
 explorer is aimed at the best one (:meth:`~graspmoduli.exploration.TouchExplorer.aim`: its contacts and the hand's
 collision samples within 1 cm of the estimate). The observation then has 6 features per candidate (the two more:
 the variance its touch removes at the grasp's points over the largest, and its nearness to the grasp's nearest
-contact). An object none of whose prototypes' grasps settles is redrawn (at most 10 draws per reset). A start
-with its first grasp costs seconds (the carry), a touch ~0.02 s; ``reuse_starts=R`` lets a start made by a
-``reset()`` without a seed serve R episodes (a copy each time) — for training; a seeded reset always draws afresh.
+contact). The carry is ``graspmoduli grasp``'s: ``tries`` prototypes at most (default 2) and the objective's spread
+term ``spread_weight`` (default ``grasp``'s, 0.01). An object none of whose prototypes' grasps settles is redrawn
+(at most 10 draws per reset). A start with its first grasp costs seconds (the carry), a touch ~0.02 s;
+``reuse_starts=R`` lets each freshly made start serve the next R − 1 resets that give neither a seed nor an object
+(a copy each time) — for training; a reset with a seed or an object always makes a fresh start.
 
 ## Rewards
 
-``reward="shape"`` (default, privileged: simulation only): the decrease of the proxy shape error
+``reward="shape"`` (the shape task's default, privileged: simulation only): the decrease of the proxy shape error
 (:meth:`~graspmoduli.exploration.TouchExplorer.proxy_error`, metres) divided by its value before the
 first touch, so an episode's return is the fraction of the initial error removed. ``reward="variance"``
 (no ground truth): the same with the mean candidate variance. ``task="grasp"`` (privileged): the decrease of the
@@ -63,7 +65,9 @@ The episode terminates after ``touches`` steps (default 10). There is no truncat
 ## Arguments
 
 ``gymnasium.make("graspmoduli/HapticExploration-v0", object_set="train", touches=10, n_directions=48,
-sensor="probe", reward="shape", n_visual=200, kernel="thin_plate", task="shape", library=None, reuse_starts=1)``; ``object_set`` is a shipped
+sensor="probe", reward=None, n_visual=200, kernel="thin_plate", task="shape", library=None, reuse_starts=1,
+spread_weight=0.01, tries=2)``; ``reward`` defaults to the task's
+(``"shape"``; the grasp task's is ``"grasp"``, the only one it takes); ``object_set`` is a shipped
 name (``"train"``, ``"heldout"``), a TOML path, or an :class:`~graspmoduli.exploration.ObjectSet`;
 ``sensor`` is ``"probe"`` (a point probe) or ``"sdh"`` (the hand closes its fingers; slower).
 ``info`` has ``object``, ``proxy_error_m``, ``variance_error``, ``hit``, ``contacts`` (the grasp task also
@@ -84,7 +88,8 @@ from typing import ClassVar
 import gymnasium as gym
 import numpy as np
 
-from graspmoduli.errors import InvalidArgumentError
+from graspmoduli._defaults import GRASP_SPREAD_WEIGHT
+from graspmoduli.errors import GraspModuliError, InvalidArgumentError
 from graspmoduli.exploration.explorer import OBSERVATION_CLIP, TASKS, TouchExplorer, observation_size, start_episode
 from graspmoduli.exploration.object_sets import ObjectSet, load_object_set
 
@@ -97,19 +102,22 @@ class HapticExplorationEnv(gym.Env):
     metadata: ClassVar[dict] = {"render_modes": []}
 
     def __init__(self, object_set: str | ObjectSet = "train", *, touches: int = 10, n_directions: int = 48,
-                 sensor: str = "probe", reward: str = "shape", n_visual: int = 200, kernel: str = "thin_plate",
+                 sensor: str = "probe", reward: str | None = None, n_visual: int = 200, kernel: str = "thin_plate",
                  chamfer: bool = False, render_mode: str | None = None, task: str = "shape", library=None,
-                 reuse_starts: int = 1) -> None:
+                 reuse_starts: int = 1, spread_weight: float = GRASP_SPREAD_WEIGHT, tries: int = 2) -> None:
         if int(touches) != touches or touches < 1:
             raise InvalidArgumentError(f"touches must be a positive integer; received {touches!r}")
         if task not in TASKS:
             raise InvalidArgumentError(f"task must be one of {', '.join(TASKS)}; received {task!r}")
+        reward = ("shape" if task == "shape" else "grasp") if reward is None else reward
         if task == "shape" and reward not in ("shape", "variance"):
             raise InvalidArgumentError(f"reward must be 'shape' or 'variance'; received {reward!r}")
-        if task == "grasp":
-            if reward not in ("shape", "grasp"):  # "shape" is the argument's default
-                raise InvalidArgumentError(f"the grasp task's reward is the grasp error; received reward={reward!r}")
-            reward = "grasp"
+        if task == "grasp" and reward != "grasp":
+            raise InvalidArgumentError(f"the grasp task's reward is the grasp error ('grasp'); received reward={reward!r}")
+        if not (isinstance(spread_weight, (int, float)) and spread_weight >= 0) or int(tries) != tries or tries < 1:
+            raise InvalidArgumentError(f"spread_weight must be >= 0 and tries a positive integer; received "
+                                       f"{spread_weight!r} and {tries!r}")
+        self.spread_weight, self.tries = float(spread_weight), int(tries)
         from graspmoduli.hands.registry import HANDS
 
         if sensor != "probe" and sensor not in HANDS:
@@ -158,8 +166,11 @@ class HapticExplorationEnv(gym.Env):
             if self.task == "shape" or self._aim():
                 break
         else:
-            raise InvalidArgumentError(f"no prototype's grasp settled on {self.explorer.obj.name}'s estimate"
-                                       + ("" if obj is None else " (the given object)") + "; the grasp task needs one")
+            name = self.explorer.obj.name
+            self.explorer, self._first, self._start = None, None, None
+            raise GraspModuliError("no prototype's grasp settled on the estimate of "
+                                   + (f"the given object {name}" if obj is not None else "any of 10 drawn objects")
+                                   + "; the grasp task needs a first grasp")
         if self.reuse_starts > 1:
             self._start, self._uses = copy.deepcopy((self.explorer, self._first)), 1
         self._steps = 0
@@ -186,24 +197,17 @@ class HapticExplorationEnv(gym.Env):
 
     # ------------------------------------------------------------------ helpers
     def _aim(self) -> bool:
-        """The grasp task: carry the nearest prototypes' grasps onto the view's estimate and aim the explorer at the
-        best; False when none settled."""
-        import trimesh
+        """The grasp task: aim the explorer at the library's best grasp on the view's estimate, as ``grasp`` does
+        (:func:`~graspmoduli.library.aim_at_first_grasp`); False when no prototype's grasp settled."""
+        from graspmoduli.library.matching import aim_at_first_grasp
 
-        from graspmoduli.library.matching import TRANSFER_SETTINGS, carry_nearest, grasp_points
-
-        ex, lib = self.explorer, self._library
-        built = lib.meta.get("settings", {})
-        steps = {"steps": built.get("steps", TRANSFER_SETTINGS["steps"]),
-                 "iters": built.get("transfer_iters", TRANSFER_SETTINGS["iters"]),
-                 "final_iters": built.get("final_iters", TRANSFER_SETTINGS["final_iters"])}
-        best, _, _, _ = carry_nearest(lib, self._hand, ex.gp, ex.observation, ex.obj.table_height, 2, steps)
-        if best is None:
+        ex = self.explorer
+        kw = {"w_spread": self.spread_weight} if self.spread_weight else {}
+        aimed = aim_at_first_grasp(ex, self._library, self._hand, ex.gp, ex.obj.table_height, tries=self.tries,
+                                   objective_kw=kw)
+        if aimed is None:
             return False
-        _, carried, proto = best
-        contacts, near, quality = grasp_points(self._hand, carried, ex.gp)
-        ex.aim(contacts, near, truth=trimesh.proximity.closest_point(ex.obj.mesh, contacts)[0])
-        self._first = {"prototype": proto.name, "quality": quality}
+        self._first = {"prototype": aimed[0], "quality": aimed[1]}
         return True
 
     def _error(self) -> float:

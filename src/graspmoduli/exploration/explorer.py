@@ -65,11 +65,11 @@ if TYPE_CHECKING:
 
 __all__ = [
     "OBSERVATION_CLIP",
+    "PER_CANDIDATE",
+    "TASKS",
     "Candidates",
     "TouchExplorer",
     "candidate_directions",
-    "PER_CANDIDATE",
-    "TASKS",
     "observation_size",
     "start_episode",
 ]
@@ -169,6 +169,11 @@ class TouchExplorer:
         self.touched: list[int] = []
         self.misses = 0
         self._cand: Candidates | None = None
+        # the grasp the touches serve, set by aim(): its points, their weights, how many are contacts, the truth
+        self.targets: np.ndarray | None = None
+        self.target_weights: np.ndarray | None = None
+        self.n_contacts = 0
+        self.target_truth: np.ndarray | None = None
 
     @property
     def n_directions(self) -> int:
@@ -246,13 +251,16 @@ class TouchExplorer:
         near = np.zeros((0, 3)) if near is None else np.asarray(near, dtype=float).reshape(-1, 3)
         if not len(contacts):
             raise InvalidArgumentError("aim needs at least one contact of the grasp")
+        if truth is not None and np.shape(truth) != contacts.shape:
+            raise InvalidArgumentError(f"truth must be one real surface point per contact, {contacts.shape}; received "
+                                       f"{np.shape(truth)}")
         self.targets = np.concatenate([contacts, near])
         self.target_weights = np.concatenate([np.ones(len(contacts)), np.full(len(near), 0.1)])
         self.n_contacts = len(contacts)
         self.target_truth = None if truth is None else np.asarray(truth, dtype=float).reshape(-1, 3)
 
     def _aim_points(self) -> np.ndarray:
-        x = getattr(self, "targets", None)
+        x = self.targets
         if x is None or not len(x):
             raise InvalidArgumentError("a grasp-targeted touch rule needs the explorer's targets: aim it at a grasp "
                                        "first (TouchExplorer.aim)")
@@ -267,22 +275,22 @@ class TouchExplorer:
         _, cov = self.gp.posterior_covariance(torch.from_numpy(np.concatenate([x, c.points])))
         M = x.shape[0]
         cross, vp = cov[:M, M:].numpy(), np.diagonal(cov.numpy())[M:]
-        w = getattr(self, "target_weights", None)
-        w = np.ones(M) if w is None else np.asarray(w, dtype=float)
+        w = np.asarray(self.target_weights, dtype=float)
         gain = (w[:, None] * cross**2).sum(0) / (vp + self.gp.noise)
         gain[np.asarray(self.touched, dtype=int)] = -np.inf  # a touch already made teaches little more
         return gain
 
     def grasp_error(self, gp: GPImplicitSurface | None = None) -> float:
         """Privileged: the mean first-order distance ``|m(y)| / |∇m(y)|`` (metres) of the current GP's (or ``gp``'s)
-        surface at the real surface points ``y`` nearest the grasp's contacts (:meth:`aim`'s ``truth``) — how far
-        the estimate is from the real object where the grasp will touch it."""
-        truth = getattr(self, "target_truth", None)
+        surface at the real surface points ``y`` nearest the grasp's contacts (:meth:`aim`'s ``truth``), each at most
+        30 mm as in :meth:`proxy_error` — how far the estimate is from the real object where the grasp will touch
+        it."""
+        truth = self.target_truth
         if truth is None:
             raise InvalidArgumentError("the grasp error needs the explorer's target_truth (the real surface points "
                                        "nearest the grasp's contacts; aim(..., truth=...))")
         f, g = (gp or self.gp).value_and_gradient(torch.from_numpy(truth))
-        return float((f.abs() / g.norm(dim=-1).clamp_min(1e-12)).mean())
+        return float((f.abs() / g.norm(dim=-1).clamp_min(1e-12)).clamp_max(_PROXY_CLIP).mean())
 
     # ------------------------------------------------------------------ touching
     def touch(self, k: int) -> dict:

@@ -8,8 +8,8 @@ environment's candidate directions) and the global features; the D scores are th
 critic mean-pools the per-candidate hidden features. Same scorer for every k, so whatever rule it learns
 (e.g. max-variance, or something better) applies to all candidates alike.
 
-Use with ``PPO(CandidateScorerPolicy, env, policy_kwargs={"n_directions": D, "per_candidate": F})``; ``PPO.load`` finds the
-class by its import path.
+Use with ``PPO(CandidateScorerPolicy, env, policy_kwargs={"n_directions": D, "per_candidate": F})``;
+``PPO.load`` finds the class by its import path.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
+from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.exploration.explorer import candidate_directions
 
 __all__ = ["CandidateScorer", "CandidateScorerPolicy"]
@@ -68,6 +69,12 @@ class CandidateScorerPolicy(ActorCriticPolicy):
         super().__init__(*args, **kwargs)
 
     def _build_mlp_extractor(self) -> None:
+        size = int(self.observation_space.shape[0])
+        if size != self._per * self._n_directions + _GLOBAL:
+            raise InvalidArgumentError(
+                f"the observation has {size} values; {self._n_directions} candidates x {self._per} features + "
+                f"{_GLOBAL} needs {self._per * self._n_directions + _GLOBAL} (per_candidate is 4 for the shape task, "
+                "6 for the grasp task; n_directions the environment's)")
         self.mlp_extractor = CandidateScorer(self._n_directions, self._hidden, self._per)
 
     def _build(self, lr_schedule) -> None:

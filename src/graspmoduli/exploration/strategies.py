@@ -25,10 +25,10 @@ from typing import Protocol
 import numpy as np
 
 from graspmoduli.errors import InvalidArgumentError
-from graspmoduli.exploration.explorer import TouchExplorer, observation_size
+from graspmoduli.exploration.explorer import PER_CANDIDATE, TouchExplorer, observation_size
 
 __all__ = ["GraspOracleStrategy", "GraspVarianceStrategy", "GreedyOracleStrategy", "MaxVarianceStrategy", "PolicyStrategy",
-           "RandomStrategy", "TouchStrategy", "make_strategy"]
+           "RandomStrategy", "TouchStrategy", "make_strategy", "refuse_grasp_rules"]
 
 
 class TouchStrategy(Protocol):
@@ -88,11 +88,12 @@ class GreedyOracleStrategy:
 
 class GraspVarianceStrategy:
     """For the grasp that will be executed: the candidate whose touch removes the most posterior variance at the
-    grasp's points (its contacts and the hand's collision samples near the surface; the explorer's ``targets``,
-    ``(M, 3)`` world points, and ``target_weights`` (M,)). A touch at candidate p lowers the variance at x by
+    grasp's points (its contacts and the hand's collision samples near the surface, weighted; what
+    :meth:`TouchExplorer.aim` set, :meth:`TouchExplorer.grasp_gain`). A touch at candidate p lowers the variance at x by
     ``cov(x, p)² / (v(p) + σ²)`` (the rank-1 update of the GP, exact for one noisy point; no ground truth)."""
 
     name = "grasp_variance"
+    task = "grasp"
 
     def reset(self, seed: int | None = None) -> None:
         pass
@@ -104,11 +105,12 @@ class GraspVarianceStrategy:
 class GraspOracleStrategy:
     """Privileged reference for grasp-targeted touches, not a strategy a robot can run: the candidate whose touch
     (simulated on the true mesh) brings the estimate nearest the real surface where the grasp touches it — the
-    mean first-order distance of the updated GP's surface at ``explorer.target_truth`` (``(K, 3)``, the real
-    surface points nearest the grasp's contacts). One-step look-ahead, as :class:`GreedyOracleStrategy` for
+    mean first-order distance of the updated GP's surface at the real surface points nearest the grasp's contacts
+    (:meth:`TouchExplorer.grasp_error`; ``truth`` given to :meth:`TouchExplorer.aim`). One-step look-ahead, as :class:`GreedyOracleStrategy` for
     shape error."""
 
     name = "grasp_oracle"
+    task = "grasp"
 
     def reset(self, seed: int | None = None) -> None:
         pass
@@ -152,16 +154,19 @@ class PolicyStrategy:
 
     @property
     def n_directions(self) -> int:
-        """D, the number of candidates the policy was trained with."""
-        return int(self.model.policy.mlp_extractor.n) if hasattr(self.model.policy.mlp_extractor, "n") else \
-            (int(self.model.observation_space.shape[0]) - 2) // 4
+        """D, the number of candidates the policy was trained with (the scorer's; else from the observation size
+        with 4 features per candidate)."""
+        scorer = getattr(self.model.policy, "mlp_extractor", None)
+        if hasattr(scorer, "n"):
+            return int(scorer.n)
+        return (int(self.model.observation_space.shape[0]) - 2) // 4
 
     @property
     def task(self) -> str:
-        """``"shape"`` or ``"grasp"``: the environment task the policy was trained for (from its observation size:
-        the grasp task's observation has 6 features per candidate, the shape task's 4)."""
-        size = int(self.model.observation_space.shape[0])
-        return "grasp" if size == observation_size(self.n_directions, "grasp") else "shape"
+        """``"shape"`` or ``"grasp"``: the environment task the policy was trained for (the scorer's features per
+        candidate: 6 for the grasp task, 4 for the shape task; a policy of another class is a shape-task one)."""
+        scorer = getattr(self.model.policy, "mlp_extractor", None)
+        return "grasp" if getattr(scorer, "per", 4) == PER_CANDIDATE["grasp"] else "shape"
 
     def choose(self, explorer: TouchExplorer, obs: np.ndarray | None = None) -> int:
         """The policy's deterministic action on ``obs`` (``explorer.observation_vector(policy.task)`` when None).
@@ -183,6 +188,15 @@ class PolicyStrategy:
                 f"policy {self.name!r} expects observations of shape {expected}; received obs of shape {np.shape(obs)}")
         action, _ = self.model.predict(obs, deterministic=True)
         return int(action)
+
+
+def refuse_grasp_rules(strategy, where: str) -> None:
+    """Raise :class:`InvalidArgumentError` if ``strategy`` chooses touches for a grasp (``task == "grasp"``: the
+    grasp rules and policies trained for the grasp task read an explorer aimed at a grasp), which ``where``
+    (a job that touches for the shape) cannot give it."""
+    if getattr(strategy, "task", "shape") == "grasp":
+        raise InvalidArgumentError(f"{strategy.name!r} chooses touches for a grasp, not for the shape that {where} "
+                                   f"builds; use it as `graspmoduli grasp --touch-rule {strategy.name}`")
 
 
 def make_strategy(spec: str | Path, seed: int | None = 0) -> TouchStrategy:

@@ -17,7 +17,7 @@ from graspmoduli.planning.transfer import HandStep, transfer_hand
 from graspmoduli.sensing.observation import Observation
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 
-__all__ = ["TRANSFER_SETTINGS", "Carried", "carry", "carry_nearest", "grasp_points"]
+__all__ = ["TRANSFER_SETTINGS", "Carried", "aim_at_first_grasp", "carry", "carry_nearest", "grasp_points"]
 
 #: the library's transfer: a near prototype's path is short, so few steps
 TRANSFER_SETTINGS = {"steps": 5, "iters": 20, "final_iters": 40}
@@ -106,3 +106,27 @@ def grasp_points(hand: Hand, carried: Carried, surface, near: float = 0.01) -> t
     f, g = surface.value_and_gradient(samples)
     close = samples[(f.abs() / g.norm(dim=-1).clamp_min(1e-12)) < near]
     return contacts.numpy(), close.numpy(), float(end.quality[i])
+
+
+def aim_at_first_grasp(explorer, lib, hand: Hand, surface, table_height: float | None, *, tries: int = 2,
+                       steps: dict | None = None, objective_kw: dict | None = None):
+    """Carry ``lib``'s nearest prototypes' grasps onto ``surface`` (the estimate from ``explorer``'s view) and aim
+    the explorer at the best (:meth:`~graspmoduli.exploration.TouchExplorer.aim`: its contacts, the hand's collision
+    samples within 1 cm of the estimate, and — privileged, for the grasp oracle and the grasp task's reward — the
+    real surface points nearest the contacts). ``steps`` default to those the library was built with. What
+    ``graspmoduli grasp`` does before touches chosen for the grasp, and the touch environment's grasp task at reset:
+    ``(prototype name, Q)`` of that grasp, or None when no prototype's grasp settled (the explorer is left as it was)."""
+    import trimesh
+
+    if steps is None:
+        built = lib.meta.get("settings", {})
+        steps = {"steps": built.get("steps", TRANSFER_SETTINGS["steps"]),
+                 "iters": built.get("transfer_iters", TRANSFER_SETTINGS["iters"]),
+                 "final_iters": built.get("final_iters", TRANSFER_SETTINGS["final_iters"])}
+    best, _, _, _ = carry_nearest(lib, hand, surface, explorer.observation, table_height, tries, steps, objective_kw)
+    if best is None:
+        return None
+    _, carried, proto = best
+    contacts, near, quality = grasp_points(hand, carried, surface)
+    explorer.aim(contacts, near, truth=trimesh.proximity.closest_point(explorer.obj.mesh, contacts)[0])
+    return proto.name, quality

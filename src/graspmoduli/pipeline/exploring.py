@@ -45,6 +45,7 @@ def explore(strategies: Sequence[str] | str = ("random", "max_variance"), object
     """
     from graspmoduli.exploration import make_strategy
     from graspmoduli.exploration.evaluate import evaluate_strategies
+    from graspmoduli.exploration.strategies import refuse_grasp_rules
 
     if n_directions < 1:
         raise InvalidArgumentError(f"n_directions must be >= 1; received {n_directions}")
@@ -52,6 +53,7 @@ def explore(strategies: Sequence[str] | str = ("random", "max_variance"), object
     chosen = {}
     for spec in [strategies] if isinstance(strategies, str) else strategies:
         st = make_strategy(spec, seed=seed) if isinstance(spec, (str, Path)) else spec
+        refuse_grasp_rules(st, "explore")
         chosen[st.name] = st
     # evaluate_strategies checks the strategies, episodes and touches
     r = evaluate_strategies(chosen, objs, touches=touches, episodes=episodes, seed=seed, n_directions=n_directions,

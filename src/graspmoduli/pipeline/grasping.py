@@ -31,9 +31,9 @@ from graspmoduli.pipeline.sensing import as_object, reconstruct
 from graspmoduli.planning.criteria import best_candidate, check_graspable, succeeded, true_mesh_score
 from graspmoduli.planning.objective import COM_RESOLUTION, objective_on
 from graspmoduli.planning.planner import plan_grasp
+from graspmoduli.planning.posterior import posterior_quality
 from graspmoduli.planning.transfer import HandStep, check_tracking, nearest_texels, transfer_hand
 from graspmoduli.planning.verify import VERIFY_TOLERANCE, verify_grasp
-from graspmoduli.planning.posterior import posterior_quality
 from graspmoduli.surfaces.geometry import path_grid_values, surface_functions, volume_centroid
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 

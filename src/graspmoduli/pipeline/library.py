@@ -7,16 +7,15 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-
 from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_SPREAD_WEIGHT, GRASP_VERIFY_TOUCHES
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
 from graspmoduli.hands.hand import Hand
 from graspmoduli.hands.registry import load_hand
+from graspmoduli.library.matching import aim_at_first_grasp, carry_nearest
 from graspmoduli.objects.model import ObjectModel
 from graspmoduli.pipeline.grasping import _physics, _risk, transfer_result
 from graspmoduli.pipeline.results import LibraryGraspResult, Reconstruction
 from graspmoduli.pipeline.sensing import as_object, reconstruct
-from graspmoduli.library.matching import carry_nearest, grasp_points
 from graspmoduli.planning.criteria import check_graspable
 
 __all__ = ["NoLibraryGraspError", "grasp"]
@@ -35,30 +34,25 @@ class NoLibraryGraspError(GraspModuliError):
         self.candidates = candidates
 
 
-def _touches_for_the_grasp(lib, hand: Hand, obj: ObjectModel, strategy, touches: int, seed: int, table, tries: int,
-                           steps: dict, risk: dict):
-    """See the object once, carry the nearest prototypes' grasps onto the view alone, and make ``touches`` probe
-    touches chosen by ``rule`` for that grasp (its contacts, weight 1, and the hand's collision samples within
-    1 cm of the estimate, weight 0.1); the reconstruction with those touches and the touches' record."""
-    import trimesh
-
+def _touches_for_the_grasp(lib, hand: Hand, obj: ObjectModel, strategy, rule: str, touches: int, seed: int, table,
+                           tries: int, steps: dict, risk: dict):
+    """See the object once, aim an explorer at the nearest prototypes' best grasp carried onto the view alone
+    (:func:`~graspmoduli.library.aim_at_first_grasp`) and make ``touches`` probe touches chosen by ``strategy`` for
+    that grasp; the reconstruction with those touches and the touches' record (``rule`` as given)."""
     from graspmoduli.exploration import TouchExplorer
 
     t0 = time.perf_counter()
     explorer = TouchExplorer(obj, touches=max(int(touches), 1), seed=seed)
     t_sense = time.perf_counter() - t0
     first = reconstruct(obj, observation=explorer.observation)
-    best, _, _, _ = carry_nearest(lib, hand, first.surface, first.observation, table, tries, steps, risk)
-    record = {"rule": strategy.name, "touches": 0, "first_grasp": None}
-    if best is not None and touches:
-        _, c, proto = best
-        contacts, near, quality = grasp_points(hand, c, first.surface)
-        explorer.aim(contacts, near, truth=trimesh.proximity.closest_point(obj.mesh, contacts)[0])  # truth: oracle's only
+    aimed = aim_at_first_grasp(explorer, lib, hand, first.surface, table, tries=tries, steps=steps, objective_kw=risk)
+    record = {"rule": rule, "touches": 0, "first_grasp": None}
+    if aimed is not None and touches:
         strategy.reset(seed)
         for _ in range(int(touches)):
             explorer.touch(strategy.choose(explorer))
         record.update(touches=int(touches), touched=list(explorer.touched), misses=explorer.misses,
-                      first_grasp={"prototype": proto.name, "quality": quality})
+                      first_grasp={"prototype": aimed[0], "quality": aimed[1]})
     rec = reconstruct(obj, observation=explorer.observation_with_touches())
     rec = dataclasses.replace(rec, touches=int(touches), strategy=strategy.name,
                               timings={**rec.timings, "sense_s": t_sense})
@@ -130,9 +124,12 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         from graspmoduli.exploration import make_strategy
 
         strategy = make_strategy(touch_rule, seed=seed)
-        if getattr(strategy, "task", "grasp") != "grasp":
+        if getattr(strategy, "task", "shape") != "grasp":
             raise InvalidArgumentError(f"touch rule {touch_rule!r} is a policy for the shape task, not for a grasp; "
                                        "use grasp_ppo or a policy trained with --task grasp")
+        if getattr(strategy, "n_directions", 48) != 48:
+            raise InvalidArgumentError(f"touch rule {touch_rule!r} was trained with {strategy.n_directions} candidate "
+                                       "touches; grasp's explorer has 48")
     rec = obj if isinstance(obj, Reconstruction) else None
     if rec is None and touch_rule in ("random", "max_variance"):
         rec = reconstruct(object_model, touches=touches, seed=seed, strategy=touch_rule)
@@ -145,7 +142,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     touch_record = None
     if strategy is not None:  # touches chosen for the grasp: a first grasp on the view alone
         t_a = time.perf_counter()
-        rec, touch_record = _touches_for_the_grasp(lib, hand, object_model, strategy, touches, seed, table, tries,
+        rec, touch_record = _touches_for_the_grasp(lib, hand, object_model, strategy, touch_rule, touches, seed, table, tries,
                                                    steps, risk)
         # the first grasp and the choice of the touches; the view and the final fit are counted as usual
         t_touch = time.perf_counter() - t_a - rec.timings.get("sense_s", 0.0) - rec.timings.get("fit_s", 0.0)

@@ -64,8 +64,11 @@ def reconstruct(obj: ObjectModel | str | Path, *, touches: int = 5, seed: int = 
     if observation is None and strategy != "random":
         from graspmoduli.exploration import make_strategy
         from graspmoduli.exploration.evaluate import explore_object
+        from graspmoduli.exploration.strategies import refuse_grasp_rules
 
-        explorer = explore_object(obj, make_strategy(strategy, seed=seed), touches=touches, seed=seed,
+        chooser = make_strategy(strategy, seed=seed)
+        refuse_grasp_rules(chooser, "reconstruct")
+        explorer = explore_object(obj, chooser, touches=touches, seed=seed,
                                   n_visual=n_visual, kernel=kernel, sensor="probe" if hand in (None, "none") else hand)
         observation = explorer.observation_with_touches()
     if observation is None:
