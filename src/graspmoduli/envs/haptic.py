@@ -156,9 +156,15 @@ class HapticExplorationEnv(gym.Env):
         if seed is None and obj is None and self._start is not None and self._uses < self.reuse_starts:
             self._uses += 1
             self.explorer, self._first = copy.deepcopy(self._start)
-            self._steps = 0
-            self._e0 = self._e = self._error()
-            return self.explorer.observation_vector(self.task), self._info(hit=None, contacts=0)
+        else:
+            self._fresh_start(obj)
+        self._steps = 0
+        self._e0 = self._e = self._error()
+        return self.explorer.observation_vector(self.task), self._info(hit=None, contacts=0)
+
+    def _fresh_start(self, obj) -> None:
+        """Draw an object and pose (or take ``obj``), see it, and for the grasp task aim the explorer at its first
+        grasp (redrawing up to 10 times); kept for ``reuse_starts``."""
         for _ in range(10 if self.task == "grasp" and obj is None else 1):
             self.explorer = start_episode(self.objects, self.np_random, obj=obj, touches=self.touches,
                                           n_directions=self.n_directions, sensor=self.sensor, n_visual=self.n_visual,
@@ -173,9 +179,6 @@ class HapticExplorationEnv(gym.Env):
                                    + "; the grasp task needs a first grasp")
         if self.reuse_starts > 1:
             self._start, self._uses = copy.deepcopy((self.explorer, self._first)), 1
-        self._steps = 0
-        self._e0 = self._e = self._error()
-        return self.explorer.observation_vector(self.task), self._info(hit=None, contacts=0)
 
     def step(self, action):
         if self.explorer is None:

@@ -264,7 +264,7 @@ class TouchExplorer:
         if x is None or not len(x):
             raise InvalidArgumentError("a grasp-targeted touch rule needs the explorer's targets: aim it at a grasp "
                                        "first (TouchExplorer.aim)")
-        return np.asarray(x, dtype=float)
+        return x
 
     def grasp_gain(self) -> np.ndarray:
         """``(D,)`` the posterior variance each candidate's touch removes at the grasp's points (weighted sum over
@@ -351,14 +351,14 @@ class TouchExplorer:
         wrong = (gp.mean(torch.from_numpy(self._vol)).numpy() < 0) != self._inside
         return float(d.mean() + _SIGN_WEIGHT * wrong.mean())
 
-    def lookahead_errors(self) -> np.ndarray:
-        """``(D,)`` the proxy error after touching each candidate, without touching (privileged: it
-        uses the true mesh; the greedy oracle's one-step look-ahead), with the explorer's sensor: probe
-        touches in one batched ray cast, SDH touches one simulated finger closing per candidate (slow:
-        D closings per step)."""
+    def lookahead_errors(self, error=None) -> np.ndarray:
+        """``(D,)`` the proxy error (or ``error(gp)``, e.g. :meth:`grasp_error`) after touching each candidate,
+        without touching (privileged: it uses the true mesh; the greedy oracles' one-step look-ahead), with the
+        explorer's sensor: probe touches in one batched ray cast, SDH touches one simulated finger closing per
+        candidate (slow: D closings per step)."""
+        error = error or self.proxy_error
         c = self.candidates()
-        now = self.proxy_error()
-        out = np.full(len(c.points), now)
+        out = np.full(len(c.points), error(self.gp))
         if self.sensor == "probe":
             res = ProbeTouch().reach(self.obj.mesh, c.points, -c.normals, standoff=self.standoff)
             ok = res.hit.copy()
@@ -374,7 +374,7 @@ class TouchExplorer:
         for k, pts in touches.items():
             gp = copy.deepcopy(self.gp)
             gp.add_observations(torch.from_numpy(pts))
-            out[k] = self.proxy_error(gp)
+            out[k] = error(gp)
         return out
 
     def variance_error(self) -> float:

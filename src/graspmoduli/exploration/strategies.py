@@ -116,22 +116,7 @@ class GraspOracleStrategy:
         pass
 
     def choose(self, explorer: TouchExplorer, obs: np.ndarray | None = None) -> int:
-        import copy
-
-        import torch
-
-        from graspmoduli.sensing import ProbeTouch
-
-        c = explorer.candidates()
-        out = np.full(len(c.points), explorer.grasp_error())
-        res = ProbeTouch().reach(explorer.obj.mesh, c.points, -c.normals, standoff=explorer.standoff)
-        ok = res.hit.copy()
-        ok[ok] = explorer._in_cube(res.points[ok])
-        for k in np.flatnonzero(ok):
-            gp = copy.deepcopy(explorer.gp)
-            gp.add_observations(torch.from_numpy(res.points[k : k + 1]))
-            out[k] = explorer.grasp_error(gp)
-        return int(np.argmin(out))
+        return int(np.argmin(explorer.lookahead_errors(explorer.grasp_error)))
 
 
 class PolicyStrategy:

@@ -8,15 +8,16 @@
 from graspmoduli.library.build import BuildSettings, build_library, coverage_curve
 from graspmoduli.library.embedding import Embedding, distances, embed
 from graspmoduli.library.matching import (
-           TRANSFER_SETTINGS,
-           Carried,
-           aim_at_first_grasp,
-           carry,
-           carry_nearest,
-           grasp_points,
+    TRANSFER_SETTINGS,
+    Carried,
+    aim_at_first_grasp,
+    built_steps,
+    carry,
+    carry_nearest,
+    grasp_points,
 )
 from graspmoduli.library.store import FORMAT_VERSION, GraspLibrary, LibraryError, Prototype
 
 __all__ = ["FORMAT_VERSION", "TRANSFER_SETTINGS", "BuildSettings", "Carried", "Embedding", "GraspLibrary",
-           "LibraryError", "Prototype", "aim_at_first_grasp", "build_library", "carry", "carry_nearest",
+           "LibraryError", "Prototype", "aim_at_first_grasp", "build_library", "built_steps", "carry", "carry_nearest",
            "coverage_curve", "distances", "embed", "grasp_points"]

@@ -17,10 +17,20 @@ from graspmoduli.planning.transfer import HandStep, transfer_hand
 from graspmoduli.sensing.observation import Observation
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 
-__all__ = ["TRANSFER_SETTINGS", "Carried", "aim_at_first_grasp", "carry", "carry_nearest", "grasp_points"]
+__all__ = ["TRANSFER_SETTINGS", "Carried", "aim_at_first_grasp", "built_steps", "carry", "carry_nearest",
+           "grasp_points"]
 
 #: the library's transfer: a near prototype's path is short, so few steps
 TRANSFER_SETTINGS = {"steps": 5, "iters": 20, "final_iters": 40}
+
+
+def built_steps(lib) -> dict:
+    """The transfer settings ``lib`` was built with (its coverage is measured with them), as :func:`carry`'s
+    ``steps`` / ``iters`` / ``final_iters``; :data:`TRANSFER_SETTINGS` where the library does not say."""
+    built = lib.meta.get("settings", {})
+    return {"steps": built.get("steps", TRANSFER_SETTINGS["steps"]),
+            "iters": built.get("transfer_iters", TRANSFER_SETTINGS["iters"]),
+            "final_iters": built.get("final_iters", TRANSFER_SETTINGS["final_iters"])}
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,11 +128,7 @@ def aim_at_first_grasp(explorer, lib, hand: Hand, surface, table_height: float |
     ``(prototype name, Q)`` of that grasp, or None when no prototype's grasp settled (the explorer is left as it was)."""
     import trimesh
 
-    if steps is None:
-        built = lib.meta.get("settings", {})
-        steps = {"steps": built.get("steps", TRANSFER_SETTINGS["steps"]),
-                 "iters": built.get("transfer_iters", TRANSFER_SETTINGS["iters"]),
-                 "final_iters": built.get("final_iters", TRANSFER_SETTINGS["final_iters"])}
+    steps = built_steps(lib) if steps is None else steps
     best, _, _, _ = carry_nearest(lib, hand, surface, explorer.observation, table_height, tries, steps, objective_kw)
     if best is None:
         return None

@@ -11,7 +11,7 @@ from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_SPREAD_WEIGHT, GRASP
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
 from graspmoduli.hands.hand import Hand
 from graspmoduli.hands.registry import load_hand
-from graspmoduli.library.matching import aim_at_first_grasp, carry_nearest
+from graspmoduli.library.matching import aim_at_first_grasp, built_steps, carry_nearest
 from graspmoduli.objects.model import ObjectModel
 from graspmoduli.pipeline.grasping import _physics, _risk, transfer_result
 from graspmoduli.pipeline.results import LibraryGraspResult, Reconstruction
@@ -102,7 +102,6 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
             policy file that cannot be loaded, or one trained for the shape task).
     """
     from graspmoduli.library import GraspLibrary
-    from graspmoduli.library.matching import TRANSFER_SETTINGS
 
     if int(tries) != tries or tries < 1:
         raise InvalidArgumentError(f"tries must be a positive integer; received {tries!r}")
@@ -134,16 +133,13 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     if rec is None and touch_rule in ("random", "max_variance"):
         rec = reconstruct(object_model, touches=touches, seed=seed, strategy=touch_rule)
     table = object_model.table_height
-    built = lib.meta.get("settings", {})  # carry as the build did: its coverage is measured with these
-    steps = {"steps": built.get("steps", TRANSFER_SETTINGS["steps"]),
-             "iters": built.get("transfer_iters", TRANSFER_SETTINGS["iters"]),
-             "final_iters": built.get("final_iters", TRANSFER_SETTINGS["final_iters"])}
+    steps = built_steps(lib)  # carry as the build did: its coverage is measured with these
     t_touch = 0.0
     touch_record = None
     if strategy is not None:  # touches chosen for the grasp: a first grasp on the view alone
         t_a = time.perf_counter()
-        rec, touch_record = _touches_for_the_grasp(lib, hand, object_model, strategy, touch_rule, touches, seed, table, tries,
-                                                   steps, risk)
+        rec, touch_record = _touches_for_the_grasp(lib, hand, object_model, strategy, touch_rule, touches, seed, table,
+                                                   tries, steps, risk)
         # the first grasp and the choice of the touches; the view and the final fit are counted as usual
         t_touch = time.perf_counter() - t_a - rec.timings.get("sense_s", 0.0) - rec.timings.get("fit_s", 0.0)
     t0 = time.perf_counter()

@@ -43,6 +43,7 @@ __all__ = ["VERIFY_TOLERANCE", "FingerTouch", "Verified", "VerifyRound", "close_
 #: metres: a finger whose touch (:attr:`FingerTouch.error`) is within this of the prediction agrees
 VERIFY_TOLERANCE = 0.002
 
+
 @dataclass(frozen=True)
 class VerifyRound:
     """One touch at a grasp: what was predicted, what was felt, and what the grasp became."""
