@@ -43,7 +43,7 @@ def main() -> None:
     path = fit_shape_pair(observe(make_object("box").mesh, touches=5, seed=0),
                           observe(make_object("cylinder").mesh, touches=5, seed=1))
     bounds = path.frame.bounds_world()
-    _, _, info = plan_grasp(path.at(0.0), bounds, seed=0)
+    _, _, info = plan_grasp(path.at(0.0), bounds, seed=0, grasp_types="three_finger")  # one batch: the same fingers
     X = info["candidates"]
     B = X.shape[0]
     if B < 2:

@@ -148,7 +148,8 @@ def test_plan_writes_grasp_and_metrics(planned_sphere):
     assert m["success_on"] == "physics on the true mesh" and m["success"] == m["physics"]["success"]
     g = json.loads((out / m["files"]["grasp"]).read_text())
     assert m["files"]["grasp"] == ("grasp.json" if m["success"] else "failed_grasp.json")
-    assert g["hand"] == "sdh" and len(g["q"]) == 7 and len(g["T_world_palm"]) == 4 and len(g["contacts"]) == 3
+    assert g["hand"] == "sdh" and len(g["q"]) == 7 and len(g["T_world_palm"]) == 4
+    assert len(g["contacts"]) == len(g["fingers"]) == (2 if g["grasp_type"] == "pinch" else 3)
     assert g["format_version"] == 1 and g["object"] == "sphere" and g["made_by"] == "plan"
     assert g["command"].startswith("graspmoduli plan --object sphere") and g["success"] == m["success"]
     for key in ("quality", "residual_m", "penetration_m", "success", "estimate", "true_mesh", "physics", "placement"):

@@ -11,3 +11,5 @@ GRASP_VERIFY_TOUCHES = 3
 GRASP_SPREAD_WEIGHT = 0.01
 #: posterior samples of the estimate over which the library grasp's probability of force closure is reported
 GRASP_RISK_SAMPLES = 32
+#: the SDH's grasp types, in the planner's order (:data:`graspmoduli.hands.sdh.GRASP_TYPES` has their contacts)
+SDH_GRASP_TYPES = ("three_finger", "precision", "power", "pinch")

@@ -27,7 +27,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from graspmoduli import __version__
-from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_SPREAD_WEIGHT, GRASP_VERIFY_TOUCHES
+from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_SPREAD_WEIGHT, GRASP_VERIFY_TOUCHES, SDH_GRASP_TYPES
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "build_parser", "main"]
@@ -201,7 +201,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     import graspmoduli as gm
     hand = gm.load_hand(args.hand)
     r = _run("plan", gm.plan, reconstruction=_object(args), hand=hand, chains=args.chains, iters=args.iters,
-             seed=args.seed, touches=args.touches, physics=not args.no_physics, **_risk(args))
+             seed=args.seed, touches=args.touches, physics=not args.no_physics, grasp_types=args.grasp_type,
+             **_risk(args))
     files = r.save(args.out)
     print(f"{r.summary()} -> {Path(args.out) / files['grasp']}")
     return _verdict(r.success)
@@ -403,6 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
                        parents=[P["object"], P["scale"], P["hand"], P["touches"], P["seed"], P["out"], P["risk_plan"]])
     s.add_argument("--chains", type=_POS_INT, default=16, help="annealing chains (default 16)")
     s.add_argument("--iters", type=_NONNEG_INT, default=100, help="annealing iterations (default 100)")
+    s.add_argument("--grasp-type", nargs="+", choices=SDH_GRASP_TYPES, metavar="TYPE",
+                   help=f"search only these grasp types of the SDH ({', '.join(SDH_GRASP_TYPES)}; default all)")
     s.add_argument("--no-physics", action="store_true",
                    help="skip the MuJoCo check on the true mesh (the verdict is then the true mesh's geometry)")
     s.set_defaults(func=_cmd_plan)

@@ -72,8 +72,8 @@ def test_several_candidates_transfer_at_once_and_the_best_is_kept(monkeypatch):
     monkeypatch.setattr(jobs, "transfer_hand", first_candidate_not_closed)
     r = jobs.transfer(make_object("box"), make_object("cylinder"), steps=2, candidates=3)
     cands, m = r.candidates, r.to_json()
-    assert settled and settled[0] == 3  # this pair's planner has 3 successful chains
-    assert len(cands) == 2  # the one that did not settle force closed is not transferred
+    assert settled and settled[0] >= 2  # this pair's planner has several successful chains with the same fingers
+    assert len(cands) == settled[0] - 1  # the one that did not settle force closed is not transferred
     chosen = cands[r.chosen_candidate]
     assert m["final_quality"] == chosen["final_quality"] and r.estimate_success == chosen["estimate_success"]
     assert all(chosen["final_quality"] >= c["final_quality"] for c in cands
@@ -121,3 +121,40 @@ def test_a_verify_that_loses_force_closure_carries_every_candidate_again(monkeyp
     assert t.estimate_success == v["recarried_success"]
     if t.estimate_success:  # the fresh carry's grasp, on the touched estimate
         assert t.trace[-1].quality[0] > 0 and t.trace[-1].t == 1.0
+
+
+def test_a_pinch_plan_keeps_its_two_fingers_through_verify_save_and_transfer(tmp_path):
+    """plan --grasp-type pinch on the sphere: the grasp records its type and fingers, the verify touch closes those
+    two only, grasp.json keeps them, and a transfer of the saved grasp carries two contacts."""
+    from graspmoduli.hands import HandGrasp
+
+    p = jobs.plan(make_object("sphere"), chains=4, iters=30, physics=False, verify_touches=1, grasp_types=["pinch"])
+    g = p.grasp
+    assert g.extra["grasp_type"] == "pinch" and g.extra["fingers"] == ["F1", "F3"] and g.contacts.shape[1] == 2
+    assert p.planner["grasp_type"] == "pinch" and p.verification["fingers"] == ["F1", "F3"]
+    assert all(len(r["predicted"]) == 2 for r in p.verification["rounds"])
+    assert "pinch grasp" in p.summary()
+    files = p.save(tmp_path / "plan")
+    back = HandGrasp.load(tmp_path / "plan" / files["grasp"])
+    assert back.extra["fingers"] == ["F1", "F3"] and back.extra["grasp_type"] == "pinch"
+    assert jobs.grasp_fingers(back, load_hand_sdh()) == ["F1", "F3"]
+    assert p.estimate_success  # (a transfer takes only a source grasp force closed on the source)
+    t = jobs.transfer(make_object("sphere"), make_object("cylinder"), grasp=back, steps=2, physics=False)
+    assert t.grasp.contacts.shape[1] == 2 and t.grasp.extra["fingers"] == ["F1", "F3"]
+    assert t.source_grasp.contacts.shape[1] == 2 and t.source_grasp.extra["fingers"] == ["F1", "F3"]
+    with pytest.raises(InvalidArgumentError, match="unknown grasp type"):
+        jobs.plan(make_object("sphere"), grasp_types=["grip"])
+    for extra, match in (({"fingers": ["F1", "F2", "F3"]}, "do not match"), ({"fingers": ["F1", "F9"]}, "do not match"),
+                         ({}, "does not say which fingers")):
+        bad = HandGrasp(g.hand, g.joint_names, g.T_world_palm, g.q, g.contacts, g.normals, g.quality, extra=extra)
+        with pytest.raises(InvalidArgumentError, match=match):
+            jobs.grasp_fingers(bad, load_hand_sdh())
+    empty = HandGrasp(g.hand, g.joint_names, g.T_world_palm, g.q, g.contacts[:, :0], g.normals[:, :0], g.quality,
+                      extra={"fingers": ["F3", "F1"]})
+    assert jobs.grasp_fingers(empty, load_hand_sdh()) == ["F1", "F3"]  # no contacts recorded: the fingers say
+
+
+def load_hand_sdh():
+    from graspmoduli.hands import load_sdh
+
+    return load_sdh()

@@ -27,7 +27,8 @@ def sphere():
 
 @pytest.fixture(scope="module")
 def planned(sphere):
-    x, obj, info = plan_grasp(sphere.value_and_gradient, FRAME.bounds_world(), chains=8, iters=40, seed=0)
+    x, obj, info = plan_grasp(sphere.value_and_gradient, FRAME.bounds_world(), chains=8, iters=40, seed=0,
+                              grasp_types="three_finger")
     return x, obj, info
 
 
@@ -350,3 +351,24 @@ def test_batched_transfer_runs_each_element(sphere, planned):
     assert last.x.shape == (3, 16) and last.quality.shape == (3,)
     assert bool((last.residual < 0.002).all() and (last.penetration < 0.002).all() and (last.quality > 0).all())
     assert last.terms.select(1).contacts.shape == (1, 3, 3)
+
+
+def test_a_pinch_is_planned_and_carried_with_its_two_fingers(sphere):
+    """The two-finger pinch: planned on the sphere, carried to the ellipsoid with F1 and F3 only (the thumb, folded
+    away, makes no contact), every step in contact and force closed (soft contacts: two opposed pads suffice)."""
+    from graspmoduli.hands.sdh import GRASP_TYPES
+    from graspmoduli.planning import nearest_texels
+
+    x, obj, info = plan_grasp(sphere.value_and_gradient, FRAME.bounds_world(), chains=4, iters=30, refine=80, seed=0,
+                              grasp_types="pinch")
+    assert info["grasp_type"] == "pinch" and list(obj.contact_texels) == ["F1", "F3"]
+    terms = obj.terms(x)
+    assert terms.contacts.shape == (1, 2, 3) and obj.quality(terms)[0] > 0
+    tex = nearest_texels(load_sdh(), sphere.value_and_gradient, x, fingers=["F3", "F1"])
+    assert list(tex) == ["F1", "F3"]  # in the hand's order
+    assert list(nearest_texels(load_sdh(), sphere.value_and_gradient, x)) == ["F1", "F2", "F3"]
+    ell = EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=(0.04, 0.035, 0.05), frame=FRAME)
+    trace = transfer_hand(ShapePath(sphere, ell), x, np.linspace(0, 1, 5), texels=GRASP_TYPES["pinch"].contact_texels)
+    for st in trace:
+        assert st.terms.contacts.shape[1] == 2 and st.residual[0] < 0.002 and st.penetration[0] < 0.002
+    assert trace[-1].quality[0] > 0

@@ -12,7 +12,7 @@ from graspmoduli.hands import load_hand
 from graspmoduli.planning import nearest_texels, objective_on
 from graspmoduli.planning.posterior import posterior_quality
 from graspmoduli.surfaces import GPImplicitSurface
-from tests.conftest import PALM, AnalyticSphere
+from tests.conftest import AnalyticSphere
 
 
 @pytest.fixture(scope="module")

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 import pytorch_kinematics as pk
@@ -38,7 +39,7 @@ from graspmoduli.errors import (
     UnknownLinkError,
 )
 
-__all__ = ["Hand", "matrix_to_palm_pose", "palm_pose_to_matrix"]
+__all__ = ["GraspType", "Hand", "matrix_to_palm_pose", "palm_pose_to_matrix"]
 
 
 def palm_pose_to_matrix(pose: torch.Tensor) -> torch.Tensor:
@@ -77,6 +78,25 @@ def _collision_primitives(link) -> list[trimesh.Trimesh]:
         m.apply_transform(T)
         out.append(m)
     return out
+
+
+@dataclass(frozen=True, eq=False)
+class GraspType:
+    """A kind of grasp the planner looks for: which point of which finger's pads makes each contact, and the
+    joints held fixed in the preshape the search starts from.
+
+    Attributes:
+        name: short name (``"three_finger"``, ``"precision"``, ...).
+        description: one line for a person.
+        contact_texels: ``{finger: (pad name, texel index)}``: the fingers in contact and the pad point of each.
+        fixed_joints: ``{q index: radians}`` set in every preshape (e.g. a finger folded out of the way); the local
+            refinement may move them (they make no contact, so only the collision terms act on them).
+    """
+
+    name: str
+    description: str
+    contact_texels: dict[str, tuple[str, int]]
+    fixed_joints: dict[int, float] = field(default_factory=dict)
 
 
 class Hand(torch.nn.Module):

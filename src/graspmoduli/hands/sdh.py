@@ -21,10 +21,10 @@ import numpy as np
 import torch
 
 from graspmoduli._resources import data_path
-from graspmoduli.hands.hand import Hand
+from graspmoduli.hands.hand import GraspType, Hand
 from graspmoduli.hands.sdh_model import ACTUATED_JOINTS
 
-__all__ = ["FINGERS", "PADS", "SDH", "Pad", "load_sdh"]
+__all__ = ["FINGERS", "GRASP_TYPES", "PADS", "SDH", "Pad", "load_sdh"]
 
 #: finger -> (proximal link, distal link); F1 and F3 share the rotation axis, F2 is the thumb
 FINGERS: dict[str, tuple[str, str]] = {
@@ -83,6 +83,23 @@ def _pads() -> tuple[Pad, ...]:
 PADS: tuple[Pad, ...] = _pads()
 
 
+def _texels_at(row: int, pad: str, fingers=("F1", "F2", "F3")) -> dict[str, tuple[str, int]]:
+    """Each finger's ``pad`` (``"proximal"`` / ``"distal"``) texel at ``row``, column 2 (the middle)."""
+    return {f: (f"{f}_{pad}", row * 6 + 2) for f in fingers}
+
+
+#: the SDH's grasp types (:class:`~graspmoduli.hands.hand.GraspType`), in the planner's order
+GRASP_TYPES: dict[str, GraspType] = {t.name: t for t in (
+    GraspType("three_finger", "three fingers, each on the flat middle of its distal pad", _texels_at(10, "distal")),
+    GraspType("precision", "three fingertips: the curved distal pads 18 deg short of the tips",
+              _texels_at(3, "distal")),
+    GraspType("power", "three fingers on the middle of their proximal pads, the object close to the palm",
+              _texels_at(7, "proximal")),
+    GraspType("pinch", "two fingertips, F1 and F3 turned to face each other; the thumb folded back out of the way",
+              _texels_at(3, "distal", ("F1", "F3")), {0: math.pi / 2, 3: -math.pi / 2, 4: 0.0}),
+)}
+
+
 class SDH(Hand):
     """The SDH-2 as a :class:`Hand`, with pads, fingertips, collision samples and eigengrasps.
 
@@ -105,10 +122,15 @@ class SDH(Hand):
     #: the fingers, in contact order; each finger's pads are ``{finger}_proximal`` and ``{finger}_distal``
     fingers: ClassVar[tuple[str, ...]] = ("F1", "F2", "F3")
     #: the contact point of each finger: the middle of the distal pad's planar part (row 10, column 2)
-    default_contact_texels: ClassVar[dict[str, tuple[str, int]]] = {f: (f"{f}_distal", 10 * 6 + 2) for f in ("F1", "F2", "F3")}
+    default_contact_texels: ClassVar[dict[str, tuple[str, int]]] = dict(GRASP_TYPES["three_finger"].contact_texels)
+    #: the grasp types the planner searches (:data:`GRASP_TYPES`)
+    grasp_types: ClassVar[dict[str, GraspType]] = GRASP_TYPES
     #: the planner's sampling box: palm distance from the object's centre (metres) and eigengrasp amplitudes
     #: (spread, proximal, distal; radians along :attr:`eigengrasps`)
     approach_distance: ClassVar[tuple[float, float]] = (0.10, 0.20)
+    #: metres: the farthest sampled palm is at least this beyond the object's radius (its farthest surface point
+    #: from the centre of mass), so that a tall object is reached from above with the fingers at full length
+    approach_standoff: ClassVar[float] = 0.15
     eigengrasp_bounds: ClassVar[tuple[tuple[float, ...], tuple[float, ...]]] = ((-0.8, -0.3, -0.3), (0.8, 1.2, 1.2))
 
     def finger_pads(self, finger: str) -> tuple[str, str]:

@@ -119,6 +119,12 @@ def _physics_summary(r) -> dict[str, Any]:
             "worst_displacement_m": max((d["displacement_m"] for d in r.directions), default=None)}
 
 
+def library_grasp_types(hand) -> list[str]:
+    """The grasp types a library holds: those that touch with every finger of the hand (a prototype's grasps
+    are carried as one batch, which needs one set of contact fingers)."""
+    return [name for name, t in hand.grasp_types.items() if sorted(t.contact_texels) == sorted(hand.fingers)]
+
+
 def _approach(T: np.ndarray) -> str:
     return "top" if T[2, 2] < -math.cos(math.radians(45)) else "side"
 
@@ -149,10 +155,10 @@ def plan_prototype(shape: dict[str, Any], settings: BuildSettings) -> dict[str, 
     gp = GPImplicitSurface(_observation(shape))
     _, obj, info = plan_grasp(gp, gp.frame.bounds_world(), chains=settings.chains, iters=settings.iters,
                               refine=settings.refine, seed=_seed(settings, shape["index"]) % 2**31, hand=hand,
-                              table_height=0.0)
+                              table_height=0.0, grasp_types=library_grasp_types(hand))
     cands = info["candidates"]
     with torch.no_grad():
-        terms = obj.terms(cands)
+        terms = obj.with_texels(info["candidate_texels"]).terms(cands) if len(cands) else obj.terms(cands)
     q = obj.quality(terms)
     ok = succeeded(q, terms.contact_residual.numpy(), terms.penetration.numpy())
     rows = np.flatnonzero(ok)
@@ -164,7 +170,9 @@ def plan_prototype(shape: dict[str, Any], settings: BuildSettings) -> dict[str, 
         g = HandGrasp.from_state(hand, cands[r : r + 1], terms.contacts[r : r + 1], terms.normals[r : r + 1], [q[r]],
                                  object=shape["name"], made_by="plan")
         sim = validate_grasp(mesh, g.T_world_palm[0].numpy(), g.q[0].numpy())
+        g.extra["grasp_type"] = info["candidate_types"][r]
         grasps.append({"grasp": g.to_json(), "approach": _approach(g.T_world_palm[0].numpy()),
+                       "grasp_type": info["candidate_types"][r],
                        "estimate_quality": float(q[r]), "physics": _physics_summary(sim)})
     return {"index": shape["index"], "chains_force_closed": len(rows), "grasps": grasps,
             "seconds": time.perf_counter() - t0}
@@ -183,8 +191,8 @@ def _as_prototype(shape: dict[str, Any], plan: dict[str, Any]) -> Prototype | No
     grasps = _holding(plan)
     if grasps is None:
         return None
-    info = [{k: g[k] for k in ("approach", "estimate_quality", "physics")} for g in plan["grasps"]
-            if g["physics"]["success"]]
+    info = [{k: g[k] for k in ("approach", "grasp_type", "estimate_quality", "physics") if k in g}
+            for g in plan["grasps"] if g["physics"]["success"]]
     return Prototype(f"{shape['index']}:{shape['name']}", _object(shape), _observation(shape), _embedding(shape),
                      grasps, info)
 
@@ -527,7 +535,8 @@ def _model_card(lib: GraspLibrary, curve: dict[str, Any]) -> str:
     k = m["coverage"]["k"]
     rows = "\n".join(f"| {kk} | {g * 100:.0f} % | {b * 100:.0f} % | {r * 100:.0f} % |"
                      for kk, g, b, r in zip(curve["k"], curve["greedy"], curve["bounding_box"], curve["random"]))
-    protos = "\n".join(f"| {p.name} | {len(p.grasps)} | {', '.join(g['approach'] for g in p.grasp_info)} | "
+    protos = "\n".join(f"| {p.name} | {len(p.grasps)} | "
+                       f"{', '.join(g['approach'] + ' ' + g.get('grasp_type', 'three_finger') for g in p.grasp_info)} | "
                        + " x ".join(f"{v * 100:.1f}" for v in p.embedding.extent) + " |" for p in lib.prototypes)
     sizes = "\n".join(f"| {r['largest_extent_m'][0] * 100:.0f}–{r['largest_extent_m'][1] * 100:.0f} cm | "
                       f"{r['candidates']} | {r['force_closed']} | {r['holding_grasp']} |"
@@ -566,7 +575,7 @@ failure, which favours the embedding's own ranking over the other two curves.
 {sizes}
 
 ## Prototypes
-| prototype | grasps | approaches | extent (cm) |
+| prototype | grasps | approaches and grasp types | extent (cm) |
 |---|---|---|---|
 {protos}
 

@@ -224,6 +224,6 @@ def _prototype(rec: dict[str, Any], arr, i: int) -> Prototype:
     if not gs:
         raise ValueError(f"prototype {i} ({rec.get('name')}) has no grasps")
     grasps = HandGrasp.concat(gs, object=rec["object"], made_by="library")
-    info = [{k: v for k, v in g.items() if k in ("approach", "estimate_quality", "physics", "transfers")}
+    info = [{k: v for k, v in g.items() if k in ("approach", "grasp_type", "estimate_quality", "physics", "transfers")}
             for g in rec["grasps"]]
     return Prototype(rec["name"], obj, obs, emb, grasps, info)

@@ -30,14 +30,14 @@ from graspmoduli.pipeline.results import PlanResult, Reconstruction, TransferRes
 from graspmoduli.pipeline.sensing import as_object, reconstruct
 from graspmoduli.planning.criteria import best_candidate, check_graspable, succeeded, true_mesh_score
 from graspmoduli.planning.objective import COM_RESOLUTION, objective_on
-from graspmoduli.planning.planner import plan_grasp
+from graspmoduli.planning.planner import plan_grasp, resolve_grasp_types
 from graspmoduli.planning.posterior import posterior_quality
 from graspmoduli.planning.transfer import HandStep, check_tracking, nearest_texels, transfer_hand
 from graspmoduli.planning.verify import VERIFY_TOLERANCE, verify_grasp
 from graspmoduli.surfaces.geometry import path_grid_values, surface_functions, volume_centroid
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 
-__all__ = ["GIVEN_GRASP_TOLERANCE", "plan", "transfer"]
+__all__ = ["GIVEN_GRASP_TOLERANCE", "grasp_fingers", "plan", "transfer"]
 
 Progress = Callable[[int, int, str], None]
 
@@ -48,7 +48,35 @@ GIVEN_GRASP_TOLERANCE = 0.01
 
 def _planner_info(info: dict) -> dict:
     """The planner's info for metrics.json: without the candidate grasps (their number is ``chains_successful``)."""
-    return {k: v for k, v in info.items() if k != "candidates"}
+    return {k: v for k, v in info.items() if k not in ("candidates", "candidate_texels")}
+
+
+def grasp_fingers(grasp: HandGrasp, hand: Hand) -> list[str]:
+    """The fingers a grasp makes contact with, in the hand's order: recorded by the planner and the transfer
+    (``extra["fingers"]``); a grasp without the record (an earlier grasp.json) is taken to touch with every finger
+    when it has one contact per finger (or none recorded).
+
+    Raises:
+        InvalidArgumentError: fingers the hand does not have, or as many fingers as contacts neither recorded
+            nor implied.
+    """
+    k = grasp.contacts.shape[1]
+    fingers = grasp.extra.get("fingers")
+    if fingers is None:
+        if k not in (0, len(hand.fingers)):
+            raise InvalidArgumentError(f"the grasp has {k} contacts and does not say which fingers make them "
+                                       f"(a 'fingers' list of the {hand.name}'s {', '.join(hand.fingers)})")
+        return list(hand.fingers)
+    if (not isinstance(fingers, list) or any(f not in hand.fingers for f in fingers)
+            or len(set(fingers)) != len(fingers) or k not in (0, len(fingers))):
+        raise InvalidArgumentError(f"the grasp's fingers {fingers!r} do not match the {hand.name}'s fingers "
+                                   f"{list(hand.fingers)} and its {k} contacts")
+    return [f for f in hand.fingers if f in fingers]
+
+
+def _contact_fingers(hand: Hand, fingers) -> list[str]:
+    """``fingers`` in the hand's order (None: every finger)."""
+    return list(hand.fingers) if fingers is None else [f for f in hand.fingers if f in set(fingers)]
 
 
 def _true_score(hand: Hand, obj: ObjectModel, x: torch.Tensor, contacts: torch.Tensor):
@@ -66,11 +94,13 @@ def _physics(grasp: HandGrasp, obj: ObjectModel):
 
 
 def _verify(hand: Hand, surface, step, obj: ObjectModel, touches: int, table: float | None,
-            objective_kw: dict | None):
+            objective_kw: dict | None, fingers=None):
     """:func:`~graspmoduli.planning.verify_grasp` on the real ``obj`` and its record for metrics and trace."""
     t0 = time.perf_counter()
-    v = verify_grasp(hand, surface, step, obj.mesh, touches=touches, table_height=table, **(objective_kw or {}))
-    record = {"touches": v.touches, "budget": int(touches), "agreed": v.agreed, "fingers": list(hand.fingers),
+    fingers = _contact_fingers(hand, fingers)
+    v = verify_grasp(hand, surface, step, obj.mesh, touches=touches, table_height=table, fingers=fingers,
+                     **(objective_kw or {}))
+    record = {"touches": v.touches, "budget": int(touches), "agreed": v.agreed, "fingers": fingers,
               "tolerance_mm": VERIFY_TOLERANCE * 1e3, "rounds": [r.to_json() for r in v.rounds],
               "seconds": time.perf_counter() - t0,
               "rule": "the hand closes at the grasp on the real object; each finger's predicted contact texel must "
@@ -112,7 +142,7 @@ def _table(*objs: ObjectModel) -> float | None:
 def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str | Hand | None = None,
          chains: int = 16, iters: int = 100, seed: int | None = None, touches: int = 5, physics: bool = True,
          verify_touches: int = 0, spread_weight: float = 0.0, kappa: float = 0.0, risk_samples: int = 0,
-         progress: Progress | None = None) -> PlanResult:
+         grasp_types=None, progress: Progress | None = None) -> PlanResult:
     """Plan a grasp from scratch on a reconstructed surface (simulated annealing + L-BFGS refinement).
 
     Args:
@@ -130,14 +160,17 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
         risk_samples: K > 0 reports the grasp's probability of force closure and lower Q quantile over K joint
             posterior samples of its estimate (:func:`~graspmoduli.planning.posterior.posterior_quality`, seed
             ``seed``).
+        grasp_types: the grasp types searched (names of the hand's :attr:`~graspmoduli.hands.SDH.grasp_types`;
+            None: all of them); the grasp records its type and fingers (``grasp.extra``).
 
     Raises:
-        InvalidArgumentError: ``chains`` or ``iters`` < 1, or an unknown hand.
+        InvalidArgumentError: ``chains`` or ``iters`` < 1, an unknown hand or grasp type.
     """
     risk = _risk(verify_touches, spread_weight, kappa, risk_samples)
     if int(chains) != chains or chains < 1 or int(iters) != iters or iters < 0:
         raise InvalidArgumentError(f"chains must be >= 1 and iters >= 0; received chains={chains!r}, iters={iters!r}")
     hand = load_hand(hand)
+    resolve_grasp_types(hand, grasp_types, None)  # an unknown type is refused before any work
     obj = reconstruction.object if isinstance(reconstruction, Reconstruction) else as_object(reconstruction)
     check_graspable(obj)  # before any work: a mesh in other units is named now, not after the planning
     if not isinstance(reconstruction, Reconstruction):
@@ -147,7 +180,8 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
     t0 = time.perf_counter()
     gp = reconstruction.surface
     x, o, info = plan_grasp(gp, gp.frame.bounds_world(), chains=chains, iters=iters, seed=seed, hand=hand,
-                            progress=progress, table_height=obj.table_height, **risk)
+                            grasp_types=grasp_types, progress=progress, table_height=obj.table_height, **risk)
+    fingers = list(o.contact_texels)
     with torch.no_grad():
         terms = o.terms(x)
     q = float(o.quality(terms)[0])
@@ -155,24 +189,25 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
     if verify_touches:
         step = HandStep(1.0, x.detach(), np.array([q]), terms.signed_quality.detach().numpy(),
                         terms.contact_residual.numpy(), terms.penetration.numpy(), 0.0, terms)
-        v, verification = _verify(hand, gp, step, obj, verify_touches, obj.table_height, risk)
+        v, verification = _verify(hand, gp, step, obj, verify_touches, obj.table_height, risk, fingers)
         verification["true_residual_before_m"] = _true_score(hand, obj, x, terms.contacts[0]).residual_m
         x, terms, q, surface = v.step.x, v.step.terms, float(v.step.quality[0]), v.surface
     res, pen = float(terms.contact_residual[0]), float(terms.penetration[0])
     ok = bool(succeeded(q, res, pen))
     pq = _posterior(gp if surface is None else surface, gp.frame.bounds_world(), terms.contacts, risk_samples, seed)
-    grasp = HandGrasp.from_state(hand, x, terms.contacts, terms.normals, [q], object=obj.name, made_by="plan")
+    grasp = HandGrasp.from_state(hand, x, terms.contacts, terms.normals, [q], object=obj.name, made_by="plan",
+                                 extra={"grasp_type": info["grasp_type"], "fingers": fingers})
     true = _true_score(hand, obj, x, terms.contacts[0])
     sim = _physics(grasp, obj) if physics else None
     return PlanResult(grasp, ok, q, res, pen, true, reconstruction, hand, _planner_info(info),
                       time.perf_counter() - t0, seed, sim, verification, surface, None if pq is None else pq.to_json())
 
 
-def _start_objective(hand: Hand, path, x0: torch.Tensor, table_height: float | None = 0.0):
-    """The objective on S_0 with the texels nearest the surface at ``x0``; the centre-of-mass grid comes from
-    the path's cached end grids (the ones the transfer itself uses)."""
+def _start_objective(hand: Hand, path, x0: torch.Tensor, table_height: float | None = 0.0, fingers=None):
+    """The objective on S_0 with the texels of ``fingers`` (default all) nearest the surface at ``x0``; the
+    centre-of-mass grid comes from the path's cached end grids (the ones the transfer itself uses)."""
     s0, bounds = path.at(0.0), path.frame.bounds_world()
-    return objective_on(hand, s0, bounds, nearest_texels(hand, s0, x0),
+    return objective_on(hand, s0, bounds, nearest_texels(hand, s0, x0, fingers=fingers),
                         path_grid_values(path, bounds, COM_RESOLUTION)(0.0), table_height=table_height)
 
 
@@ -222,12 +257,12 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     if int(candidates) != candidates or candidates < 1:
         raise InvalidArgumentError(f"candidates must be a positive integer; received {candidates!r}")
     hand = load_hand(hand if hand is not None or grasp is None else grasp.hand)
-    x_given = None
+    x_given, fingers = None, None
     if grasp is not None:
-        x_given = grasp.state(hand)[:1]
+        x_given, fingers = grasp.state(hand)[:1], grasp_fingers(grasp, hand)
     elif isinstance(source, PlanResult):
         source.grasp.check_hand(hand)
-        x_given = source.grasp.state(hand)[:1]
+        x_given, fingers = source.grasp.state(hand)[:1], grasp_fingers(source.grasp, hand)
     src = source.reconstruction if isinstance(source, PlanResult) else source
     src_obj = src.object if isinstance(src, Reconstruction) else as_object(src)
     tgt_obj = target.object if isinstance(target, Reconstruction) else as_object(target)
@@ -245,7 +280,7 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     bounds = path.frame.bounds_world()
     if x_given is not None:
         with torch.no_grad():
-            res_given = float(_start_objective(hand, path, x_given, table).terms(x_given, with_quality=False)
+            res_given = float(_start_objective(hand, path, x_given, table, fingers).terms(x_given, with_quality=False)
                               .contact_residual[0])
         if res_given > GIVEN_GRASP_TOLERANCE:
             raise InvalidArgumentError(
@@ -257,14 +292,17 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     x0 = x_given
     for attempt in range(1 if x_given is not None else plan_attempts):
         if x_given is None:
-            x0, _, info = plan_grasp(path.at(0.0), bounds, seed=seed + 1000 * attempt, hand=hand, progress=progress,
-                                     table_height=table)
-            if candidates > 1 and info["candidates"].shape[0] > 1:
-                x0 = info["candidates"][:candidates]
+            x0, _, info = plan_grasp(path.at(0.0), bounds, seed=seed + 1000 * attempt, hand=hand,
+                                     progress=progress, table_height=table)
+            fingers = info.get("fingers")
+            if candidates > 1 and info["candidates"].shape[0] > 1:  # the candidates with the best one's fingers
+                same = [i for i, t in enumerate(info["candidate_texels"]) if list(t) == list(fingers)]
+                x0 = info["candidates"][torch.tensor(same[:candidates])]
             planned = _planner_info(info)
+        texels0 = nearest_texels(hand, path.at(0.0), x0[:1], fingers=fingers)
         t_plan = time.perf_counter() - t0
         trace = transfer_hand(path, x0, ts[:1], method=method, iters=iters, hand=hand,  # settle on S_0 first
-                              table_height=table)
+                              table_height=table, texels=texels0)
         first = trace[0]
         closed = first.quality > 0
         if bool(closed.any()):
@@ -280,7 +318,8 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
             f"the {what} source grasp is not force closed on the source surface (Q = {first.quality[0]:.3g}); "
             "plan one with `graspmoduli plan` or omit --grasp")
     trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, final_iters=final_iters, track=track,
-                           warm_start=warm_start, hand=hand, progress=progress, table_height=table, **risk)
+                           warm_start=warm_start, hand=hand, progress=progress, table_height=table, texels=texels0,
+                           **risk)
     settings = {"steps": steps, "method": method, "iters": iters, "final_iters": final_iters, "track": track,
                 "warm_start": warm_start, "seed": seed, "verify_touches": int(verify_touches),
                 "spread_weight": float(spread_weight), "kappa": float(kappa), "risk_samples": int(risk_samples),
@@ -288,7 +327,7 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     return transfer_result(hand, path, trace, x0, src.object, target.object, table, settings, t0, t_plan,
                            planned=planned, failed_plans=failed_plans, physics=physics,
                            verify_touches=verify_touches, objective_kw=risk, risk_samples=risk_samples,
-                           rank_by_posterior=rank_by_posterior)
+                           rank_by_posterior=rank_by_posterior, fingers=fingers)
 
 
 def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectModel, target: ObjectModel,
@@ -296,7 +335,7 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
                     failed_plans: list[int] | None = None, physics: bool = True, made_by: str = "transfer",
                     source_made_by: str | None = None, extra: dict | None = None, verify_touches: int = 0,
                     objective_kw: dict | None = None, risk_samples: int = 0,
-                    rank_by_posterior: bool = False) -> TransferResult:
+                    rank_by_posterior: bool = False, fingers=None) -> TransferResult:
     """The :class:`TransferResult` of a batch of transfers ``trace`` (from starts ``x0``) along ``path``: the best
     candidate at t = 1 (successful on the estimate first, then — with ``rank_by_posterior`` and ``risk_samples`` K > 0
     — the highest probability of force closure over K posterior samples of the estimate, then the highest Q; K > 0
@@ -304,7 +343,8 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
     ``verify_touches``
     touches at it (:func:`~graspmoduli.planning.verify_grasp`: the hand closes at the grasp on the real target, the
     estimate is updated and the grasp carried onto it), scored on the true target mesh and, with ``physics``,
-    checked in MuJoCo on it."""
+    checked in MuJoCo on it. ``fingers``: the grasps' fingers in contact (default every finger of the hand)."""
+    fingers = _contact_fingers(hand, fingers)
     end = trace[-1]
     pq = _posterior(path.end, path.frame.bounds_world(), end.terms.contacts, risk_samples, settings.get("seed", 0))
     chosen, ok_end = best_candidate(end.quality, end.residual, end.penetration,
@@ -320,7 +360,7 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
     ok = bool(ok_end[chosen])
     verification, before = None, None
     if verify_touches:
-        v, verification = _verify(hand, path.end, last, target, verify_touches, table, objective_kw)
+        v, verification = _verify(hand, path.end, last, target, verify_touches, table, objective_kw, fingers)
         verification["true_residual_before_m"] = _true_score(hand, target, last.x, last.terms.contacts[0]).residual_m
         before = (path.end, last)
         path = ShapePath(path.start, v.surface)  # S_1 is now the touched estimate
@@ -333,6 +373,7 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
                                   method=settings.get("method", "lbfgs"), iters=int(settings["iters"]),
                                   final_iters=int(settings["final_iters"]), track=settings.get("track", True),
                                   warm_start=settings.get("warm_start", True), hand=hand, table_height=table,
+                                  texels=nearest_texels(hand, path.at(0.0), settled.x[:1], fingers=fingers),
                                   **(objective_kw or {}))
             i, ok_again = best_candidate(again[-1].quality, again[-1].residual, again[-1].penetration)
             verification["recarried"] = True
@@ -348,14 +389,15 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
         chosen_pq = chosen
     posterior = None if pq is None else pq.to_json(chosen_pq)
     final = HandGrasp.from_state(hand, last.x, last.terms.contacts, last.terms.normals, last.quality,
-                                 object=target.name, made_by=made_by, extra={"source": source.name, **(extra or {})})
+                                 object=target.name, made_by=made_by,
+                                 extra={"source": source.name, "fingers": fingers, **(extra or {})})
     x_start = x0[chosen : chosen + 1]
-    obj0 = _start_objective(hand, path, x_start, table)
+    obj0 = _start_objective(hand, path, x_start, table, fingers)
     with torch.no_grad():
         t_start = obj0.terms(x_start)
     source_grasp = HandGrasp.from_state(hand, x_start, t_start.contacts, t_start.normals, obj0.quality(t_start),
                                         object=source.name, made_by=source_made_by or
-                                        ("plan" if planned is not None else "given"))
+                                        ("plan" if planned is not None else "given"), extra={"fingers": fingers})
     true = _true_score(hand, target, last.x, last.terms.contacts[0])
     sim = _physics(final, target) if physics else None
     timings = {"plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),

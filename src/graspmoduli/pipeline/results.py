@@ -374,7 +374,9 @@ class PlanResult(_Verdicts):
                 "units": {"quality": "L1 (Ferrari-Canny), unitless", "residual_m": "m", "penetration_m": "m"}}
 
     def summary(self) -> str:
-        return (f"{self.verdicts.lines(f'{self.reconstruction.object.name}: planned grasp')} ({self.time_s:.1f} s)"
+        kind = self.grasp.extra.get("grasp_type")
+        what = f"planned {kind.replace('_', '-')} grasp" if kind else "planned grasp"
+        return (f"{self.verdicts.lines(f'{self.reconstruction.object.name}: {what}')} ({self.time_s:.1f} s)"
                 + _verify_line(self.verification))
 
     def save(self, out: str | Path) -> dict[str, str]:

@@ -133,6 +133,10 @@ class HandGraspObjective:
             torch.cat([torch.full((p.shape[0],), hand.link_index(link), dtype=torch.long)
                        for link, p in hand.collision_points.items()]),
             torch.cat(list(hand.collision_points.values())))
+        self._set_texels(contact_texels)
+
+    def _set_texels(self, contact_texels) -> None:
+        hand = self.hand
         pads = {p.name: p for p in hand.pads}
         if isinstance(contact_texels, dict):
             self.contact_texels = dict(contact_texels)
@@ -149,6 +153,13 @@ class HandGraspObjective:
             self._pts_b = [(torch.tensor([hand.link_index(pads[c[f][0]].link) for c in sets]),
                             torch.stack([pads[c[f][0]].points[c[f][1]] for c in sets]),
                             torch.stack([pads[c[f][0]].normals[c[f][1]] for c in sets])) for f in sets[0]]
+
+    def with_texels(self, contact_texels) -> HandGraspObjective:
+        """A shallow copy on the same surface, centre of mass and weights with other ``contact_texels`` (one dict,
+        or one per batch element, as in the constructor); ``active`` samples are shared until changed."""
+        sub = copy.copy(self)
+        sub._set_texels(contact_texels)
+        return sub
 
     def subset(self, rows: torch.Tensor) -> HandGraspObjective:
         """A shallow copy for the batch elements ``rows`` (LongTensor): per-element texels are indexed, and

@@ -71,15 +71,19 @@ class HandStep:
 
 @reproducible
 def nearest_texels(hand: Hand, surface, x: torch.Tensor, current: dict[str, tuple[str, int]] | None = None,
-                   hysteresis: float = 0.0) -> dict[str, tuple[str, int]]:
+                   hysteresis: float = 0.0, fingers=None) -> dict[str, tuple[str, int]]:
     """Per finger, the texel (on either of its pads) closest to the surface with its normal facing it, at
     the hand state ``x (1, state_dim)``: lets a contact roll along the pad as the shape changes. With
     ``current`` texels, a finger switches only if the new texel scores ``hysteresis`` (metres) better.
-    ``surface``: an implicit surface or an ``x -> (f, ∇f)`` callable."""
+    ``surface``: an implicit surface or an ``x -> (f, ∇f)`` callable. ``fingers``: the fingers in contact
+    (default: the keys of ``current`` if given, else every finger of the hand), in the hand's order."""
+    if fingers is None:
+        fingers = list(current) if current is not None else list(hand.fingers)
+    fingers = [f for f in hand.fingers if f in set(fingers)]
     vg = surface_functions(surface)[0]
     T_palm, q = hand.split_state(x[:1])
     tex = hand.texels(q, T_palm, limits="ignore")
-    pads = [pad for finger in hand.fingers for pad in hand.finger_pads(finger)]
+    pads = [pad for finger in fingers for pad in hand.finger_pads(finger)]
     p = torch.cat([tex[pad][0][0] for pad in pads])
     n = torch.cat([tex[pad][1][0] for pad in pads])
     with torch.no_grad():  # every pad's texels in one surface evaluation
@@ -88,7 +92,7 @@ def nearest_texels(hand: Hand, surface, x: torch.Tensor, current: dict[str, tupl
     facing = (n * g / gn.unsqueeze(-1)).sum(-1)  # -1 when the pad faces the surface
     scores = dict(zip(pads, torch.split((f / gn).abs() + 0.01 * (1 + facing), [tex[pad][0].shape[1] for pad in pads])))
     out = {}
-    for finger in hand.fingers:
+    for finger in fingers:
         best = None
         for pad in hand.finger_pads(finger):
             score = scores[pad]
@@ -133,6 +137,8 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
 
     With ``rolling`` (default) each finger's contact texel is re-chosen at every t as the one nearest the
     surface and facing it (:func:`nearest_texels`), so contacts roll along the pads. Without it the texels stay those given.
+    The fingers in contact are those of ``texels`` (default the hand's default texels: every finger; a two-finger
+    pinch passes its two), rolled or not.
 
     With ``predictor`` (default) each t after the second starts from the secant extrapolation
     ``x_k + (t − t_k)/(t_k − t_{k−1}) (x_k − x_{k−1})`` where its energy on S_t is lower than that of x_k
@@ -157,6 +163,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     """
     hand = load_hand(hand)
     texels = texels or hand.default_contact_texels
+    fingers = list(texels[0] if isinstance(texels, list) else texels)  # the fingers in contact stay those
     ts = [float(t) for t in ts]
     if not ts or any(not 0 <= t <= 1 for t in ts) or any(b <= a for a, b in zip(ts, ts[1:])):
         raise InvalidArgumentError(f"ts must increase within [0, 1]; received {ts}")
@@ -177,9 +184,9 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     def roll(surface_t, x: torch.Tensor, current, first: bool):
         """The rolled texels at x: one dict for B = 1, one per element otherwise."""
         if B == 1:
-            return nearest_texels(hand, surface_t, x, None if first else current, hysteresis)
+            return nearest_texels(hand, surface_t, x, None if first else current, hysteresis, fingers)
         per = current if isinstance(current, list) else [current] * B
-        return [nearest_texels(hand, surface_t, x[i : i + 1], None if first else per[i], hysteresis)
+        return [nearest_texels(hand, surface_t, x[i : i + 1], None if first else per[i], hysteresis, fingers)
                 for i in range(B)]
 
     trace: list[HandStep] = []

@@ -35,7 +35,7 @@ from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.hands.hand import Hand
 from graspmoduli.hands.sdh import FINGERS as FINGER_LINKS
 from graspmoduli.hands.touch import PROXIMAL_JOINT
-from graspmoduli.planning.transfer import HandStep, transfer_hand
+from graspmoduli.planning.transfer import HandStep, nearest_texels, transfer_hand
 from graspmoduli.surfaces.paths import ShapePath
 
 __all__ = ["VERIFY_TOLERANCE", "FingerTouch", "Verified", "VerifyRound", "close_along", "verify_grasp"]
@@ -144,7 +144,7 @@ def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, 
     """Close each finger on the line q(s) = q_open + s (q_grasp − q_open), s in (0, ``s_max``] (``n`` steps, s = 1
     among them; the other joints as in ``q_grasp``), until one of its pad texels is inside ``mesh`` (a contact: the
     surface point nearest the penetrating texels' mean; those texels fire) or another part of the finger is (a
-    stop, no contact). ``predicted (K, 3)``: the grasp's contacts, one per finger of ``hand.fingers`` — each
+    stop, no contact). ``predicted (K, 3)``: the grasp's contacts, one per finger of ``fingers`` — each
     touch's :attr:`FingerTouch.error` is measured from the texel that makes it (what the joint angles and the
     tactile pads tell; no distance to the object is used). Each finger's steps are evaluated in one batch."""
     import trimesh
@@ -185,7 +185,7 @@ def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, 
             stall = trimesh.proximity.closest_point(mesh, body[stop][body_in[stop]].mean(axis=0)[None])[0][0]
         error = float("inf")
         if point is not None and predicted is not None:
-            c = predicted[list(hand.fingers).index(f)]
+            c = predicted[list(fingers).index(f)]
             j = int(np.argmin(np.linalg.norm(pad_pts[at_grasp] - c, axis=1)))  # the predicted contact's texel
             here = pad_pts[stop, j]
             error = float(np.linalg.norm(here - pad_pts[at_grasp, j])
@@ -197,15 +197,21 @@ def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, 
 def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3, tolerance: float = VERIFY_TOLERANCE,
                  open_by: float = 0.25, steps: int = 3, iters: int = 20, final_iters: int = 40,
                  free_margin: float = 0.002, max_free: int = 12, patch_radius: float = 0.004,
-                 table_height: float | None = 0.0, **objective_kw) -> Verified:
+                 table_height: float | None = 0.0, fingers=None, **objective_kw) -> Verified:
     """Touch at the grasp ``step`` (one element, on GP ``surface``) up to ``touches`` times (see the module
-    docstring). ``mesh`` is the real object the hand touches (a trimesh). The input surface is not changed."""
+    docstring). ``mesh`` is the real object the hand touches (a trimesh). The input surface is not changed.
+    ``fingers``: the grasp's fingers in contact (default every finger of the hand; its contacts are in the hand's
+    finger order, as the planner and the transfer make them); only they close, and the carries keep contact with
+    them."""
     if int(touches) != touches or touches < 0:
         raise InvalidArgumentError(f"verify touches must be a non-negative integer; received {touches!r}")
     if step.x.shape[0] != 1:
         raise InvalidArgumentError(f"verify_grasp takes one grasp; received a batch of {step.x.shape[0]}")
     inside = _inside_fn(mesh)
-    fingers = list(hand.fingers)
+    fingers = list(hand.fingers) if fingers is None else [f for f in hand.fingers if f in set(fingers)]
+    if step.terms.contacts.shape[1] != len(fingers):
+        raise InvalidArgumentError(f"the grasp has {step.terms.contacts.shape[1]} contacts and {len(fingers)} "
+                                   f"fingers were given ({', '.join(fingers)})")
     lower = hand.lower.numpy()
     rounds = []
     current, gp = step, surface
@@ -253,7 +259,8 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
         path = ShapePath(gp, new)
         ts = np.linspace(0.0, 1.0, steps + 1)[1:]
         trace = transfer_hand(path, current.x, ts, iters=iters, final_iters=final_iters, track=True, warm_start=True,
-                              hand=hand, table_height=table_height, **objective_kw)
+                              hand=hand, table_height=table_height,
+                              texels=nearest_texels(hand, gp, current.x, fingers=fingers), **objective_kw)
         current, gp = trace[-1], new
         rounds.append(VerifyRound(r, pred, felt, err, False, int(surf.shape[0]), n_free, q_before,
                                   float(current.quality[0]), float(current.residual[0]), time.perf_counter() - t0))
