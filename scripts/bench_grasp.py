@@ -81,6 +81,7 @@ def run_one(spec, method: str, seed: int = 0, index: int = 0) -> dict:
         else:
             r = gm.plan(r_obs, seed=seed)
             rec["after_sensing_s"] = r.time_s + r_obs.timings["fit_s"]
+            rec["grasp_type"] = r.planner.get("grasp_type")
         rec["wall_incl_physics_s"] = time.perf_counter() - t0
         t = r.true_mesh
         rec.update(estimate_success=bool(r.estimate_success), quality=float(r.grasp.quality[0]),
