@@ -3,10 +3,9 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-import trimesh
 
 from graspmoduli.errors import InvalidArgumentError
-from graspmoduli.objects import ObjectModel, make_object
+from graspmoduli.objects import make_object
 from graspmoduli.pipeline import grasping as jobs
 
 pytestmark = pytest.mark.slow  # whole transfers: observation, GP pair, planning, the continuation
@@ -158,3 +157,27 @@ def load_hand_sdh():
     from graspmoduli.hands import load_sdh
 
     return load_sdh()
+
+
+def test_grasp_texels_reads_the_planners_contact_points_and_refuses_bad_records():
+    import torch as _torch
+
+    from graspmoduli.hands import HandGrasp
+    from graspmoduli.hands.sdh import GRASP_TYPES
+
+    hand = load_hand_sdh()
+    T = _torch.eye(4, dtype=_torch.float64)[None]
+    q = _torch.zeros(1, 7, dtype=_torch.float64)
+    c = _torch.zeros(1, 3, 3, dtype=_torch.float64)
+    n = _torch.tensor([[[1.0, 0, 0]] * 3], dtype=_torch.float64)
+
+    def grasp(**extra):
+        return HandGrasp("sdh", tuple(hand.actuated), T, q, c, n, _torch.zeros(1), extra=extra)
+
+    assert jobs.grasp_texels(grasp(), hand) is None  # an earlier grasp.json: the transfer picks the nearest
+    rec = {f: [p, i] for f, (p, i) in GRASP_TYPES["precision"].contact_texels.items()}
+    assert jobs.grasp_texels(grasp(contact_texels=rec), hand) == GRASP_TYPES["precision"].contact_texels
+    for bad in ({"F1": ["F1_distal", 20]}, {**rec, "F2": ["F1_distal", 20]}, {**rec, "F3": ["F3_distal", 999]},
+                {**rec, "F1": "F1_distal"}):
+        with pytest.raises(InvalidArgumentError, match="contact_texels"):
+            jobs.grasp_texels(grasp(contact_texels=bad), hand)

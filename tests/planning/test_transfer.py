@@ -372,3 +372,24 @@ def test_a_pinch_is_planned_and_carried_with_its_two_fingers(sphere):
     for st in trace:
         assert st.terms.contacts.shape[1] == 2 and st.residual[0] < 0.002 and st.penetration[0] < 0.002
     assert trace[-1].quality[0] > 0
+
+
+def test_keep_start_texels_settles_with_the_given_contact_points(sphere, planned):
+    """keep_start_texels: the first t uses the texels given (the planner's own), not the ones nearest the surface;
+    without it the first t re-chooses them."""
+    from graspmoduli.hands.sdh import GRASP_TYPES
+    from graspmoduli.planning import nearest_texels, objective_on
+
+    x, _, _ = planned
+    hand = load_sdh()
+    given = GRASP_TYPES["power"].contact_texels  # not where this grasp touches: the nearest texels are distal
+    assert nearest_texels(hand, sphere.value_and_gradient, x) != given
+    ell = EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=(0.04, 0.035, 0.05), frame=FRAME)
+    path = ShapePath(sphere, ell)
+    kept = transfer_hand(path, x, [0.0], iters=1, texels=given, keep_start_texels=True)[0]
+    rolled = transfer_hand(path, x, [0.0], iters=1, texels=given)[0]
+    at = objective_on(hand, path.at(0.0), FRAME.bounds_world(), given).terms(kept.x, with_quality=False)
+    assert torch.allclose(kept.terms.contacts, at.contacts, atol=1e-12)
+    near = objective_on(hand, path.at(0.0), FRAME.bounds_world(),
+                        nearest_texels(hand, path.at(0.0), x)).terms(rolled.x, with_quality=False)
+    assert torch.allclose(rolled.terms.contacts, near.contacts, atol=1e-12)

@@ -37,7 +37,7 @@ from graspmoduli.planning.verify import VERIFY_TOLERANCE, verify_grasp
 from graspmoduli.surfaces.geometry import path_grid_values, surface_functions, volume_centroid
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 
-__all__ = ["GIVEN_GRASP_TOLERANCE", "grasp_fingers", "plan", "transfer"]
+__all__ = ["GIVEN_GRASP_TOLERANCE", "grasp_fingers", "grasp_texels", "plan", "transfer"]
 
 Progress = Callable[[int, int, str], None]
 
@@ -72,6 +72,34 @@ def grasp_fingers(grasp: HandGrasp, hand: Hand) -> list[str]:
         raise InvalidArgumentError(f"the grasp's fingers {fingers!r} do not match the {hand.name}'s fingers "
                                    f"{list(hand.fingers)} and its {k} contacts")
     return [f for f in hand.fingers if f in fingers]
+
+
+def _texels_json(texels: dict[str, tuple[str, int]]) -> dict[str, list]:
+    return {f: [pad, int(i)] for f, (pad, i) in texels.items()}
+
+
+def grasp_texels(grasp: HandGrasp, hand: Hand) -> dict[str, tuple[str, int]] | None:
+    """The pad texels that make a planned grasp's contacts (``extra["contact_texels"]``, in the hand's finger order),
+    or None where the grasp does not record them (the transfer then picks the texels nearest the surface).
+
+    Raises:
+        InvalidArgumentError: a record that names unknown fingers or pads, or texels out of range.
+    """
+    rec = grasp.extra.get("contact_texels")
+    if rec is None:
+        return None
+    pads = {p.name: p for p in hand.pads}
+    fingers = grasp_fingers(grasp, hand)
+    try:
+        out = {f: (str(rec[f][0]), int(rec[f][1])) for f in fingers}
+        ok = (set(rec) == set(fingers) and all(p in pads and 0 <= i < pads[p].points.shape[0]
+                                                and p in hand.finger_pads(f) for f, (p, i) in out.items()))
+    except (KeyError, TypeError, ValueError, IndexError):
+        ok = False
+    if not ok:
+        raise InvalidArgumentError(f"the grasp's contact_texels {rec!r:.120} do not name a pad texel of each of its "
+                                   f"fingers {fingers}")
+    return out
 
 
 def _contact_fingers(hand: Hand, fingers) -> list[str]:
@@ -195,19 +223,22 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
     res, pen = float(terms.contact_residual[0]), float(terms.penetration[0])
     ok = bool(succeeded(q, res, pen))
     pq = _posterior(gp if surface is None else surface, gp.frame.bounds_world(), terms.contacts, risk_samples, seed)
+    texels = o.contact_texels if surface is None else None  # after verify carries the texels have rolled
     grasp = HandGrasp.from_state(hand, x, terms.contacts, terms.normals, [q], object=obj.name, made_by="plan",
-                                 extra={"grasp_type": info["grasp_type"], "fingers": fingers})
+                                 extra={"grasp_type": info["grasp_type"], "fingers": fingers,
+                                        **({} if texels is None else {"contact_texels": _texels_json(texels)})})
     true = _true_score(hand, obj, x, terms.contacts[0])
     sim = _physics(grasp, obj) if physics else None
     return PlanResult(grasp, ok, q, res, pen, true, reconstruction, hand, _planner_info(info),
                       time.perf_counter() - t0, seed, sim, verification, surface, None if pq is None else pq.to_json())
 
 
-def _start_objective(hand: Hand, path, x0: torch.Tensor, table_height: float | None = 0.0, fingers=None):
-    """The objective on S_0 with the texels of ``fingers`` (default all) nearest the surface at ``x0``; the
-    centre-of-mass grid comes from the path's cached end grids (the ones the transfer itself uses)."""
+def _start_objective(hand: Hand, path, x0: torch.Tensor, table_height: float | None = 0.0, fingers=None,
+                     texels=None):
+    """The objective on S_0 with ``texels``, or else the texels of ``fingers`` (default all) nearest the surface at
+    ``x0``; the centre-of-mass grid comes from the path's cached end grids (the ones the transfer itself uses)."""
     s0, bounds = path.at(0.0), path.frame.bounds_world()
-    return objective_on(hand, s0, bounds, nearest_texels(hand, s0, x0, fingers=fingers),
+    return objective_on(hand, s0, bounds, texels or nearest_texels(hand, s0, x0, fingers=fingers),
                         path_grid_values(path, bounds, COM_RESOLUTION)(0.0), table_height=table_height)
 
 
@@ -257,12 +288,13 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     if int(candidates) != candidates or candidates < 1:
         raise InvalidArgumentError(f"candidates must be a positive integer; received {candidates!r}")
     hand = load_hand(hand if hand is not None or grasp is None else grasp.hand)
-    x_given, fingers = None, None
+    x_given, fingers, start_texels = None, None, None
     if grasp is not None:
-        x_given, fingers = grasp.state(hand)[:1], grasp_fingers(grasp, hand)
+        x_given, fingers, start_texels = grasp.state(hand)[:1], grasp_fingers(grasp, hand), grasp_texels(grasp, hand)
     elif isinstance(source, PlanResult):
         source.grasp.check_hand(hand)
         x_given, fingers = source.grasp.state(hand)[:1], grasp_fingers(source.grasp, hand)
+        start_texels = grasp_texels(source.grasp, hand)
     src = source.reconstruction if isinstance(source, PlanResult) else source
     src_obj = src.object if isinstance(src, Reconstruction) else as_object(src)
     tgt_obj = target.object if isinstance(target, Reconstruction) else as_object(target)
@@ -294,21 +326,30 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
         if x_given is None:
             x0, _, info = plan_grasp(path.at(0.0), bounds, seed=seed + 1000 * attempt, hand=hand,
                                      progress=progress, table_height=table)
-            fingers = info.get("fingers")
+            fingers, start_texels = info.get("fingers"), None
+            if "candidate_texels" in info and info["candidates"].shape[0]:
+                start_texels = info["candidate_texels"][0]
             if candidates > 1 and info["candidates"].shape[0] > 1:  # the candidates with the best one's fingers
                 same = [i for i, t in enumerate(info["candidate_texels"]) if list(t) == list(fingers)]
                 x0 = info["candidates"][torch.tensor(same[:candidates])]
+                start_texels = [info["candidate_texels"][i] for i in same[:candidates]]
+                if len(start_texels) == 1:
+                    start_texels = start_texels[0]
             planned = _planner_info(info)
-        texels0 = nearest_texels(hand, path.at(0.0), x0[:1], fingers=fingers)
+        # the settle starts from the planner's own contact points where known, else from the texels nearest S_0
+        keep = start_texels is not None
+        texels0 = start_texels if keep else nearest_texels(hand, path.at(0.0), x0[:1], fingers=fingers)
         t_plan = time.perf_counter() - t0
         trace = transfer_hand(path, x0, ts[:1], method=method, iters=iters, hand=hand,  # settle on S_0 first
-                              table_height=table, texels=texels0)
+                              table_height=table, texels=texels0, keep_start_texels=keep)
         first = trace[0]
         closed = first.quality > 0
         if bool(closed.any()):
             if not bool(closed.all()):  # carry on with the force-closed candidates only
-                keep = torch.from_numpy(np.flatnonzero(closed))
-                x0, first = x0[keep], first.select(keep)
+                rows = torch.from_numpy(np.flatnonzero(closed))
+                x0, first = x0[rows], first.select(rows)
+                if isinstance(texels0, list):
+                    texels0 = [texels0[int(i)] for i in rows]
                 trace = [first]
             break
         failed_plans.append(seed + 1000 * attempt)
@@ -319,6 +360,7 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
             "plan one with `graspmoduli plan` or omit --grasp")
     trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, final_iters=final_iters, track=track,
                            warm_start=warm_start, hand=hand, progress=progress, table_height=table, texels=texels0,
+                           keep_start_texels=keep,
                            **risk)
     settings = {"steps": steps, "method": method, "iters": iters, "final_iters": final_iters, "track": track,
                 "warm_start": warm_start, "seed": seed, "verify_touches": int(verify_touches),
@@ -327,7 +369,8 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     return transfer_result(hand, path, trace, x0, src.object, target.object, table, settings, t0, t_plan,
                            planned=planned, failed_plans=failed_plans, physics=physics,
                            verify_touches=verify_touches, objective_kw=risk, risk_samples=risk_samples,
-                           rank_by_posterior=rank_by_posterior, fingers=fingers)
+                           rank_by_posterior=rank_by_posterior, fingers=fingers,
+                           start_texels=texels0 if keep else None)
 
 
 def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectModel, target: ObjectModel,
@@ -335,7 +378,7 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
                     failed_plans: list[int] | None = None, physics: bool = True, made_by: str = "transfer",
                     source_made_by: str | None = None, extra: dict | None = None, verify_touches: int = 0,
                     objective_kw: dict | None = None, risk_samples: int = 0,
-                    rank_by_posterior: bool = False, fingers=None) -> TransferResult:
+                    rank_by_posterior: bool = False, fingers=None, start_texels=None) -> TransferResult:
     """The :class:`TransferResult` of a batch of transfers ``trace`` (from starts ``x0``) along ``path``: the best
     candidate at t = 1 (successful on the estimate first, then — with ``rank_by_posterior`` and ``risk_samples`` K > 0
     — the highest probability of force closure over K posterior samples of the estimate, then the highest Q; K > 0
@@ -343,7 +386,9 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
     ``verify_touches``
     touches at it (:func:`~graspmoduli.planning.verify_grasp`: the hand closes at the grasp on the real target, the
     estimate is updated and the grasp carried onto it), scored on the true target mesh and, with ``physics``,
-    checked in MuJoCo on it. ``fingers``: the grasps' fingers in contact (default every finger of the hand)."""
+    checked in MuJoCo on it. ``fingers``: the grasps' fingers in contact (default every finger of the hand);
+    ``start_texels``: the texels the starts were settled with (one dict, or one per start; default the texels
+    nearest S_0), for the source grasp's record."""
     fingers = _contact_fingers(hand, fingers)
     end = trace[-1]
     pq = _posterior(path.end, path.frame.bounds_world(), end.terms.contacts, risk_samples, settings.get("seed", 0))
@@ -392,12 +437,15 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
                                  object=target.name, made_by=made_by,
                                  extra={"source": source.name, "fingers": fingers, **(extra or {})})
     x_start = x0[chosen : chosen + 1]
-    obj0 = _start_objective(hand, path, x_start, table, fingers)
+    tex = start_texels[chosen] if isinstance(start_texels, list) else start_texels
+    obj0 = _start_objective(hand, path, x_start, table, fingers, tex)
     with torch.no_grad():
         t_start = obj0.terms(x_start)
     source_grasp = HandGrasp.from_state(hand, x_start, t_start.contacts, t_start.normals, obj0.quality(t_start),
                                         object=source.name, made_by=source_made_by or
-                                        ("plan" if planned is not None else "given"), extra={"fingers": fingers})
+                                        ("plan" if planned is not None else "given"),
+                                        extra={"fingers": fingers, **({} if tex is None else
+                                                                      {"contact_texels": _texels_json(tex)})})
     true = _true_score(hand, target, last.x, last.terms.contacts[0])
     sim = _physics(final, target) if physics else None
     timings = {"plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),

@@ -119,7 +119,8 @@ def check_tracking(track: bool, method: str) -> None:
 def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = "lbfgs", iters: int = 20,
                   final_iters: int | None = None, track: bool = False, retries: int = 2,
                   texels: dict[str, tuple[str, int]] | None = None, hand: Hand | str | None = None,
-                  rolling: bool = True, hysteresis: float = 0.0, predictor: bool = True, warm_start: bool = True,
+                  rolling: bool = True, keep_start_texels: bool = False, hysteresis: float = 0.0,
+                  predictor: bool = True, warm_start: bool = True,
                   progress: Callable[[int, int, str], None] | None = None, **objective_kw) -> list[HandStep]:
     """Carry hand grasps ``x0 (B, state_dim)`` (packed states of ``hand``, default the SDH) along ``path`` over the
     increasing ``ts``.
@@ -138,7 +139,9 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     With ``rolling`` (default) each finger's contact texel is re-chosen at every t as the one nearest the
     surface and facing it (:func:`nearest_texels`), so contacts roll along the pads. Without it the texels stay those given.
     The fingers in contact are those of ``texels`` (default the hand's default texels: every finger; a two-finger
-    pinch passes its two), rolled or not.
+    pinch passes its two), rolled or not. With ``keep_start_texels`` the first t uses ``texels`` as given (one dict,
+    or one per element: e.g. the planner's own contact points) and the rolling starts from them at the next t;
+    otherwise the first t re-chooses every texel from scratch.
 
     With ``predictor`` (default) each t after the second starts from the secant extrapolation
     ``x_k + (t − t_k)/(t_k − t_{k−1}) (x_k − x_{k−1})`` where its energy on S_t is lower than that of x_k
@@ -196,8 +199,8 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         t0 = time.perf_counter() if k else t_setup
         last = k == len(ts) - 1
         surface_t = path.at(t)
-        if rolling:
-            texels = roll(surface_t, x, texels, k == 0)
+        if rolling and not (k == 0 and keep_start_texels):
+            texels = roll(surface_t, x, texels, k == 0 and not keep_start_texels)
         obj = objective_on(hand, surface_t, bounds, texels, grid_value(t), **objective_kw)
         obj.sigma = sigma
         if clearance is None:
