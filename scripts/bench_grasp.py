@@ -48,6 +48,14 @@ def _object(spec):
     return obj
 
 
+def full_surface_observation(obj, seed: int = 0):
+    """400 points all over the true mesh (300 seen, 100 touched with their normals): no unseen side."""
+    from graspmoduli.sensing.observation import Observation
+
+    pts, faces = obj.mesh.sample(400, return_index=True, seed=seed)
+    return Observation.from_arrays(pts[:300], pts[300:], obj.mesh.face_normals[faces][300:])
+
+
 def _label(spec, obj) -> str:
     return f"ycb:{spec[1]}" if spec[0] == "ycb" else f"heldout{spec[1]}:{obj.name}"
 
@@ -58,7 +66,6 @@ def run_one(spec, method: str, seed: int = 0, index: int = 0) -> dict:
 
     import graspmoduli as gm
     from graspmoduli.pipeline.sensing import reconstruct
-    from graspmoduli.sensing.observation import Observation
 
     warnings.simplefilter("ignore")
     obj = _object(spec)
@@ -66,10 +73,7 @@ def run_one(spec, method: str, seed: int = 0, index: int = 0) -> dict:
     rec = {"object": _label(spec, obj), "method": method, "extent_m": float(obj.extent.max()), "index": index}
     try:
         if method == "true_mesh":
-            pts, faces = obj.mesh.sample(400, return_index=True, seed=seed)
-            normals = obj.mesh.face_normals[faces]
-            full = Observation.from_arrays(pts[:300], pts[300:], normals[300:])
-            r_obs = reconstruct(obj, observation=full)
+            r_obs = reconstruct(obj, observation=full_surface_observation(obj, seed))
         else:
             r_obs = reconstruct(obj, touches=5, seed=seed)
         t0 = time.perf_counter()

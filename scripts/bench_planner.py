@@ -29,19 +29,18 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_grasp import run_on_ray, wilson  # noqa: E402
+from bench_grasp import _object as heldout_object  # noqa: E402
+from bench_grasp import full_surface_observation, run_on_ray, wilson  # noqa: E402
 
 SIZES = ((0.0, 0.08, "< 8 cm"), (0.08, 0.14, "8-14 cm"), (0.14, 1.0, ">= 14 cm"))
 
 
 def _object(spec):
-    from graspmoduli._resources import data_path
     from graspmoduli.exploration.object_sets import load_object_set
-    from graspmoduli.objects import load_mesh
 
     kind, value = spec
     if kind == "ycb":
-        return load_mesh(data_path(f"models/meshes/ycb/{value}.obj")), f"ycb:{value}"
+        return heldout_object(spec), f"ycb:{value}"
     obj = load_object_set(kind).sample(np.random.default_rng([11, value]))
     return obj, f"{kind}{value}:{obj.name}"
 
@@ -56,14 +55,12 @@ def plan_one(spec, surface: str, seed: int = 0) -> dict:
     from graspmoduli.pipeline.sensing import reconstruct
     from graspmoduli.planning import plan_grasp
     from graspmoduli.planning.criteria import succeeded
-    from graspmoduli.sensing.observation import Observation
     from graspmoduli.sim import validate_grasp
 
     warnings.simplefilter("ignore")
     obj, label = _object(spec)
     if surface == "full":
-        pts, faces = obj.mesh.sample(400, return_index=True, seed=seed)
-        r = reconstruct(obj, observation=Observation.from_arrays(pts[:300], pts[300:], obj.mesh.face_normals[faces][300:]))
+        r = reconstruct(obj, observation=full_surface_observation(obj, seed))
     else:
         r = reconstruct(obj, touches=5, seed=seed)
     gp, hand = r.surface, load_sdh()

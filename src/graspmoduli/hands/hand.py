@@ -39,7 +39,7 @@ from graspmoduli.errors import (
     UnknownLinkError,
 )
 
-__all__ = ["GraspType", "Hand", "matrix_to_palm_pose", "palm_pose_to_matrix"]
+__all__ = ["GraspType", "Hand", "in_hand_order", "matrix_to_palm_pose", "palm_pose_to_matrix"]
 
 
 def palm_pose_to_matrix(pose: torch.Tensor) -> torch.Tensor:
@@ -78,6 +78,11 @@ def _collision_primitives(link) -> list[trimesh.Trimesh]:
         m.apply_transform(T)
         out.append(m)
     return out
+
+
+def in_hand_order(hand, fingers=None) -> list[str]:
+    """``fingers`` (any order; None: all) as a list in ``hand.fingers``' order, the order of a grasp's contacts."""
+    return list(hand.fingers) if fingers is None else [f for f in hand.fingers if f in set(fingers)]
 
 
 @dataclass(frozen=True, eq=False)

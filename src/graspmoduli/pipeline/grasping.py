@@ -23,7 +23,7 @@ import torch
 
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.hands.grasp import HandGrasp
-from graspmoduli.hands.hand import Hand
+from graspmoduli.hands.hand import Hand, in_hand_order
 from graspmoduli.hands.registry import load_hand
 from graspmoduli.objects.model import ObjectModel
 from graspmoduli.pipeline.results import PlanResult, Reconstruction, TransferResult
@@ -71,7 +71,7 @@ def grasp_fingers(grasp: HandGrasp, hand: Hand) -> list[str]:
             or len(set(fingers)) != len(fingers) or k not in (0, len(fingers))):
         raise InvalidArgumentError(f"the grasp's fingers {fingers!r} do not match the {hand.name}'s fingers "
                                    f"{list(hand.fingers)} and its {k} contacts")
-    return [f for f in hand.fingers if f in fingers]
+    return in_hand_order(hand, fingers)
 
 
 def _texels_json(texels: dict[str, tuple[str, int]]) -> dict[str, list]:
@@ -102,10 +102,6 @@ def grasp_texels(grasp: HandGrasp, hand: Hand) -> dict[str, tuple[str, int]] | N
     return out
 
 
-def _contact_fingers(hand: Hand, fingers) -> list[str]:
-    """``fingers`` in the hand's order (None: every finger)."""
-    return list(hand.fingers) if fingers is None else [f for f in hand.fingers if f in set(fingers)]
-
 
 def _true_score(hand: Hand, obj: ObjectModel, x: torch.Tensor, contacts: torch.Tensor):
     T, q = hand.split_state(x[:1].detach())
@@ -125,7 +121,7 @@ def _verify(hand: Hand, surface, step, obj: ObjectModel, touches: int, table: fl
             objective_kw: dict | None, fingers=None):
     """:func:`~graspmoduli.planning.verify_grasp` on the real ``obj`` and its record for metrics and trace."""
     t0 = time.perf_counter()
-    fingers = _contact_fingers(hand, fingers)
+    fingers = in_hand_order(hand, fingers)
     v = verify_grasp(hand, surface, step, obj.mesh, touches=touches, table_height=table, fingers=fingers,
                      **(objective_kw or {}))
     record = {"touches": v.touches, "budget": int(touches), "agreed": v.agreed, "fingers": fingers,
@@ -338,18 +334,17 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
             planned = _planner_info(info)
         # the settle starts from the planner's own contact points where known, else from the texels nearest S_0
         keep = start_texels is not None
-        texels0 = start_texels if keep else nearest_texels(hand, path.at(0.0), x0[:1], fingers=fingers)
         t_plan = time.perf_counter() - t0
         trace = transfer_hand(path, x0, ts[:1], method=method, iters=iters, hand=hand,  # settle on S_0 first
-                              table_height=table, texels=texels0, keep_start_texels=keep)
+                              table_height=table, texels=start_texels, fingers=fingers, keep_start_texels=keep)
         first = trace[0]
         closed = first.quality > 0
         if bool(closed.any()):
             if not bool(closed.all()):  # carry on with the force-closed candidates only
                 rows = torch.from_numpy(np.flatnonzero(closed))
                 x0, first = x0[rows], first.select(rows)
-                if isinstance(texels0, list):
-                    texels0 = [texels0[int(i)] for i in rows]
+                if isinstance(start_texels, list):
+                    start_texels = [start_texels[int(i)] for i in rows]
                 trace = [first]
             break
         failed_plans.append(seed + 1000 * attempt)
@@ -359,9 +354,8 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
             f"the {what} source grasp is not force closed on the source surface (Q = {first.quality[0]:.3g}); "
             "plan one with `graspmoduli plan` or omit --grasp")
     trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, final_iters=final_iters, track=track,
-                           warm_start=warm_start, hand=hand, progress=progress, table_height=table, texels=texels0,
-                           keep_start_texels=keep,
-                           **risk)
+                           warm_start=warm_start, hand=hand, progress=progress, table_height=table,
+                           texels=start_texels, fingers=fingers, keep_start_texels=keep, **risk)
     settings = {"steps": steps, "method": method, "iters": iters, "final_iters": final_iters, "track": track,
                 "warm_start": warm_start, "seed": seed, "verify_touches": int(verify_touches),
                 "spread_weight": float(spread_weight), "kappa": float(kappa), "risk_samples": int(risk_samples),
@@ -369,8 +363,7 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     return transfer_result(hand, path, trace, x0, src.object, target.object, table, settings, t0, t_plan,
                            planned=planned, failed_plans=failed_plans, physics=physics,
                            verify_touches=verify_touches, objective_kw=risk, risk_samples=risk_samples,
-                           rank_by_posterior=rank_by_posterior, fingers=fingers,
-                           start_texels=texels0 if keep else None)
+                           rank_by_posterior=rank_by_posterior, fingers=fingers, start_texels=start_texels)
 
 
 def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectModel, target: ObjectModel,
@@ -389,7 +382,7 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
     checked in MuJoCo on it. ``fingers``: the grasps' fingers in contact (default every finger of the hand);
     ``start_texels``: the texels the starts were settled with (one dict, or one per start; default the texels
     nearest S_0), for the source grasp's record."""
-    fingers = _contact_fingers(hand, fingers)
+    fingers = in_hand_order(hand, fingers)
     end = trace[-1]
     pq = _posterior(path.end, path.frame.bounds_world(), end.terms.contacts, risk_samples, settings.get("seed", 0))
     chosen, ok_end = best_candidate(end.quality, end.residual, end.penetration,
@@ -418,7 +411,7 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
                                   method=settings.get("method", "lbfgs"), iters=int(settings["iters"]),
                                   final_iters=int(settings["final_iters"]), track=settings.get("track", True),
                                   warm_start=settings.get("warm_start", True), hand=hand, table_height=table,
-                                  texels=nearest_texels(hand, path.at(0.0), settled.x[:1], fingers=fingers),
+                                  fingers=fingers,
                                   **(objective_kw or {}))
             i, ok_again = best_candidate(again[-1].quality, again[-1].residual, again[-1].penetration)
             verification["recarried"] = True

@@ -23,7 +23,7 @@ import torch
 
 from graspmoduli._threads import reproducible
 from graspmoduli.errors import InvalidArgumentError
-from graspmoduli.hands.hand import GraspType, Hand
+from graspmoduli.hands.hand import GraspType, Hand, in_hand_order
 from graspmoduli.hands.registry import load_hand
 from graspmoduli.hands.touch import PROXIMAL_JOINT, palm_frame_along
 from graspmoduli.planning.criteria import succeeded
@@ -90,7 +90,7 @@ def resolve_grasp_types(hand: Hand, grasp_types, texels) -> list[GraspType]:
         if extra or not t.contact_texels:
             raise InvalidArgumentError(f"grasp type {t.name!r} has contacts on {extra or 'no'} fingers; the "
                                        f"{hand.name}'s are {', '.join(hand.fingers)}")
-        tex = {f: t.contact_texels[f] for f in hand.fingers if f in t.contact_texels}
+        tex = {f: t.contact_texels[f] for f in in_hand_order(hand, t.contact_texels)}
         ordered.append(t if list(tex) == list(t.contact_texels) else
                        GraspType(t.name, t.description, tex, dict(t.fixed_joints)))
     return ordered

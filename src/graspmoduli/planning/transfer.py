@@ -20,7 +20,7 @@ import torch
 
 from graspmoduli._threads import reproducible
 from graspmoduli.errors import InvalidArgumentError
-from graspmoduli.hands.hand import Hand
+from graspmoduli.hands.hand import Hand, in_hand_order
 from graspmoduli.hands.registry import load_hand
 from graspmoduli.planning.criteria import succeeded
 from graspmoduli.planning.objective import COM_RESOLUTION, GraspTerms, objective_on
@@ -77,9 +77,7 @@ def nearest_texels(hand: Hand, surface, x: torch.Tensor, current: dict[str, tupl
     ``current`` texels, a finger switches only if the new texel scores ``hysteresis`` (metres) better.
     ``surface``: an implicit surface or an ``x -> (f, ∇f)`` callable. ``fingers``: the fingers in contact
     (default: the keys of ``current`` if given, else every finger of the hand), in the hand's order."""
-    if fingers is None:
-        fingers = list(current) if current is not None else list(hand.fingers)
-    fingers = [f for f in hand.fingers if f in set(fingers)]
+    fingers = in_hand_order(hand, list(current) if fingers is None and current is not None else fingers)
     vg = surface_functions(surface)[0]
     T_palm, q = hand.split_state(x[:1])
     tex = hand.texels(q, T_palm, limits="ignore")
@@ -119,7 +117,7 @@ def check_tracking(track: bool, method: str) -> None:
 def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = "lbfgs", iters: int = 20,
                   final_iters: int | None = None, track: bool = False, retries: int = 2,
                   texels: dict[str, tuple[str, int]] | None = None, hand: Hand | str | None = None,
-                  rolling: bool = True, keep_start_texels: bool = False, hysteresis: float = 0.0,
+                  fingers=None, rolling: bool = True, keep_start_texels: bool = False, hysteresis: float = 0.0,
                   predictor: bool = True, warm_start: bool = True,
                   progress: Callable[[int, int, str], None] | None = None, **objective_kw) -> list[HandStep]:
     """Carry hand grasps ``x0 (B, state_dim)`` (packed states of ``hand``, default the SDH) along ``path`` over the
@@ -138,8 +136,8 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
 
     With ``rolling`` (default) each finger's contact texel is re-chosen at every t as the one nearest the
     surface and facing it (:func:`nearest_texels`), so contacts roll along the pads. Without it the texels stay those given.
-    The fingers in contact are those of ``texels`` (default the hand's default texels: every finger; a two-finger
-    pinch passes its two), rolled or not. With ``keep_start_texels`` the first t uses ``texels`` as given (one dict,
+    The fingers in contact are ``fingers`` (default those of ``texels``, else every finger; a two-finger pinch
+    passes its two), rolled or not. With ``keep_start_texels`` the first t uses ``texels`` as given (one dict,
     or one per element: e.g. the planner's own contact points) and the rolling starts from them at the next t;
     otherwise the first t re-chooses every texel from scratch.
 
@@ -165,8 +163,10 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     ``torch.set_num_threads``: the transfer runs with one thread (:func:`~graspmoduli._threads.reproducible`).
     """
     hand = load_hand(hand)
-    texels = texels or hand.default_contact_texels
-    fingers = list(texels[0] if isinstance(texels, list) else texels)  # the fingers in contact stay those
+    if fingers is None:
+        fingers = in_hand_order(hand, texels[0] if isinstance(texels, list) else texels)
+    fingers = in_hand_order(hand, fingers)  # the fingers in contact stay these
+    texels = texels or {f: hand.default_contact_texels[f] for f in fingers}
     ts = [float(t) for t in ts]
     if not ts or any(not 0 <= t <= 1 for t in ts) or any(b <= a for a, b in zip(ts, ts[1:])):
         raise InvalidArgumentError(f"ts must increase within [0, 1]; received {ts}")
@@ -200,7 +200,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         last = k == len(ts) - 1
         surface_t = path.at(t)
         if rolling and not (k == 0 and keep_start_texels):
-            texels = roll(surface_t, x, texels, k == 0 and not keep_start_texels)
+            texels = roll(surface_t, x, texels, k == 0)
         obj = objective_on(hand, surface_t, bounds, texels, grid_value(t), **objective_kw)
         obj.sigma = sigma
         if clearance is None:

@@ -32,10 +32,10 @@ import numpy as np
 import torch
 
 from graspmoduli.errors import InvalidArgumentError
-from graspmoduli.hands.hand import Hand
+from graspmoduli.hands.hand import Hand, in_hand_order
 from graspmoduli.hands.sdh import FINGERS as FINGER_LINKS
 from graspmoduli.hands.touch import PROXIMAL_JOINT
-from graspmoduli.planning.transfer import HandStep, nearest_texels, transfer_hand
+from graspmoduli.planning.transfer import HandStep, transfer_hand
 from graspmoduli.surfaces.paths import ShapePath
 
 __all__ = ["VERIFY_TOLERANCE", "FingerTouch", "Verified", "VerifyRound", "close_along", "verify_grasp"]
@@ -208,7 +208,7 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
     if step.x.shape[0] != 1:
         raise InvalidArgumentError(f"verify_grasp takes one grasp; received a batch of {step.x.shape[0]}")
     inside = _inside_fn(mesh)
-    fingers = list(hand.fingers) if fingers is None else [f for f in hand.fingers if f in set(fingers)]
+    fingers = in_hand_order(hand, fingers)
     if step.terms.contacts.shape[1] != len(fingers):
         raise InvalidArgumentError(f"the grasp has {step.terms.contacts.shape[1]} contacts and {len(fingers)} "
                                    f"fingers were given ({', '.join(fingers)})")
@@ -259,8 +259,7 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
         path = ShapePath(gp, new)
         ts = np.linspace(0.0, 1.0, steps + 1)[1:]
         trace = transfer_hand(path, current.x, ts, iters=iters, final_iters=final_iters, track=True, warm_start=True,
-                              hand=hand, table_height=table_height,
-                              texels=nearest_texels(hand, gp, current.x, fingers=fingers), **objective_kw)
+                              hand=hand, table_height=table_height, fingers=fingers, **objective_kw)
         current, gp = trace[-1], new
         rounds.append(VerifyRound(r, pred, felt, err, False, int(surf.shape[0]), n_free, q_before,
                                   float(current.quality[0]), float(current.residual[0]), time.perf_counter() - t0))
