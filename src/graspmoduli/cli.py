@@ -252,8 +252,8 @@ def _cmd_library_build(args: argparse.Namespace) -> int:
     settings = BuildSettings(shapes=args.shapes, candidates=args.candidates, neighbours=args.neighbours,
                              grasps=args.grasps, prototypes=args.prototypes, tries=args.tries, touches=args.touches,
                              chains=args.chains, iters=args.iters, refine=args.refine, seed=args.seed)
-    lib = build_library(args.set, args.out, settings, address=args.address, workers=args.workers, serial=args.serial,
-                        name=args.name, version=args.version, command=current_command())
+    lib = build_library(args.set, args.library_out, settings, address=args.address, workers=args.workers,
+                        serial=args.serial, name=args.name, version=args.version, command=current_command())
     print(lib.info())
     return 0
 

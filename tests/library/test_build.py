@@ -86,6 +86,34 @@ def test_built_library_loads_and_ranks(serial_library):
     assert "graspmoduli library build" in (serial_library / "MODEL_CARD.md").read_text()
 
 
+def _cli_build_args(folder, settings) -> list[str]:
+    return ["library", "build", "--set", "train", "--out", str(folder), "--serial", "--shapes", str(settings.shapes),
+            "--candidates", str(settings.candidates), "--neighbours", str(settings.neighbours), "--grasps",
+            str(settings.grasps), "--prototypes", str(settings.prototypes), "--chains", str(settings.chains),
+            "--iters", str(settings.iters), "--refine", str(settings.refine)]
+
+
+def test_cli_library_build_finishes_a_build_and_records_its_command(serial_library, tmp_path, capsys):
+    """`graspmoduli library build` on a folder whose tasks are all done: only the selection runs, the same library
+    is written, and the model card's rebuild command is the one run."""
+    import shutil
+
+    from graspmoduli.cli import main
+
+    shutil.copytree(serial_library, tmp_path / "lib")
+    (tmp_path / "lib" / "library.json").unlink()
+    args = _cli_build_args(tmp_path / "lib", TINY)
+    assert main(args) == 0
+    assert "prototypes" in capsys.readouterr().out
+    assert _comparable(tmp_path / "lib") | {"command": ""} == _comparable(serial_library) | {"command": ""}
+    assert "graspmoduli library build --set train --out " in (tmp_path / "lib" / "MODEL_CARD.md").read_text()
+    other = _cli_build_args(tmp_path / "lib", BuildSettings(**{**TINY.__dict__, "chains": 4}))
+    assert main(other) == 2  # a build folder with other settings: one line, nothing lost
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "other settings" in err[0]
+    assert (tmp_path / "lib" / "library.json").exists()
+
+
 def test_bad_settings_are_refused(tmp_path):
     with pytest.raises(LibraryError.__mro__[1], match="candidates"):
         build_library("train", tmp_path, BuildSettings(shapes=2, candidates=3), serial=True)
