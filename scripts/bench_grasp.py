@@ -4,7 +4,11 @@ For every held-out object — draws of ``envs/heldout.toml`` (mugs, spray bottle
 and the YCB scans shipped in ``models/meshes/ycb`` (none of them used to build the library) — one depth view
 and 5 probe touches (seed 0), then:
 
-  (a) library:   ``graspmoduli.grasp``: the nearest prototypes' grasps carried to the estimate;
+  (a) library:   ``graspmoduli.grasp`` as shipped: the nearest prototypes' grasps carried to the estimate, then
+                 checked by the default verify touches (the hand closes at the grasp on the real object; each
+                 disagreement updates the estimate and the grasp is carried onto it);
+  (a') library_carry: the same without the verify touches (the library's grasp synthesis alone, what (b) does
+                 from scratch);
   (b) planner:   ``graspmoduli.plan`` from scratch on the same estimate (16 chains x 100 steps);
   (c) true mesh: the same planner on a GP fitted to 400 points all over the true mesh (no unseen side; an
                  upper reference for what the planner can do with a perfect view).
@@ -33,7 +37,7 @@ import numpy as np
 
 YCB = ["banana", "cracker_box", "foam_brick", "gelatin_box", "master_chef_can", "mustard_bottle",
        "potted_meat_can", "power_drill", "scissors", "tomato_soup_can"]
-METHODS = ("library", "planner", "true_mesh")
+METHODS = ("library", "library_carry", "planner", "true_mesh")
 
 
 def _object(spec):
@@ -77,11 +81,11 @@ def run_one(spec, method: str, seed: int = 0, index: int = 0) -> dict:
         else:
             r_obs = reconstruct(obj, touches=5, seed=seed)
         t0 = time.perf_counter()
-        if method == "library":
-            r = gm.grasp(r_obs, seed=seed)
+        if method in ("library", "library_carry"):
+            r = gm.grasp(r_obs, seed=seed, **({"verify_touches": 0} if method == "library_carry" else {}))
             rec["after_sensing_s"] = r.timings["after_sensing_s"]
-            rec["prototype"] = r.prototype
-            rec["prototypes_tried"] = len(r.candidates)
+            rec.update(prototype=r.prototype, prototypes_tried=len(r.candidates), transfers_s=r.timings["transfers_s"],
+                       verify_s=r.timings["verify_s"], grasp_type=r.grasp.extra.get("grasp_type"))
         else:
             r = gm.plan(r_obs, seed=seed)
             rec["after_sensing_s"] = r.time_s + r_obs.timings["fit_s"]
@@ -152,9 +156,10 @@ def table(records: list[dict]) -> str:
                     f"({plo * 100:.0f}–{phi * 100:.0f} %) | {np.median([r['true_quality'] for r in rs]):.3f} | "
                     f"{np.median(res) * 1000:.1f} mm | {med_t[m]:.1f} s |")
     out = "\n".join(rows)
-    if "library" in med_t and "planner" in med_t:
-        out += (f"\n\nlibrary median {med_t['library']:.2f} s vs planner {med_t['planner']:.2f} s: "
-                f"{med_t['planner'] / med_t['library']:.1f}x faster (target >= 5x, and <= 3 s)")
+    for m in ("library", "library_carry"):
+        if m in med_t and "planner" in med_t:
+            out += (f"\n\n{m} median {med_t[m]:.2f} s vs planner {med_t['planner']:.2f} s: "
+                    f"{med_t['planner'] / med_t[m]:.1f}x faster (target >= 5x, and <= 3 s)")
     bins = [(0.0, 0.08, "< 8 cm"), (0.08, 0.14, "8-14 cm"), (0.14, 1.0, ">= 14 cm")]
     size = ["", "force closed on the estimate by size (largest extent):", "",
             "| method | " + " | ".join(b[2] for b in bins) + " |", "|---|" + "---|" * len(bins)]

@@ -36,13 +36,15 @@ def built_steps(lib) -> dict:
 @dataclass(frozen=True, eq=False)
 class Carried:
     """A prototype's grasps carried to a target estimate (a batch; ``trace`` is empty when no grasp was still
-    force closed after the settle on the aligned prototype)."""
+    force closed after the settle on the aligned prototype; ``rows``: the prototype's grasps the batch holds, in
+    its order)."""
 
     T_align: np.ndarray
     path: ShapePath
     x0: torch.Tensor
     trace: list[HandStep]
     seconds: float
+    rows: np.ndarray
 
 
 def carry(hand: Hand, proto: Prototype, query: Embedding, yaw_row: int, target: Observation, *,
@@ -60,12 +62,12 @@ def carry(hand: Hand, proto: Prototype, query: Embedding, yaw_row: int, target: 
     first = transfer_hand(path, x0, ts[:1], iters=iters, hand=hand, table_height=table_height, **objective_kw)[0]
     closed = first.quality > 0
     if not closed.any():
-        return Carried(T, path, x0, [], time.perf_counter() - t0)
+        return Carried(T, path, x0, [], time.perf_counter() - t0, np.zeros(0, dtype=int))
     keep = torch.from_numpy(np.flatnonzero(closed))
     x0, first = x0[keep], first.select(keep)
     trace = [first] + transfer_hand(path, first.x, ts[1:], iters=iters, final_iters=final_iters, track=True,
                                     warm_start=True, hand=hand, table_height=table_height, **objective_kw)
-    return Carried(T, path, x0, trace, time.perf_counter() - t0)
+    return Carried(T, path, x0, trace, time.perf_counter() - t0, keep.numpy())
 
 
 def carry_nearest(lib, hand: Hand, surface, observation: Observation, table_height: float | None, tries: int,

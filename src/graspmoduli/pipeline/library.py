@@ -162,6 +162,8 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
                              rank_by_posterior=rank_by_posterior,
                              extra={"prototype": proto.name, "library": f"{lib.meta.get('name')} "
                                                                         f"v{lib.meta.get('version')}"})
+    row = int(c.rows[result.chosen_candidate])  # the prototype's grasp this one was carried from
+    result.grasp.extra.update(prototype_grasp=row, grasp_type=proto.grasp_info[row].get("grasp_type", "three_finger"))
     t_done = time.perf_counter()
     sim = _physics(result.grasp, object_model) if physics else None
     t_phys = time.perf_counter()

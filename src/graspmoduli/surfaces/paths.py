@@ -80,6 +80,8 @@ class ShapePath:
     def gradient(self, x: torch.Tensor, t: float) -> torch.Tensor:
         """``(*B, 3)`` ∇_world γ(t)(x)."""
         t = _check_t(t)
+        if t in (0.0, 1.0):
+            return (self.start if t == 0.0 else self.end).gradient(x)
         return (1 - t) * self.start.gradient(x) + t * self.end.gradient(x)
 
     def value_and_gradient(self, x: torch.Tensor, t: float) -> tuple[torch.Tensor, torch.Tensor]:
@@ -109,13 +111,18 @@ class ShapePath:
         return tuple((1 - t) * u + t * v for u, v in zip(a, b))
 
     def variance(self, x: torch.Tensor, t: float) -> torch.Tensor:
-        """``(*B,)`` ``(1 - t)² v₁ + t² v₂`` (see the module docstring for its meaning)."""
+        """``(*B,)`` ``(1 - t)² v₁ + t² v₂`` (see the module docstring for its meaning; at either end only that
+        end's)."""
         t = _check_t(t)
+        if t in (0.0, 1.0):
+            return (self.start if t == 0.0 else self.end).variance(x)
         return (1 - t) ** 2 * self.start.variance(x) + t**2 * self.end.variance(x)
 
     def variance_gradient(self, x: torch.Tensor, t: float) -> torch.Tensor:
         """``(*B, 3)`` ∇ of :meth:`variance`."""
         t = _check_t(t)
+        if t in (0.0, 1.0):
+            return (self.start if t == 0.0 else self.end).variance_gradient(x)
         return (1 - t) ** 2 * self.start.variance_gradient(x) + t**2 * self.end.variance_gradient(x)
 
     def dvalue_dt(self, x: torch.Tensor) -> torch.Tensor:
