@@ -218,7 +218,8 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
     r = _run("transfer", gm.transfer, source=src, target=tgt, grasp=grasp, hand=hand, steps=args.steps,
              method=args.method, iters=args.iters, final_iters=args.final_iters,
              track=False if args.no_track else None, warm_start=not args.no_warm_start, seed=args.seed,
-             touches=args.touches, candidates=args.candidates, physics=not args.no_physics, **_risk(args))
+             touches=args.touches, candidates=args.candidates, physics=not args.no_physics,
+             grasp_types=args.grasp_type, **_risk(args))
     files = r.save(args.out)
     print(f"{r.summary()} -> {Path(args.out) / files['grasp']}")
     return _verdict(r.success)
@@ -427,6 +428,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--candidates", type=_POS_INT, default=1,
                    help="transfer up to this many of the planner's source grasps at once and keep the best at "
                         "t = 1 (slower, higher Q; default 1)")
+    s.add_argument("--grasp-type", nargs="+", choices=SDH_GRASP_TYPES, metavar="TYPE",
+                   help="the source grasp planned on the source: search only these grasp types of the SDH "
+                        f"({', '.join(SDH_GRASP_TYPES)}; default all; not with --grasp)")
     s.set_defaults(func=_cmd_transfer)
 
     s = sub.add_parser("grasp", help="a grasp for a new object from the grasp library's nearest prototypes (seconds)",

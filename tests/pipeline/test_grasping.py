@@ -153,6 +153,27 @@ def test_a_pinch_plan_keeps_its_two_fingers_through_verify_save_and_transfer(tmp
     assert jobs.grasp_fingers(empty, load_hand_sdh()) == ["F1", "F3"]  # no contacts recorded: the fingers say
 
 
+def test_transfer_plans_its_source_with_the_grasp_types_asked_for(monkeypatch):
+    """transfer(grasp_types=["pinch"]) plans a pinch on the source and carries its two contacts; a type with a given
+    source grasp, or an unknown type, is refused before any work."""
+    real, asked = jobs.plan_grasp, []
+
+    def short_plan(*args, **kw):
+        asked.append(kw.get("grasp_types"))
+        return real(*args, **{**kw, "chains": 4, "iters": 30})
+
+    monkeypatch.setattr(jobs, "plan_grasp", short_plan)
+    t = jobs.transfer(make_object("sphere"), make_object("cylinder"), steps=2, physics=False, grasp_types=["pinch"])
+    assert asked[0] == ["pinch"] and t.planner["grasp_type"] == "pinch"
+    assert t.grasp.contacts.shape[1] == 2 and t.grasp.extra["fingers"] == ["F1", "F3"]
+    n = len(asked)
+    with pytest.raises(InvalidArgumentError, match="a given source grasp has its own"):
+        jobs.transfer(make_object("sphere"), make_object("cylinder"), grasp=t.source_grasp, grasp_types=["pinch"])
+    with pytest.raises(InvalidArgumentError, match="unknown grasp type"):
+        jobs.transfer(make_object("sphere"), make_object("cylinder"), grasp_types=["grip"])
+    assert len(asked) == n  # nothing was planned for the refused calls
+
+
 def load_hand_sdh():
     from graspmoduli.hands import load_sdh
 

@@ -244,7 +244,7 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
              final_iters: int | None = None, track: bool | None = None, warm_start: bool = True, seed: int = 0,
              touches: int = 5, plan_attempts: int = 3, candidates: int = 1, physics: bool = True,
              verify_touches: int = 0, spread_weight: float = 0.0, kappa: float = 0.0, risk_samples: int = 0,
-             rank_by_posterior: bool = False, progress: Progress | None = None) -> TransferResult:
+             rank_by_posterior: bool = False, grasp_types=None, progress: Progress | None = None) -> TransferResult:
     """Carry a grasp from the source shape to the target shape along γ(t) = (1 − t)·m_source + t·m_target.
 
     Both reconstructions' observations are fitted again as one GP pair in a shared model frame; the grasp is
@@ -259,7 +259,8 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     source grasp is planned on S_0 with ``seed``; a plan that does not settle force closed (the planner's failure,
     not the transfer's) is planned again with seeds ``seed + 1000 k``, up to ``plan_attempts`` plans. With
     ``candidates = k > 1`` (planned source grasps only) up to k of the planner's successful chains are transferred
-    as one batch and the best at t = 1 (successful first, then the highest Q) is returned.
+    as one batch and the best at t = 1 (successful first, then the highest Q) is returned. ``grasp_types``: the
+    grasp types the source plan searches (as in :func:`plan`; default all of the hand's); a given grasp has its own.
 
     Objects or names given as ``source`` / ``target`` are reconstructed with ``touches`` random touches, seeds
     ``seed`` and ``seed + 1``. ``physics`` checks the final grasp in MuJoCo on the real target (the primary
@@ -284,6 +285,11 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     if int(candidates) != candidates or candidates < 1:
         raise InvalidArgumentError(f"candidates must be a positive integer; received {candidates!r}")
     hand = load_hand(hand if hand is not None or grasp is None else grasp.hand)
+    if grasp_types is not None:
+        if grasp is not None or isinstance(source, PlanResult):
+            raise InvalidArgumentError("grasp_types chooses the types of the source grasp planned here; a given "
+                                       "source grasp has its own")
+        resolve_grasp_types(hand, grasp_types, None)  # an unknown type is refused before any work
     x_given, fingers, start_texels = None, None, None
     if grasp is not None:
         x_given, fingers, start_texels = grasp.state(hand)[:1], grasp_fingers(grasp, hand), grasp_texels(grasp, hand)
@@ -321,7 +327,7 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     for attempt in range(1 if x_given is not None else plan_attempts):
         if x_given is None:
             x0, _, info = plan_grasp(path.at(0.0), bounds, seed=seed + 1000 * attempt, hand=hand,
-                                     progress=progress, table_height=table)
+                                     progress=progress, table_height=table, grasp_types=grasp_types)
             fingers, start_texels = info.get("fingers"), None
             if "candidate_texels" in info and info["candidates"].shape[0]:
                 start_texels = info["candidate_texels"][0]
