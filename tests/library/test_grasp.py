@@ -20,7 +20,7 @@ def bottle_grasp(serial_library):
     return gm.grasp(make_object("bottle"), library=serial_library, seed=3)
 
 
-def test_grasp_records_the_prototype_candidates_and_times(bottle_grasp, tmp_path):
+def test_grasp_records_the_prototype_candidates_and_times(bottle_grasp, serial_library, tmp_path):
     r = bottle_grasp
     assert r.prototype in {c["prototype"] for c in r.candidates}
     assert r.candidates[0]["distance_cm3"] <= r.candidates[-1]["distance_cm3"]
@@ -33,9 +33,29 @@ def test_grasp_records_the_prototype_candidates_and_times(bottle_grasp, tmp_path
     assert metrics["true_mesh"] is not None and metrics["success"] == r.success
     rec = json.loads((tmp_path / "out" / files["grasp"]).read_text())
     assert rec["made_by"] == "library" and rec["prototype"] == r.prototype
+    proto = next(p for p in gm.GraspLibrary.load(serial_library).prototypes if p.name == r.prototype)
+    row = rec["prototype_grasp"]  # the prototype's grasp it was carried from, and that grasp's type
+    assert 0 <= row < len(proto.grasps) and rec["grasp_type"] == proto.grasp_info[row]["grasp_type"]
     assert (files["grasp"] == "grasp.json") == r.success
     for f in ("trace.json", "transfer.png", "final.glb", "manifest.json"):
         assert (tmp_path / "out" / f).stat().st_size > 0
+
+
+def test_carry_says_which_of_the_prototypes_grasps_it_holds(serial_library):
+    import torch
+
+    from graspmoduli.library import embed
+    from graspmoduli.library.matching import carry
+
+    lib, hand = gm.GraspLibrary.load(serial_library), gm.load_hand(None)
+    obj = make_object("bottle")
+    rec = gm.reconstruct(obj, touches=5, seed=3)
+    query = embed(rec.surface, rec.observation.points.numpy(), obj.table_height, yaws=1)
+    idx, _, j = lib.rank(query)[0]
+    c = carry(hand, lib.prototypes[idx], query, j, rec.observation, table_height=obj.table_height)
+    grasps = lib.prototypes[idx].aligned(query, j)[2]
+    assert len(c.rows) == c.x0.shape[0] and list(c.rows) == sorted(set(c.rows.tolist()))
+    assert torch.equal(c.x0, hand.pack_state(grasps.T_world_palm, grasps.q)[torch.from_numpy(c.rows)])
 
 
 def test_grasp_verifies_by_touch_and_records_every_round(bottle_grasp, tmp_path):
