@@ -6,9 +6,10 @@ and 5 probe touches (seed 0), then:
 
   (a) library:   ``graspmoduli.grasp`` as shipped: the nearest prototypes' grasps carried to the estimate, then
                  checked by the default verify touches (the hand closes at the grasp on the real object; each
-                 disagreement updates the estimate and the grasp is carried onto it);
-  (a') library_carry: the same without the verify touches (the library's grasp synthesis alone, what (b) does
-                 from scratch);
+                 disagreement updates the estimate and the grasp is carried onto it); where no prototype's grasp
+                 is force closed on the estimate, a grasp planned from scratch instead (the fallback);
+  (a') library_carry: the library alone: no verify touches, no fallback (the library's grasp synthesis, what (b)
+                 does from scratch);
   (b) planner:   ``graspmoduli.plan`` from scratch on the same estimate (16 chains x 100 steps);
   (c) true mesh: the same planner on a GP fitted to 400 points all over the true mesh (no unseen side; an
                  upper reference for what the planner can do with a perfect view).
@@ -82,9 +83,11 @@ def run_one(spec, method: str, seed: int = 0, index: int = 0) -> dict:
             r_obs = reconstruct(obj, touches=5, seed=seed)
         t0 = time.perf_counter()
         if method in ("library", "library_carry"):
-            r = gm.grasp(r_obs, seed=seed, **({"verify_touches": 0} if method == "library_carry" else {}))
+            r = gm.grasp(r_obs, seed=seed, **({"verify_touches": 0, "fallback": False} if method == "library_carry"
+                                              else {}))
             rec["after_sensing_s"] = r.timings["after_sensing_s"]
             rec.update(prototype=r.prototype, prototypes_tried=len(r.candidates), transfers_s=r.timings["transfers_s"],
+                       fallback=r.fallback is not None, fallback_plan_s=r.timings["fallback_plan_s"],
                        verify_s=r.timings["verify_s"], grasp_type=r.grasp.extra.get("grasp_type"))
         else:
             r = gm.plan(r_obs, seed=seed)
@@ -181,8 +184,9 @@ def table(records: list[dict]) -> str:
                 cells.append("")
                 continue
             verdict = "holds" if r["physics"] else ("fails" if r["estimate_success"] else "no grasp")
-            cells.append(f"{verdict}, {r['after_sensing_s']:.1f} s" + (f" ({r['prototype']})" if r.get("prototype")
-                                                                      else ""))
+            how = f" ({r['prototype']})" if r.get("prototype") else (" (planned: library fallback)"
+                                                                     if r.get("fallback") else "")
+            cells.append(f"{verdict}, {r['after_sensing_s']:.1f} s{how}")
         per.append(f"| {name} | " + " | ".join(cells) + " |")
     return out + "\n" + "\n".join(per)
 

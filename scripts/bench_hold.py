@@ -73,13 +73,14 @@ def run_one(spec, variant: str, seed: int = 0, index: int = 0) -> dict:
             r = gm.grasp(obj, touches=5, seed=seed, **settings)
         else:
             r = gm.grasp(reconstruct(obj, touches=5, seed=seed), seed=seed, **settings)
-        v = r.transfer.verification
+        v = r.chosen.verification
+        used = [x.verification for x in (r.transfer, r.fallback) if x is not None and x.verification]
         t = r.true_mesh
         rec.update(after_sensing_s=r.timings["after_sensing_s"], verify_s=r.timings.get("verify_s", 0.0),
-                   prototype=r.prototype, touches=5 + (v["touches"] if v else 0),
+                   prototype=r.prototype, touches=5 + sum(x["touches"] for x in used), fallback=r.fallback is not None,
                    verify_agreed=None if v is None else v["agreed"],
                    verify_max_error_mm=None if v is None else [x["max_error_mm"] for x in v["rounds"]],
-                   posterior=r.transfer.posterior,
+                   posterior=r.chosen.posterior,
                    touch_choice=r.touch_choice,
                    estimate_success=bool(r.estimate_success), quality=float(r.grasp.quality[0]),
                    true_quality=float(t.quality), true_residual_m=float(t.residual_m), physics=bool(r.physics.success),
@@ -95,7 +96,8 @@ def run_one(spec, variant: str, seed: int = 0, index: int = 0) -> dict:
 
 def table(records: list[dict]) -> str:
     rows = ["| variant | objects | holds in MuJoCo (95 % CI) | median true-mesh residual | median true-mesh Q | "
-            "median touches | median time after sensing | verify agreed |", "|---|---|---|---|---|---|---|---|"]
+            "median touches | median time after sensing | verify agreed | planned (library fallback) |",
+            "|---|---|---|---|---|---|---|---|---|"]
     for v in VARIANTS:
         rs = [r for r in records if r["variant"] == v]
         if not rs:
@@ -107,7 +109,9 @@ def table(records: list[dict]) -> str:
         rows.append(f"| {v} | {n} | {k}/{n} ({lo * 100:.0f}–{hi * 100:.0f} %) | {np.median(res) * 1000:.1f} mm | "
                     f"{np.median([r['true_quality'] for r in rs]):.3f} | {np.median([r['touches'] for r in rs]):.0f} | "
                     f"{np.median([r['after_sensing_s'] for r in rs]):.1f} s | "
-                    + (f"{sum(agreed)}/{len(agreed)}" if agreed else "-") + " |")
+                    + (f"{sum(agreed)}/{len(agreed)}" if agreed else "-") + " | "
+                    + (f"{sum(bool(r.get('fallback')) for r in rs)}/{n}" if any("fallback" in r for r in rs) else "-")
+                    + " |")
     per = ["", "| object | " + " | ".join(VARIANTS) + " |", "|---|" + "---|" * len(VARIANTS)]
     for name in dict.fromkeys(r["object"] for r in records):
         cells = []

@@ -235,7 +235,7 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
     try:
         r = _run("grasp", gm.grasp, obj=_object(args), library=lib, hand=args.hand, touches=args.touches,
                  seed=args.seed, tries=args.tries, physics=not args.no_physics, touch_rule=args.touch_rule,
-                 **_risk(args))
+                 fallback=not args.no_fallback, **_risk(args))
     except NoLibraryGraspError as exc:
         with run_folder(args.out, kind="grasp", seeds={"seed": args.seed}) as tmp:
             write_json(tmp / "metrics.json", {"success": False, "reason": str(exc), "candidates": exc.candidates})
@@ -438,6 +438,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--library", help="grasp library folder (default: the shipped models/grasp_library)")
     s.add_argument("--tries", type=_POS_INT, default=2,
                    help="prototypes tried, nearest first, until one's grasp is force closed on the estimate (default 2)")
+    s.add_argument("--no-fallback", action="store_true",
+                   help="when no tried prototype's grasp is force closed on the estimate, report the library's best "
+                        "attempt (or, if none settled, exit 1 with the prototypes tried) instead of planning one from "
+                        "scratch on the estimate (the default falls back to `plan`: slower)")
     s.add_argument("--touch-rule", default="random", metavar="RULE",
                    help="where the --touches probe touches go: random rays (default), max_variance (the highest "
                         "posterior variance), or for a first grasp carried onto the view alone: grasp_variance (where "

@@ -97,12 +97,82 @@ def test_object_outside_the_hands_range_is_never_a_silent_success(serial_library
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            r = gm.grasp(obj, library=serial_library)
+            r = gm.grasp(obj, library=serial_library, fallback=False)
         except NoLibraryGraspError as exc:
             assert exc.candidates and "force closed" in str(exc)
         else:
             assert not r.success
     assert any(issubclass(w.category, GraspabilityWarning) for w in caught)
+
+
+def _short_fallback_plan(monkeypatch):
+    """The fallback's planner with 4 chains x 30 steps (a test's time); records its calls."""
+    from graspmoduli.pipeline import library as lib_mod
+
+    calls, real = [], lib_mod.plan
+
+    def short(*args, **kw):
+        calls.append(kw)
+        return real(*args, **{**kw, "chains": 4, "iters": 30})
+
+    monkeypatch.setattr(lib_mod, "plan", short)
+    return calls
+
+
+def test_no_prototype_grasp_falls_back_to_planning(serial_library, monkeypatch, tmp_path):
+    """No tried prototype's grasp settles: `grasp` plans on the same estimate (with the same verify touches) and says
+    so; with fallback off it raises NoLibraryGraspError, as before, and plans nothing."""
+    from graspmoduli.pipeline import library as lib_mod
+
+    calls = _short_fallback_plan(monkeypatch)
+    real = lib_mod.carry_nearest
+
+    def nothing_settles(*args, **kw):
+        _, tried, ranked, t = real(*args, **kw)
+        return None, tried, ranked, t
+
+    monkeypatch.setattr(lib_mod, "carry_nearest", nothing_settles)
+    obj = make_object("sphere")
+    with pytest.raises(NoLibraryGraspError):
+        gm.grasp(obj, library=serial_library, physics=False, fallback=False)
+    out = tmp_path / "cli"
+    code = main(["grasp", "--object", "sphere", "--library", str(serial_library), "--no-fallback", "--no-physics",
+                 "--out", str(out)])
+    assert code == 1 and json.loads((out / "metrics.json").read_text())["reason"].startswith("no grasp of the")
+    assert calls == []
+    r = gm.grasp(obj, library=serial_library, physics=False, verify_touches=1)
+    assert len(calls) == 1 and calls[0]["verify_touches"] == 1 and calls[0]["seed"] == 0
+    assert r.fallback is not None and r.transfer is None and r.prototype is None
+    assert r.grasp is r.fallback.grasp and r.verdicts == r.fallback.verdicts and r.grasp.extra["library_fallback"]
+    assert r.timings["fallback_plan_s"] > 0 and r.timings["after_sensing_s"] >= r.timings["fallback_plan_s"]
+    assert "library fallback" in r.summary() and "planned from scratch" in r.summary()
+    files = r.save(tmp_path / "out")
+    m = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert m["made_by"] == "plan (library fallback)" and m["prototype"] is None and m["candidates"] == r.candidates
+    assert m["fallback"]["library_best"] is None and m["fallback"]["planner"] == r.fallback.planner
+    assert m["success"] == r.success and (tmp_path / "out" / files["grasp"]).exists()
+    assert (tmp_path / "out" / "grasp.glb").stat().st_size > 0
+
+
+def test_a_library_grasp_not_force_closed_falls_back_and_one_that_is_does_not(serial_library, monkeypatch):
+    import dataclasses
+
+    from graspmoduli.pipeline import library as lib_mod
+
+    calls = _short_fallback_plan(monkeypatch)
+    obj = make_object("bottle")
+    r = gm.grasp(obj, library=serial_library, seed=3, physics=False, verify_touches=0)
+    assert r.estimate_success and r.fallback is None and calls == []  # force closed: the library's grasp stands
+    real = lib_mod.transfer_result
+    monkeypatch.setattr(lib_mod, "transfer_result",
+                        lambda *a, **k: dataclasses.replace(real(*a, **k), estimate_success=False))
+    r = gm.grasp(obj, library=serial_library, seed=3, physics=False, verify_touches=0)
+    assert len(calls) == 1 and r.fallback is not None and r.prototype is None
+    m = r.to_json()
+    assert m["fallback"]["library_best"]["estimate_success"] is False
+    assert m["fallback"]["library_best"]["prototype"].startswith("prototype ")
+    r = gm.grasp(obj, library=serial_library, seed=3, physics=False, verify_touches=0, fallback=False)
+    assert r.fallback is None and not r.estimate_success and r.prototype is not None and len(calls) == 1
 
 
 def test_bad_arguments(serial_library, monkeypatch):
@@ -144,7 +214,7 @@ def test_touches_chosen_for_the_grasp(serial_library):
 
 def test_cli_grasp_and_library_info(serial_library, tmp_path, capsys):
     code = main(["grasp", "--object", "box", "--library", str(serial_library), "--out", str(tmp_path / "g"),
-                 "--no-physics"])
+                 "--no-physics", "--no-fallback"])  # (the fallback: test_no_prototype_grasp_falls_back_to_planning)
     out = capsys.readouterr().out
     assert code in (0, 1) and "library grasp" in out and "from prototype" in out
     assert (tmp_path / "g" / "metrics.json").exists()

@@ -60,7 +60,7 @@ def test_verify_touches_correct_a_grasp_on_a_wrong_unseen_side(hand):
 
     obj = _stepped_box()
     rec = reconstruct(obj, touches=0, seed=0)
-    r = gm.grasp(rec, physics=False, verify_touches=0, spread_weight=0.0, risk_samples=0)
+    r = gm.grasp(rec, physics=False, verify_touches=0, spread_weight=0.0, risk_samples=0, fallback=False)
     before = r.true_mesh.residual_m
     assert before > 0.01  # the mean-shape grasp sits on the guessed back: centimetres off the real one
     step = r.transfer.trace[-1]

@@ -13,7 +13,7 @@ from graspmoduli.hands.hand import Hand
 from graspmoduli.hands.registry import load_hand
 from graspmoduli.library.matching import aim_at_first_grasp, built_steps, carry_nearest
 from graspmoduli.objects.model import ObjectModel
-from graspmoduli.pipeline.grasping import _physics, _risk, transfer_result
+from graspmoduli.pipeline.grasping import _physics, _risk, plan, transfer_result
 from graspmoduli.pipeline.results import LibraryGraspResult, Reconstruction
 from graspmoduli.pipeline.sensing import as_object, reconstruct
 from graspmoduli.planning.criteria import check_graspable
@@ -63,7 +63,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
           touches: int = 5, seed: int = 0, tries: int = 2, physics: bool = True,
           verify_touches: int = GRASP_VERIFY_TOUCHES, spread_weight: float = GRASP_SPREAD_WEIGHT,
           kappa: float = 0.0, risk_samples: int = GRASP_RISK_SAMPLES, rank_by_posterior: bool = False,
-          touch_rule: str = "random", progress: Progress | None = None) -> LibraryGraspResult:
+          touch_rule: str = "random", fallback: bool = True, progress: Progress | None = None) -> LibraryGraspResult:
     """A grasp for ``obj`` from a grasp library, in seconds instead of a plan from scratch.
 
     The object is seen once and touched ``touches`` times (seed ``seed``; or a given reconstruction is used), its GP
@@ -74,6 +74,13 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     t = 1 (force closed on the estimate first, then the highest Q) is kept. If none is force closed on the
     estimate, the next prototype is tried, up to ``tries`` prototypes, and the best of all is returned. ``physics``
     checks it in MuJoCo on the true mesh (the primary verdict).
+
+    ``fallback``: when no tried prototype gives a grasp force closed on the estimate (after the verify touches, where
+    they run), a grasp is planned from scratch on the same estimate (:func:`~graspmoduli.plan`, the planner's
+    defaults and seed ``seed``, with the same verify touches and uncertainty terms) and returned instead, recorded as
+    :attr:`LibraryGraspResult.fallback` (slower: the planner's time is added). Off: such an object raises
+    :class:`NoLibraryGraspError` when no prototype's grasp even settles, else the library's best grasp is returned
+    with its failed verdict.
 
     ``verify_touches`` (N > 0): before the grasp is committed the hand closes at it on the real object, up to N
     times; each disagreement between felt and predicted contacts updates the estimate and carries the grasp onto
@@ -97,7 +104,8 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
 
     Raises:
         LibraryError: the library is missing, of another format version, or empty.
-        NoLibraryGraspError: no tried prototype's grasp stayed force closed once settled on the object's path.
+        NoLibraryGraspError: (``fallback`` off) no tried prototype's grasp stayed force closed once settled on the
+            object's path.
         InvalidArgumentError: ``tries`` < 1, a hand the library's grasps are not for, or an unknown touch rule (or a
             policy file that cannot be loaded, or one trained for the shape task).
     """
@@ -145,34 +153,54 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     t0 = time.perf_counter()
     best, tried, ranked, t_rank = carry_nearest(lib, hand, rec.surface, rec.observation, table, tries, steps, risk,
                                                 progress)
-    if best is None:
+    result, proto = None, None
+    if best is None and not fallback:
         raise NoLibraryGraspError(
             f"no grasp of the {len(tried)} nearest prototypes ({', '.join(r['prototype'] for r in tried)}) stayed "
             f"force closed on {object_model.name}'s estimate; try `graspmoduli plan`, or --tries {len(ranked)}",
             tried)
-    _, c, proto = best
-    source = ObjectModel(name=f"prototype {proto.name}", mesh=proto.object.mesh.copy().apply_transform(c.T_align),
-                         params=proto.object.params, source=f"grasp library {lib.meta.get('name')}")
-    settings = {**steps, "method": "lbfgs", "track": True, "warm_start": True, "seed": seed,
-                "verify_touches": int(verify_touches), "spread_weight": float(spread_weight), "kappa": float(kappa),
-                "risk_samples": int(risk_samples), "rank_by_posterior": bool(rank_by_posterior)}
-    result = transfer_result(hand, c.path, c.trace, c.x0, source, object_model, table, settings, t0, 0.0,
-                             physics=False, made_by="library", source_made_by="library",
-                             verify_touches=verify_touches, objective_kw=risk, risk_samples=risk_samples,
-                             rank_by_posterior=rank_by_posterior,
-                             extra={"prototype": proto.name, "library": f"{lib.meta.get('name')} "
-                                                                        f"v{lib.meta.get('version')}"})
-    row = int(c.rows[result.chosen_candidate])  # the prototype's grasp this one was carried from
-    result.grasp.extra.update(prototype_grasp=row, grasp_type=proto.grasp_info[row].get("grasp_type", "three_finger"))
+    if best is not None:
+        _, c, proto = best
+        source = ObjectModel(name=f"prototype {proto.name}", mesh=proto.object.mesh.copy().apply_transform(c.T_align),
+                             params=proto.object.params, source=f"grasp library {lib.meta.get('name')}")
+        settings = {**steps, "method": "lbfgs", "track": True, "warm_start": True, "seed": seed,
+                    "verify_touches": int(verify_touches), "spread_weight": float(spread_weight),
+                    "kappa": float(kappa), "risk_samples": int(risk_samples),
+                    "rank_by_posterior": bool(rank_by_posterior)}
+        result = transfer_result(hand, c.path, c.trace, c.x0, source, object_model, table, settings, t0, 0.0,
+                                 physics=False, made_by="library", source_made_by="library",
+                                 verify_touches=verify_touches, objective_kw=risk, risk_samples=risk_samples,
+                                 rank_by_posterior=rank_by_posterior,
+                                 extra={"prototype": proto.name, "library": f"{lib.meta.get('name')} "
+                                                                            f"v{lib.meta.get('version')}"})
+        row = int(c.rows[result.chosen_candidate])  # the prototype's grasp this one was carried from
+        result.grasp.extra.update(prototype_grasp=row,
+                                  grasp_type=proto.grasp_info[row].get("grasp_type", "three_finger"))
+    planned = None
+    t_fallback = time.perf_counter()
+    if fallback and (result is None or not result.estimate_success):  # the library has no grasp for it: plan one
+        if progress is not None:
+            progress(len(tried), len(tried) + 1, "no prototype's grasp is force closed: planning from scratch")
+        planned = plan(rec, hand=hand, seed=seed, physics=False, verify_touches=verify_touches,
+                       spread_weight=spread_weight, kappa=kappa, risk_samples=risk_samples)
+        planned.grasp.extra["library_fallback"] = True
     t_done = time.perf_counter()
-    sim = _physics(result.grasp, object_model) if physics else None
+    chosen = planned if planned is not None else result
+    sim = _physics(chosen.grasp, object_model) if physics else None
     t_phys = time.perf_counter()
-    result = dataclasses.replace(result, physics=sim)
+    if planned is not None:
+        planned = dataclasses.replace(planned, physics=sim)
+    else:
+        result = dataclasses.replace(result, physics=sim)
+    verify_s = (planned.verification or {}).get("seconds", 0.0) if planned is not None else 0.0
+    if result is not None:
+        verify_s += result.timings.get("verify_time_s", 0.0)
     timings = {"sense_s": rec.timings.get("sense_s"), "fit_s": rec.timings.get("fit_s"),
                "embed_and_rank_s": t_rank - t0, "transfers_s": sum(r["seconds"] for r in tried),
-               "touch_choice_s": t_touch,
+               "touch_choice_s": t_touch, "fallback_plan_s": t_done - t_fallback if planned is not None else 0.0,
                "after_sensing_s": t_done - t0 + rec.timings.get("fit_s", 0.0) + t_touch, "physics_s": t_phys - t_done,
-               "verify_s": result.timings.get("verify_time_s", 0.0)}
+               "verify_s": verify_s}
     meta = {"name": lib.meta.get("name"), "version": lib.meta.get("version"), "path": str(lib.path),
             "prototypes": len(lib), "grasps": lib.n_grasps}
-    return LibraryGraspResult(result, rec, meta, proto.name, tried, timings, seed, touch_record)
+    return LibraryGraspResult(result, rec, meta, None if planned is not None else proto.name, tried, timings, seed,
+                              touch_record, planned)

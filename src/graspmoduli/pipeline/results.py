@@ -694,66 +694,98 @@ class LibraryGraspResult(_Verdicts):
     ``transfer`` is the chosen prototype's transfer (its ``source`` the prototype, rotated onto the object);
     ``success`` its primary verdict (:class:`GraspVerdicts`: in MuJoCo on the true mesh where that was run).
     ``candidates`` has one record per prototype tried, nearest first; ``timings`` the wall time of each stage,
-    ``after_sensing_s`` from the fitted estimate to the chosen grasp (embedding, ranking, transfers; not the
-    physics check).
+    ``after_sensing_s`` from the fitted estimate to the chosen grasp (embedding, ranking, transfers, verify touches,
+    a fallback plan; not the physics check).
+
+    ``fallback``: when no tried prototype gave a grasp force closed on the estimate, the grasp planned from scratch
+    on the same estimate instead (a :class:`PlanResult`); the verdicts, the grasp and the files are then its, and
+    ``transfer`` is the library's best attempt (None when no prototype's grasp even settled) and ``prototype`` None.
     """
 
-    transfer: TransferResult
+    transfer: TransferResult | None
     reconstruction: Reconstruction
     library: dict[str, Any]
-    prototype: str
+    prototype: str | None
     candidates: list[dict[str, Any]]
     timings: dict[str, float]
     seed: int = 0
     #: the touches chosen for a first grasp (``touch_rule`` other than random / max_variance), else None
     touch_choice: dict[str, Any] | None = None
+    #: the plan made when the library had no force-closed grasp (None: the library's grasp is the result)
+    fallback: PlanResult | None = None
+
+    @property
+    def chosen(self) -> TransferResult | PlanResult:
+        """The result whose grasp this is: the fallback plan where one was made, else the library's transfer."""
+        return self.fallback if self.fallback is not None else self.transfer
 
     @property
     def grasp(self) -> HandGrasp:
-        return self.transfer.grasp
+        return self.chosen.grasp
 
     @property
     def verdicts(self) -> GraspVerdicts:
-        return self.transfer.verdicts
+        return self.chosen.verdicts
 
     @property
     def physics(self):
-        return self.transfer.physics
+        return self.chosen.physics
 
     @property
     def estimate_success(self) -> bool:
-        return self.transfer.estimate_success
+        return self.chosen.estimate_success
 
     @property
     def true_mesh(self) -> TrueMeshScore | None:
-        return self.transfer.true_mesh
+        return self.chosen.true_mesh
 
     def to_json(self) -> dict[str, Any]:
         obj = self.reconstruction.object
+        head = {"object": obj.name, "object_source": obj.source, "placement": obj.placement_json(),
+                "hand": self.chosen.hand.name, "seed": self.seed}
+        tail = {"touches": {"count": self.reconstruction.touches, "rule": self.reconstruction.strategy,
+                            "chosen_for": self.touch_choice},
+                "timings": self.timings,
+                "units": {"distance_cm3": "cm^3 (symmetric difference of the estimated shapes)", "time": "s"}}
+        if self.fallback is not None:
+            p = self.fallback
+            lib_best = None if self.transfer is None else {"prototype": self.transfer.source.name,
+                                                           "estimate_success": self.transfer.estimate_success,
+                                                           "final_quality": float(self.transfer.grasp.quality[0])}
+            return {**head, **self.verdicts.to_json(), "made_by": "plan (library fallback)",
+                    "library": self.library, "prototype": None, "candidates": self.candidates,
+                    "fallback": {"reason": "no grasp of the prototypes tried was force closed on the estimate",
+                                 "library_best": lib_best, "planner": p.planner, "time_s": p.time_s},
+                    "verification": p.verification, "posterior": p.posterior, **tail}
         t = self.transfer.to_json()
-        return {"object": obj.name, "object_source": obj.source, "placement": obj.placement_json(),
-                "hand": self.transfer.hand.name, "seed": self.seed, **self.verdicts.to_json(" at t = 1"),
+        return {**head, **self.verdicts.to_json(" at t = 1"), "made_by": "library",
                 "library": self.library, "prototype": self.prototype, "candidates": self.candidates,
                 "transfer": {k: t[k] for k in ("steps", "iters", "final_iters", "final_quality", "final_residual_m",
                                                "final_penetration_m", "source_quality", "verify_touches",
                                                "spread_weight", "kappa")},
-                "verification": t["verification"], "posterior": t["posterior"],
-                "touches": {"count": self.reconstruction.touches, "rule": self.reconstruction.strategy,
-                            "chosen_for": self.touch_choice},
-                "timings": self.timings,
-                "units": {"distance_cm3": "cm^3 (symmetric difference of the estimated shapes)", "time": "s"}}
+                "verification": t["verification"], "posterior": t["posterior"], **tail}
 
     def summary(self) -> str:
+        name = self.reconstruction.object.name
+        if self.fallback is not None:
+            kind = self.grasp.extra.get("grasp_type")
+            tried = ", ".join(c["prototype"] for c in self.candidates) or "none"
+            what = f"{name}: planned {kind.replace('_', '-') + ' ' if kind else ''}grasp (library fallback)"
+            return (f"{self.verdicts.lines(what)}"
+                    f"\n  no grasp of the {len(self.candidates)} nearest prototype(s) ({tried}) was force closed on the "
+                    f"estimate: planned from scratch; {self.timings['after_sensing_s']:.1f} s after sensing"
+                    + _verify_line(self.fallback.verification))
         c = next(c for c in self.candidates if c["prototype"] == self.prototype)
-        return (f"{self.verdicts.lines(f'{self.reconstruction.object.name}: library grasp')}\n  from prototype "
+        return (f"{self.verdicts.lines(f'{name}: library grasp')}\n  from prototype "
                 f"{self.prototype} ({c['distance_cm3']:.0f} cm^3 away, turned {c['yaw_deg']:.0f} deg; "
                 f"{len(self.candidates)} prototype(s) tried) in {self.timings['after_sensing_s']:.1f} s after sensing"
                 + _verify_line(self.transfer.verification))
 
     def save(self, out: str | Path) -> dict[str, str]:
-        """Write ``grasp.json`` (``failed_grasp.json`` when the verdict fails), ``trace.json``, ``transfer.png``,
-        ``final.glb``, ``metrics.json`` and ``manifest.json``."""
+        """Write ``grasp.json`` (``failed_grasp.json`` when the verdict fails), ``metrics.json``, ``manifest.json``
+        and the figures: of the library's transfer ``trace.json``, ``transfer.png``, ``final.glb``; of a fallback
+        plan ``grasp.glb``."""
         with run_folder(out, kind="grasp", seeds={"seed": self.seed}) as tmp:
-            files = self.transfer._write(tmp)
+            files = self.chosen._write(tmp)
             write_json(tmp / "metrics.json", {**self.to_json(), "files": files})
             return files
