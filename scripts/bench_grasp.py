@@ -65,7 +65,7 @@ def _label(spec, obj) -> str:
     return f"ycb:{spec[1]}" if spec[0] == "ycb" else f"heldout{spec[1]}:{obj.name}"
 
 
-def run_one(spec, method: str, seed: int = 0, index: int = 0) -> dict:
+def run_one(spec, method: str, seed: int = 0, index: int = 0, library: str | None = None) -> dict:
     """One object, one method: the grasp's verdicts and its time after sensing."""
     import warnings
 
@@ -83,7 +83,7 @@ def run_one(spec, method: str, seed: int = 0, index: int = 0) -> dict:
             r_obs = reconstruct(obj, touches=5, seed=seed)
         t0 = time.perf_counter()
         if method in ("library", "library_carry"):
-            r = gm.grasp(r_obs, seed=seed, **({"verify_touches": 0, "fallback": False} if method == "library_carry"
+            r = gm.grasp(r_obs, seed=seed, library=library, **({"verify_touches": 0, "fallback": False} if method == "library_carry"
                                               else {}))
             rec["after_sensing_s"] = r.timings["after_sensing_s"]
             rec.update(prototype=r.prototype, prototypes_tried=len(r.candidates), transfers_s=r.timings["transfers_s"],
@@ -197,6 +197,7 @@ def main() -> None:
     ap.add_argument("--ycb", nargs="*", default=YCB, help="YCB scans (models/meshes/ycb)")
     ap.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
     ap.add_argument("--workers", type=int, default=2, help="local Ray cluster CPUs")
+    ap.add_argument("--library", help="grasp library folder (default: the shipped models/grasp_library)")
     ap.add_argument("--json", type=Path, help="write every record here")
     ap.add_argument("--replot", type=Path, help="print the table from a --json file")
     args = ap.parse_args()
@@ -213,7 +214,7 @@ def main() -> None:
         GraspLibrary.load()
         loads.append(time.perf_counter() - t0)
     specs = heldout_specs(args.heldout_draws, args.ycb)
-    records = run_on_ray(run_one, [(s, m, 0, i) for i, s in enumerate(specs) for m in args.methods], args.workers,
+    records = run_on_ray(run_one, [(s, m, 0, i, args.library) for i, s in enumerate(specs) for m in args.methods], args.workers,
                          "bench_grasp")
     records.sort(key=lambda r: (r["index"], METHODS.index(r["method"])))
     print(table(records))

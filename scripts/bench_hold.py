@@ -13,11 +13,15 @@ then grasped by ``graspmoduli.grasp`` in each variant:
                   samples after the success rule;
   default         ``graspmoduli grasp``'s defaults: spread + verify, the probability of force closure over 32
                   posterior samples reported (not ranking); the 5 probe touches at random;
+                  where no prototype's grasp is force closed on the estimate, every variant plans from scratch (the
+                  fallback);
   default, R touches   the 5 probe touches chosen by rule R instead: max_variance (the highest posterior variance
                   on the estimate), grasp_variance (where they remove the most variance at a first grasp's points,
                   carried onto the view alone), grasp_ppo (the policy trained for that task in the touch
                   environment, models/policies/grasp_ppo.zip), grasp_oracle (privileged: where a simulated touch
                   brings the estimate nearest the real surface at that grasp's contacts; the headroom of any rule).
+
+``--library DIR`` grasps from another library than the shipped one (e.g. ``models/grasp_library_v2``).
 
 Columns: physics pass rate in MuJoCo on the true mesh (Wilson 95 % interval), median true-mesh contact residual
 and Q, touches used (5 probe touches + the verify touches), median wall time after sensing (GP fit, ranking,
@@ -41,21 +45,28 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_grasp import YCB, _label, _object, heldout_specs, run_on_ray, wilson  # noqa: E402
 
-from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_SPREAD_WEIGHT, GRASP_VERIFY_TOUCHES  # noqa: E402
+from graspmoduli._defaults import (  # noqa: E402
+    GRASP_RISK_SAMPLES,
+    GRASP_SPREAD_WEIGHT,
+    GRASP_VERIFY_TOUCHES,
+    SPREAD_WEIGHT,
+)
 
 OFF = {"verify_touches": 0, "spread_weight": 0.0, "risk_samples": 0}
-VARIANTS = {"mean": OFF, "spread": {**OFF, "spread_weight": GRASP_SPREAD_WEIGHT},
+RULES = ("max_variance", "grasp_variance", "grasp_ppo", "grasp_oracle")
+VARIANTS = {"mean": OFF, "spread": {**OFF, "spread_weight": SPREAD_WEIGHT},
             "verify": {**OFF, "verify_touches": GRASP_VERIFY_TOUCHES},
-            "spread+verify": {**OFF, "spread_weight": GRASP_SPREAD_WEIGHT, "verify_touches": GRASP_VERIFY_TOUCHES},
-            "ranked by P(fc)": {"spread_weight": GRASP_SPREAD_WEIGHT, "verify_touches": GRASP_VERIFY_TOUCHES,
+            "spread+verify": {**OFF, "spread_weight": SPREAD_WEIGHT, "verify_touches": GRASP_VERIFY_TOUCHES},
+            "ranked by P(fc)": {"spread_weight": SPREAD_WEIGHT, "verify_touches": GRASP_VERIFY_TOUCHES,
                                 "risk_samples": GRASP_RISK_SAMPLES, "rank_by_posterior": True},
             "default": {"spread_weight": GRASP_SPREAD_WEIGHT, "verify_touches": GRASP_VERIFY_TOUCHES,
                         "risk_samples": GRASP_RISK_SAMPLES}}
-for _rule in ("max_variance", "grasp_variance", "grasp_ppo", "grasp_oracle"):
+for _rule in RULES:
     VARIANTS[f"default, {_rule} touches"] = {**VARIANTS["default"], "touch_rule": _rule}
 
 
-def run_one(spec, variant: str, seed: int = 0, index: int = 0) -> dict:
+
+def run_one(spec, variant: str, seed: int = 0, index: int = 0, library: str | None = None) -> dict:
     """One object, one variant: its verdicts, touches and time after sensing."""
     import warnings
 
@@ -70,9 +81,9 @@ def run_one(spec, variant: str, seed: int = 0, index: int = 0) -> dict:
     try:
         settings = VARIANTS[variant]
         if "touch_rule" in settings:  # the touches are chosen inside grasp, for its first grasp
-            r = gm.grasp(obj, touches=5, seed=seed, **settings)
+            r = gm.grasp(obj, touches=5, seed=seed, library=library, **settings)
         else:
-            r = gm.grasp(reconstruct(obj, touches=5, seed=seed), seed=seed, **settings)
+            r = gm.grasp(reconstruct(obj, touches=5, seed=seed), seed=seed, library=library, **settings)
         v = r.chosen.verification
         used = [x.verification for x in (r.transfer, r.fallback) if x is not None and x.verification]
         t = r.true_mesh
@@ -133,6 +144,7 @@ def main() -> None:
     ap.add_argument("--ycb", nargs="*", default=YCB, help="YCB scans (models/meshes/ycb)")
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--workers", type=int, default=2, help="local Ray cluster CPUs")
+    ap.add_argument("--library", help="grasp library folder (default: the shipped models/grasp_library)")
     ap.add_argument("--json", type=Path, help="write every record here")
     ap.add_argument("--replot", type=Path, nargs="+", help="print the table from --json files (records joined)")
     args = ap.parse_args()
@@ -140,7 +152,7 @@ def main() -> None:
         print(table([r for f in args.replot for r in json.loads(f.read_text())["records"]]))
         return
     specs = heldout_specs(args.heldout_draws, args.ycb)
-    records = run_on_ray(run_one, [(s, v, 0, i) for i, s in enumerate(specs) for v in args.variants], args.workers,
+    records = run_on_ray(run_one, [(s, v, 0, i, args.library) for i, s in enumerate(specs) for v in args.variants], args.workers,
                          "bench_hold")
     order = list(VARIANTS)
     records.sort(key=lambda r: (r["index"], order.index(r["variant"])))

@@ -1,14 +1,16 @@
 """Defaults shared by the Python API and the command line (no heavy imports: the CLI reads them at start-up).
 
 ``grasp`` (the library's job) verifies its grasp by touch and weighs the GP's spread by default: on the held-out
-benchmark (``scripts/bench_hold.py``) that is what makes its grasps hold. ``plan`` and ``transfer`` keep the mean
-shape's objective and no verify touches unless asked (not benchmarked with them).
+benchmark (``scripts/bench_hold.py``) with the shipped library that is what makes its grasps hold. ``plan`` and
+``transfer`` keep the mean shape's objective and no verify touches unless asked (not benchmarked with them).
 """
 
 #: verify touches before the library's grasp is committed (the hand closes at it on the object)
 GRASP_VERIFY_TOUCHES = 3
 #: weight of the GP's positional spread at the contacts in the library grasp's objective
 GRASP_SPREAD_WEIGHT = 0.01
+#: the spread term's weight where it is turned on (``--spread-weight``; the benchmarks' "spread" variants)
+SPREAD_WEIGHT = 0.01
 #: posterior samples of the estimate over which the library grasp's probability of force closure is reported
 GRASP_RISK_SAMPLES = 32
 #: the SDH's grasp types, in the planner's order (:data:`graspmoduli.hands.sdh.GRASP_TYPES` has their contacts)

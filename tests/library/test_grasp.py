@@ -15,6 +15,18 @@ from graspmoduli.pipeline import NoLibraryGraspError
 from graspmoduli.planning.criteria import GraspabilityWarning
 
 
+@pytest.fixture(autouse=True)
+def _no_silent_fallback(monkeypatch):
+    """A test here that falls back to planning says so (``_short_fallback_plan``): a fallback elsewhere would run the
+    full planner unnoticed."""
+    from graspmoduli.pipeline import library as lib_mod
+
+    def refuse(*args, **kw):
+        raise AssertionError("grasp fell back to planning in a test that does not expect it")
+
+    monkeypatch.setattr(lib_mod, "plan", refuse)
+
+
 @pytest.fixture(scope="module")
 def bottle_grasp(serial_library):
     return gm.grasp(make_object("bottle"), library=serial_library, seed=3)
@@ -93,23 +105,27 @@ def test_grasp_is_deterministic(bottle_grasp, serial_library):
 
 @pytest.mark.parametrize("obj", [make_object("box", width=0.5, depth=0.4, height=0.45),
                                  make_object("sphere", radius=0.006)], ids=["too_large", "too_small"])
-def test_object_outside_the_hands_range_is_never_a_silent_success(serial_library, obj):
+@pytest.mark.parametrize("fallback", [False, True], ids=["library_alone", "with_fallback"])
+def test_object_outside_the_hands_range_is_never_a_silent_success(serial_library, obj, fallback, monkeypatch):
+    calls = _short_fallback_plan(monkeypatch)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            r = gm.grasp(obj, library=serial_library, fallback=False)
+            r = gm.grasp(obj, library=serial_library, fallback=fallback)
         except NoLibraryGraspError as exc:
-            assert exc.candidates and "force closed" in str(exc)
+            assert not fallback and exc.candidates and "force closed" in str(exc)
         else:
             assert not r.success
+            assert (r.fallback is not None) == (fallback and len(calls) == 1)
     assert any(issubclass(w.category, GraspabilityWarning) for w in caught)
 
 
 def _short_fallback_plan(monkeypatch):
     """The fallback's planner with 4 chains x 30 steps (a test's time); records its calls."""
+    from graspmoduli.pipeline import grasping
     from graspmoduli.pipeline import library as lib_mod
 
-    calls, real = [], lib_mod.plan
+    calls, real = [], grasping.plan
 
     def short(*args, **kw):
         calls.append(kw)
@@ -169,8 +185,10 @@ def test_a_library_grasp_not_force_closed_falls_back_and_one_that_is_does_not(se
     r = gm.grasp(obj, library=serial_library, seed=3, physics=False, verify_touches=0)
     assert len(calls) == 1 and r.fallback is not None and r.prototype is None
     m = r.to_json()
-    assert m["fallback"]["library_best"]["estimate_success"] is False
-    assert m["fallback"]["library_best"]["prototype"].startswith("prototype ")
+    best = m["fallback"]["library_best"]
+    assert best["estimate_success"] is False and best["verification"] is None and m["transfer"] is None
+    proto = next(p for p in gm.GraspLibrary.load(serial_library).prototypes if p.name == best["prototype"])
+    assert best["grasp_type"] == proto.grasp_info[best["prototype_grasp"]]["grasp_type"]
     r = gm.grasp(obj, library=serial_library, seed=3, physics=False, verify_touches=0, fallback=False)
     assert r.fallback is None and not r.estimate_success and r.prototype is not None and len(calls) == 1
 

@@ -44,17 +44,23 @@ def test_value_gradient_and_variance_along_the_path(path):
     assert torch.allclose(path.value(x, 0.5), 0.5 * (path.value(x, 0.0) + path.value(x, 1.0)), atol=1e-12)
 
 
-def test_the_ends_are_the_mixed_formula_exactly(path):
-    """At t = 0 and t = 1 only the end in use is evaluated: the same numbers as the mix with a zero weight."""
+def test_the_ends_are_the_mixed_formula_exactly(path, monkeypatch):
+    """At t = 0 and t = 1 only the end in use is evaluated (the other is not called), with the same numbers as the
+    mix with a zero weight."""
     x = _x(path, 10)
+    names = ("value", "gradient", "variance", "variance_gradient")
     for t in (0.0, 1.0):
         mix = {"value": (1 - t) * path.start.value(x) + t * path.end.value(x),
                "gradient": (1 - t) * path.start.gradient(x) + t * path.end.gradient(x),
                "variance": (1 - t) ** 2 * path.start.variance(x) + t**2 * path.end.variance(x),
                "variance_gradient": (1 - t) ** 2 * path.start.variance_gradient(x)
                + t**2 * path.end.variance_gradient(x)}
-        for name, want in mix.items():
-            assert torch.equal(getattr(path, name)(x, t), want), (name, t)
+        unused = path.end if t == 0.0 else path.start
+        with monkeypatch.context() as m:
+            for name in names:
+                m.setattr(unused, name, lambda *a, _n=name, **k: pytest.fail(f"{_n} of the unused end was evaluated"))
+            for name in names:
+                assert torch.equal(getattr(path, name)(x, t), mix[name]), (name, t)
 
 
 def test_hessian_along_the_path(path):

@@ -76,11 +76,12 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     checks it in MuJoCo on the true mesh (the primary verdict).
 
     ``fallback``: when no tried prototype gives a grasp force closed on the estimate (after the verify touches, where
-    they run), a grasp is planned from scratch on the same estimate (:func:`~graspmoduli.plan`, the planner's
-    defaults and seed ``seed``, with the same verify touches and uncertainty terms) and returned instead, recorded as
-    :attr:`LibraryGraspResult.fallback` (slower: the planner's time is added). Off: such an object raises
-    :class:`NoLibraryGraspError` when no prototype's grasp even settles, else the library's best grasp is returned
-    with its failed verdict.
+    they run), a grasp is planned from scratch on the estimate the touches were made on — the view and the probe
+    touches, not the library grasp's verify touches — (:func:`~graspmoduli.plan`, the planner's defaults and seed
+    ``seed``, with the same verify touches and uncertainty terms) and returned instead, whatever its own verdict,
+    recorded as :attr:`LibraryGraspResult.fallback` beside the library's best attempt (slower: the planner's time is
+    added). Off: such an object raises :class:`NoLibraryGraspError` when no prototype's grasp even settles, else the
+    library's best grasp is returned with its failed verdict.
 
     ``verify_touches`` (N > 0): before the grasp is committed the hand closes at it on the real object, up to N
     times; each disagreement between felt and predicted contacts updates the estimate and carries the grasp onto
@@ -182,7 +183,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         if progress is not None:
             progress(len(tried), len(tried) + 1, "no prototype's grasp is force closed: planning from scratch")
         planned = plan(rec, hand=hand, seed=seed, physics=False, verify_touches=verify_touches,
-                       spread_weight=spread_weight, kappa=kappa, risk_samples=risk_samples)
+                       spread_weight=spread_weight, kappa=kappa, risk_samples=risk_samples, progress=progress)
         planned.grasp.extra["library_fallback"] = True
     t_done = time.perf_counter()
     chosen = planned if planned is not None else result
@@ -192,12 +193,11 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         planned = dataclasses.replace(planned, physics=sim)
     else:
         result = dataclasses.replace(result, physics=sim)
-    verify_s = (planned.verification or {}).get("seconds", 0.0) if planned is not None else 0.0
-    if result is not None:
-        verify_s += result.timings.get("verify_time_s", 0.0)
+    verify_s = 0.0 if result is None else result.timings.get("verify_time_s", 0.0)  # the library grasp's rounds
     timings = {"sense_s": rec.timings.get("sense_s"), "fit_s": rec.timings.get("fit_s"),
                "embed_and_rank_s": t_rank - t0, "transfers_s": sum(r["seconds"] for r in tried),
-               "touch_choice_s": t_touch, "fallback_plan_s": t_done - t_fallback if planned is not None else 0.0,
+               "touch_choice_s": t_touch,  # the fallback plan's time includes its own verify rounds
+               "fallback_plan_s": t_done - t_fallback if planned is not None else 0.0,
                "after_sensing_s": t_done - t0 + rec.timings.get("fit_s", 0.0) + t_touch, "physics_s": t_phys - t_done,
                "verify_s": verify_s}
     meta = {"name": lib.meta.get("name"), "version": lib.meta.get("version"), "path": str(lib.path),

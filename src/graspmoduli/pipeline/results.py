@@ -749,16 +749,19 @@ class LibraryGraspResult(_Verdicts):
                 "units": {"distance_cm3": "cm^3 (symmetric difference of the estimated shapes)", "time": "s"}}
         if self.fallback is not None:
             p = self.fallback
-            lib_best = None if self.transfer is None else {"prototype": self.transfer.source.name,
-                                                           "estimate_success": self.transfer.estimate_success,
-                                                           "final_quality": float(self.transfer.grasp.quality[0])}
+            lib_best = None
+            if self.transfer is not None:
+                tr = self.transfer
+                lib_best = {k: tr.grasp.extra.get(k) for k in ("prototype", "prototype_grasp", "grasp_type")}
+                lib_best.update(estimate_success=tr.estimate_success, final_quality=float(tr.grasp.quality[0]),
+                                verification=tr.verification)
             return {**head, **self.verdicts.to_json(), "made_by": "plan (library fallback)",
-                    "library": self.library, "prototype": None, "candidates": self.candidates,
+                    "library": self.library, "prototype": None, "candidates": self.candidates, "transfer": None,
                     "fallback": {"reason": "no grasp of the prototypes tried was force closed on the estimate",
                                  "library_best": lib_best, "planner": p.planner, "time_s": p.time_s},
                     "verification": p.verification, "posterior": p.posterior, **tail}
         t = self.transfer.to_json()
-        return {**head, **self.verdicts.to_json(" at t = 1"), "made_by": "library",
+        return {**head, **self.verdicts.to_json(" at t = 1"), "made_by": "library", "fallback": None,
                 "library": self.library, "prototype": self.prototype, "candidates": self.candidates,
                 "transfer": {k: t[k] for k in ("steps", "iters", "final_iters", "final_quality", "final_residual_m",
                                                "final_penetration_m", "source_quality", "verify_touches",
