@@ -109,7 +109,8 @@ def table(records: list[dict]) -> str:
     rows = ["| variant | objects | holds in MuJoCo (95 % CI) | median true-mesh residual | median true-mesh Q | "
             "median touches | median time after sensing | verify agreed | planned (library fallback) |",
             "|---|---|---|---|---|---|---|---|---|"]
-    for v in VARIANTS:
+    names = list(VARIANTS) + [v for v in dict.fromkeys(r["variant"] for r in records) if v not in VARIANTS]
+    for v in names:  # (records of variants defined otherwise, e.g. in an earlier run, after the script's own)
         rs = [r for r in records if r["variant"] == v]
         if not rs:
             continue
