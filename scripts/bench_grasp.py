@@ -83,8 +83,8 @@ def run_one(spec, method: str, seed: int = 0, index: int = 0, library: str | Non
             r_obs = reconstruct(obj, touches=5, seed=seed)
         t0 = time.perf_counter()
         if method in ("library", "library_carry"):
-            r = gm.grasp(r_obs, seed=seed, library=library, **({"verify_touches": 0, "fallback": False} if method == "library_carry"
-                                              else {}))
+            alone = {"verify_touches": 0, "fallback": False} if method == "library_carry" else {}
+            r = gm.grasp(r_obs, seed=seed, library=library, **alone)
             rec["after_sensing_s"] = r.timings["after_sensing_s"]
             rec.update(prototype=r.prototype, prototypes_tried=len(r.candidates), transfers_s=r.timings["transfers_s"],
                        fallback=r.fallback is not None, fallback_plan_s=r.timings["fallback_plan_s"],
