@@ -49,6 +49,10 @@ def _object(spec):
     kind, value = spec
     if kind == "ycb":
         return load_mesh(data_path(f"models/meshes/ycb/{value}.obj"))
+    if kind == "builtin":  # a built-in object at its default size (not held out: the README's objects)
+        from graspmoduli.objects import resolve_object
+
+        return resolve_object(value)
     obj = load_object_set("heldout").sample(np.random.default_rng([7, value]))
     return obj
 
@@ -62,7 +66,7 @@ def full_surface_observation(obj, seed: int = 0):
 
 
 def _label(spec, obj) -> str:
-    return f"ycb:{spec[1]}" if spec[0] == "ycb" else f"heldout{spec[1]}:{obj.name}"
+    return f"{spec[0]}:{spec[1]}" if spec[0] in ("ycb", "builtin") else f"heldout{spec[1]}:{obj.name}"
 
 
 def run_one(spec, method: str, seed: int = 0, index: int = 0, library: str | None = None) -> dict:

@@ -66,7 +66,8 @@ for _rule in RULES:
 
 
 
-def run_one(spec, variant: str, seed: int = 0, index: int = 0, library: str | None = None) -> dict:
+def run_one(spec, variant: str, seed: int = 0, index: int = 0, library: str | None = None,
+            carry_texels: str | None = None) -> dict:
     """One object, one variant: its verdicts, touches and time after sensing."""
     import warnings
 
@@ -76,10 +77,10 @@ def run_one(spec, variant: str, seed: int = 0, index: int = 0, library: str | No
     warnings.simplefilter("ignore")
     obj = _object(spec)
     rec = {"object": _label(spec, obj), "variant": variant, "index": index, "extent_m": float(obj.extent.max()),
-           "settings": VARIANTS[variant]}
+           "settings": VARIANTS[variant], "carry_texels": carry_texels}
     t0 = time.perf_counter()
     try:
-        settings = VARIANTS[variant]
+        settings = {**VARIANTS[variant], "carry_texels": carry_texels}
         if "touch_rule" in settings:  # the touches are chosen inside grasp, for its first grasp
             r = gm.grasp(obj, touches=5, seed=seed, library=library, **settings)
         else:
@@ -146,15 +147,20 @@ def main() -> None:
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--workers", type=int, default=2, help="local Ray cluster CPUs")
     ap.add_argument("--library", help="grasp library folder (default: the shipped models/grasp_library)")
+    ap.add_argument("--carry-texels", choices=("own", "nearest"),
+                    help="the texels a carry settles each prototype grasp with (default: as the library was built)")
+    ap.add_argument("--builtin", nargs="*", default=[],
+                    help="built-in objects at their default sizes, after the held-out ones (e.g. mug box bottle "
+                         "spray_bottle: the README's objects, not held out)")
     ap.add_argument("--json", type=Path, help="write every record here")
     ap.add_argument("--replot", type=Path, nargs="+", help="print the table from --json files (records joined)")
     args = ap.parse_args()
     if args.replot:
         print(table([r for f in args.replot for r in json.loads(f.read_text())["records"]]))
         return
-    specs = heldout_specs(args.heldout_draws, args.ycb)
-    records = run_on_ray(run_one, [(s, v, 0, i, args.library) for i, s in enumerate(specs) for v in args.variants], args.workers,
-                         "bench_hold")
+    specs = heldout_specs(args.heldout_draws, args.ycb) + [("builtin", n) for n in args.builtin]
+    records = run_on_ray(run_one, [(s, v, 0, i, args.library, args.carry_texels) for i, s in enumerate(specs)
+                                   for v in args.variants], args.workers, "bench_hold")
     order = list(VARIANTS)
     records.sort(key=lambda r: (r["index"], order.index(r["variant"])))
     print(table(records))

@@ -252,7 +252,8 @@ def _cmd_library_build(args: argparse.Namespace) -> int:
 
     settings = BuildSettings(shapes=args.shapes, candidates=args.candidates, neighbours=args.neighbours,
                              grasps=args.grasps, prototypes=args.prototypes, tries=args.tries, touches=args.touches,
-                             chains=args.chains, iters=args.iters, refine=args.refine, seed=args.seed)
+                             chains=args.chains, iters=args.iters, refine=args.refine, seed=args.seed,
+                             carry_texels=args.carry_texels)
     lib = build_library(args.set, args.library_out, settings, address=args.address, workers=args.workers,
                         serial=args.serial, name=args.name, version=args.version, command=current_command())
     print(lib.info())
@@ -476,6 +477,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--iters", type=_NONNEG_INT, default=100, help="planner annealing steps (default 100)")
     b.add_argument("--refine", type=_POS_INT, default=150, help="planner refinement iterations (default 150)")
     b.add_argument("--seed", type=_NONNEG_INT, default=0, help="seeds the shapes, sensing and planner (default 0)")
+    b.add_argument("--carry-texels", choices=("own", "nearest"), default="own",
+                   help="pad texels a carry settles each prototype grasp with: those of its grasp type (default) or "
+                        "those nearest the surface")
     b.add_argument("--name", help="library name (default SET-SHAPES)")
     b.add_argument("--version", default="1", help="library version recorded in library.json (default 1)")
     b.set_defaults(func=_cmd_library_build)

@@ -119,6 +119,8 @@ def test_bad_settings_are_refused(tmp_path):
         build_library("train", tmp_path, BuildSettings(shapes=2, candidates=3), serial=True)
     with pytest.raises(LibraryError.__mro__[1], match="positive integer"):
         build_library("train", tmp_path, BuildSettings(shapes=0), serial=True)
+    with pytest.raises(LibraryError.__mro__[1], match="carry_texels must be one of own, nearest"):
+        build_library("train", tmp_path, BuildSettings(carry_texels="closest"), serial=True)
 
 
 # ------------------------------------------------------------------------------------------ the coverage rule

@@ -53,6 +53,22 @@ def test_grasp_records_the_prototype_candidates_and_times(bottle_grasp, serial_l
         assert (tmp_path / "out" / f).stat().st_size > 0
 
 
+def test_grasp_refuses_an_unknown_carry_texels_choice(serial_library):
+    with pytest.raises(InvalidArgumentError, match="carry_texels must be one of own, nearest or None"):
+        gm.grasp(make_object("bottle"), library=serial_library, carry_texels="closest")
+
+
+def test_a_library_carries_with_the_texels_it_was_built_with(serial_library):
+    """A build records how its carries settled the prototype grasps; a library that does not say (built before
+    the choice existed) carries with the nearest texels, as it was built."""
+    from graspmoduli.library import built_steps
+
+    lib = gm.GraspLibrary.load(serial_library)
+    assert lib.meta["settings"]["carry_texels"] == "own" and built_steps(lib)["own_texels"] is True
+    lib.meta["settings"].pop("carry_texels")
+    assert built_steps(lib)["own_texels"] is False
+
+
 def test_carry_says_which_of_the_prototypes_grasps_it_holds(serial_library):
     import torch
 
@@ -68,6 +84,32 @@ def test_carry_says_which_of_the_prototypes_grasps_it_holds(serial_library):
     grasps = lib.prototypes[idx].aligned(query, j)[2]
     assert len(c.rows) == c.x0.shape[0] and list(c.rows) == sorted(set(c.rows.tolist()))
     assert torch.equal(c.x0, hand.pack_state(grasps.T_world_palm, grasps.q)[torch.from_numpy(c.rows)])
+
+
+@pytest.mark.parametrize("name", ["107:hex_prism", "128:cylinder"])
+def test_carry_onto_the_prototype_itself_keeps_each_grasp_where_it_was_planned(name):
+    """A prototype's grasps carried onto its own estimate (a path of length zero) settle where they were planned —
+    each with the pad texels of its grasp type — and keep their Q; settled with the texels nearest the surface a
+    precision grasp's fingertip contacts jump to the flat of the pads (tens of mm) and it loses most of its Q."""
+    import torch
+
+    from graspmoduli._resources import data_path
+    from graspmoduli.library.matching import carry
+
+    lib, hand = gm.GraspLibrary.load(data_path("models/grasp_library_v2")), gm.load_hand(None)
+    proto = next(p for p in lib.prototypes if p.name == name)
+    planned = proto.aligned(proto.embedding, 0)[2].contacts  # yaw row 0 onto itself
+    c = carry(hand, proto, proto.embedding, 0, proto.observation, table_height=0.0, steps=1, iters=20,
+              final_iters=20, own_texels=True)
+    assert c.rows.tolist() == list(range(len(proto.grasps)))
+    for step in c.trace:
+        moved = (step.terms.contacts - planned).norm(dim=-1).amax(-1)
+        assert float(moved.max()) < 0.003, (step.t, moved)
+        assert (step.quality > 0.5 * torch.as_tensor(proto.grasps.quality).numpy()).all()
+    near = carry(hand, proto, proto.embedding, 0, proto.observation, table_height=0.0, steps=1, iters=20,
+                 final_iters=20, own_texels=False).trace[0]
+    precision = [i for i, g in enumerate(proto.grasp_info) if g["grasp_type"] == "precision"]
+    assert float((near.terms.contacts[precision] - planned[precision]).norm(dim=-1).max()) > 0.01
 
 
 def test_grasp_verifies_by_touch_and_records_every_round(bottle_grasp, tmp_path):

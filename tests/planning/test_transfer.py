@@ -393,3 +393,17 @@ def test_keep_start_texels_settles_with_the_given_contact_points(sphere, planned
     near = objective_on(hand, path.at(0.0), FRAME.bounds_world(),
                         nearest_texels(hand, path.at(0.0), x)).terms(rolled.x, with_quality=False)
     assert torch.allclose(rolled.terms.contacts, near.contacts, atol=1e-12)
+
+
+def test_one_element_with_its_texels_as_a_list_rolls_as_with_a_dict(sphere, planned):
+    """Per-element texels for a batch of one (a list of one dict, as a carry passes them) give the same steps as the
+    dict itself, also where the rolling starts after the kept first t."""
+    from graspmoduli.hands.sdh import GRASP_TYPES
+
+    x, _, _ = planned
+    given = GRASP_TYPES["three_finger"].contact_texels
+    path = ShapePath(sphere, EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=(0.04, 0.035, 0.05), frame=FRAME))
+    as_dict = transfer_hand(path, x, [0.5, 1.0], iters=2, texels=given, keep_start_texels=True)
+    as_list = transfer_hand(path, x, [0.5, 1.0], iters=2, texels=[given], keep_start_texels=True)
+    for a, b in zip(as_dict, as_list):
+        assert torch.equal(a.x, b.x) and torch.equal(a.terms.contacts, b.terms.contacts)

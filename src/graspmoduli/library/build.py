@@ -36,6 +36,7 @@ import torch
 
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.library.embedding import Embedding, distances, embed
+from graspmoduli.library.matching import CARRY_TEXELS
 from graspmoduli.library.store import GraspLibrary, LibraryError, Prototype, write_text_atomic
 from graspmoduli.sensing.observation import Observation
 
@@ -60,9 +61,17 @@ class BuildSettings:
     transfer_iters: int = 20
     final_iters: int = 40
     seed: int = 0
+    #: the pad texels a carry settles each prototype grasp with: ``"own"`` (those its grasp type makes contact
+    #: with, as planned) or ``"nearest"`` (the texels nearest the aligned prototype's surface)
+    carry_texels: str = "own"
 
     def check(self) -> None:
+        if self.carry_texels not in CARRY_TEXELS:
+            raise InvalidArgumentError(f"library build setting carry_texels must be one of {', '.join(CARRY_TEXELS)}; "
+                                       f"received {self.carry_texels!r}")
         for k, v in asdict(self).items():
+            if k == "carry_texels":
+                continue
             if int(v) != v or v < (0 if k in ("seed", "touches", "iters") else 1):
                 raise InvalidArgumentError(f"library build setting {k} must be a positive integer; received {v!r}")
         if self.candidates > self.shapes:
@@ -210,7 +219,8 @@ def transfer_pair(proto_shape: dict[str, Any], plan: dict[str, Any], shape: dict
     proto = _as_prototype(proto_shape, plan)
     rec: dict[str, Any] = {"prototype": proto_shape["index"], "shape": shape["index"], "yaw_row": yaw_row}
     c = carry(hand, proto, _embedding(shape), yaw_row, _observation(shape), table_height=0.0, steps=settings.steps,
-              iters=settings.transfer_iters, final_iters=settings.final_iters)
+              iters=settings.transfer_iters, final_iters=settings.final_iters,
+              own_texels=settings.carry_texels == "own")
     if not c.trace:
         return {**rec, "estimate_success": False, "physics_success": False, "quality": 0.0, "grasp": None,
                 "true_residual_m": None, "seconds": time.perf_counter() - t0}
@@ -223,6 +233,9 @@ def transfer_pair(proto_shape: dict[str, Any], plan: dict[str, Any], shape: dict
     return {**rec, "estimate_success": bool(ok[best]), "physics_success": bool(sim.success),
             "quality": float(end.quality[best]), "grasp": int(best), "true_residual_m": float(true.residual_m),
             "true_quality": float(true.quality), "seconds": time.perf_counter() - t0}
+
+
+_TEXELS_WORDS = {"own": "the pad texels of its grasp type", "nearest": "the pad texels nearest the prototype's surface"}
 
 
 # ---------------------------------------------------------------------------------------------- coverage
@@ -555,7 +568,8 @@ ranks them by the distance of a new object's GP estimate and carries the nearest
   {s['refine']} refinement iterations; up to {s['grasps']} diverse force-closed grasps each, checked in MuJoCo:
   {c['grasps_held']} of {c['grasps_planned']} held; {c['with_holding_grasp']} candidates have at least one.
 - Transfers: every shape from its {s['neighbours']} nearest candidates and its nearest by bounding box
-  ({t['pairs']} pairs, {s['steps']} steps, {s['transfer_iters']} / {s['final_iters']} iterations; median
+  ({t['pairs']} pairs, {s['steps']} steps, {s['transfer_iters']} / {s['final_iters']} iterations, each grasp settled
+  with {_TEXELS_WORDS[s.get('carry_texels', 'nearest')]}; median
   {t['median_seconds']:.1f} s each): {t['estimate_success']} force closed on the estimate, {t['physics_success']} held in MuJoCo.
 - Selection: greedy cover of "the nearest {s['tries']} prototypes give a grasp that holds in MuJoCo"; the first {k} kept.
 - Rebuild: `{m['command'] or 'graspmoduli library build'}` ({m['runner']}).

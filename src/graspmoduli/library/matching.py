@@ -17,20 +17,26 @@ from graspmoduli.planning.transfer import HandStep, transfer_hand
 from graspmoduli.sensing.observation import Observation
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 
-__all__ = ["TRANSFER_SETTINGS", "Carried", "aim_at_first_grasp", "built_steps", "carry", "carry_nearest",
+__all__ = ["CARRY_TEXELS", "TRANSFER_SETTINGS", "Carried", "aim_at_first_grasp", "built_steps", "carry", "carry_nearest",
            "grasp_points"]
 
 #: the library's transfer: a near prototype's path is short, so few steps
 TRANSFER_SETTINGS = {"steps": 5, "iters": 20, "final_iters": 40}
+#: how a carry settles a prototype's grasps on the aligned prototype: each with the pad texels its grasp type makes
+#: contact with (``"own"``), or with the texels nearest that surface (``"nearest"``: libraries built before the
+#: grasp types were recorded; a precision grasp's fingertip contact may jump to the flat of its pad)
+CARRY_TEXELS = ("own", "nearest")
 
 
 def built_steps(lib) -> dict:
     """The transfer settings ``lib`` was built with (its coverage is measured with them), as :func:`carry`'s
-    ``steps`` / ``iters`` / ``final_iters``; :data:`TRANSFER_SETTINGS` where the library does not say."""
+    ``steps`` / ``iters`` / ``final_iters`` / ``own_texels``; :data:`TRANSFER_SETTINGS` where the library does not
+    say, and the nearest texels (``carry_texels`` ``"nearest"``) for a library that does not record them."""
     built = lib.meta.get("settings", {})
     return {"steps": built.get("steps", TRANSFER_SETTINGS["steps"]),
             "iters": built.get("transfer_iters", TRANSFER_SETTINGS["iters"]),
-            "final_iters": built.get("final_iters", TRANSFER_SETTINGS["final_iters"])}
+            "final_iters": built.get("final_iters", TRANSFER_SETTINGS["final_iters"]),
+            "own_texels": built.get("carry_texels", "nearest") == "own"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,23 +56,34 @@ class Carried:
 def carry(hand: Hand, proto: Prototype, query: Embedding, yaw_row: int, target: Observation, *,
           table_height: float | None = 0.0, kernel: str = "thin_plate", steps: int = TRANSFER_SETTINGS["steps"],
           iters: int = TRANSFER_SETTINGS["iters"], final_iters: int = TRANSFER_SETTINGS["final_iters"],
-          **objective_kw) -> Carried:
+          own_texels: bool = False, **objective_kw) -> Carried:
     """Rotate ``proto`` onto ``query`` (yaw row ``yaw_row``), fit its observation and ``target`` as one GP pair,
     settle its grasps on the aligned prototype (t = 0) and carry the force-closed ones along γ(t) as one batch
-    (``objective_kw``: e.g. the uncertainty terms ``w_spread`` / ``kappa`` of the objective, on the carry)."""
+    (``objective_kw``: e.g. the uncertainty terms ``w_spread`` / ``kappa`` of the objective, on the carry).
+
+    ``own_texels``: each grasp settles with the pad texels of its grasp type (``grasp_info``'s ``grasp_type``, the
+    contact points it was planned with) and rolls from them; otherwise every texel is re-chosen nearest the aligned
+    prototype at the settle (see :data:`CARRY_TEXELS`)."""
     t0 = time.perf_counter()
     T, obs, grasps = proto.aligned(query, yaw_row)
     path = fit_shape_pair(obs, target, kernel=kernel)
     x0 = hand.pack_state(grasps.T_world_palm, grasps.q)
     ts = np.linspace(0.0, 1.0, steps + 1)
-    first = transfer_hand(path, x0, ts[:1], iters=iters, hand=hand, table_height=table_height, **objective_kw)[0]
+    texels = None
+    if own_texels:  # each grasp settles with the pad points its type makes contact with, then rolls
+        texels = [dict(hand.grasp_types[g.get("grasp_type", "three_finger")].contact_texels) for g in proto.grasp_info]
+    first = transfer_hand(path, x0, ts[:1], iters=iters, hand=hand, table_height=table_height, texels=texels,
+                          keep_start_texels=own_texels, **objective_kw)[0]
     closed = first.quality > 0
     if not closed.any():
         return Carried(T, path, x0, [], time.perf_counter() - t0, np.zeros(0, dtype=int))
     keep = torch.from_numpy(np.flatnonzero(closed))
     x0, first = x0[keep], first.select(keep)
+    if texels is not None:
+        texels = [texels[int(i)] for i in keep]
     trace = [first] + transfer_hand(path, first.x, ts[1:], iters=iters, final_iters=final_iters, track=True,
-                                    warm_start=True, hand=hand, table_height=table_height, **objective_kw)
+                                    warm_start=True, hand=hand, table_height=table_height, texels=texels,
+                                    keep_start_texels=own_texels, **objective_kw)
     return Carried(T, path, x0, trace, time.perf_counter() - t0, keep.numpy())
 
 

@@ -11,7 +11,7 @@ from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_SPREAD_WEIGHT, GRASP
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
 from graspmoduli.hands.hand import Hand
 from graspmoduli.hands.registry import load_hand
-from graspmoduli.library.matching import aim_at_first_grasp, built_steps, carry_nearest
+from graspmoduli.library.matching import CARRY_TEXELS, aim_at_first_grasp, built_steps, carry_nearest
 from graspmoduli.objects.model import ObjectModel
 from graspmoduli.pipeline.grasping import _physics, _risk, plan, transfer_result
 from graspmoduli.pipeline.results import LibraryGraspResult, Reconstruction
@@ -63,7 +63,8 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
           touches: int = 5, seed: int = 0, tries: int = 2, physics: bool = True,
           verify_touches: int = GRASP_VERIFY_TOUCHES, spread_weight: float = GRASP_SPREAD_WEIGHT,
           kappa: float = 0.0, risk_samples: int = GRASP_RISK_SAMPLES, rank_by_posterior: bool = False,
-          touch_rule: str = "random", fallback: bool = True, progress: Progress | None = None) -> LibraryGraspResult:
+          touch_rule: str = "random", fallback: bool = True, carry_texels: str | None = None,
+          progress: Progress | None = None) -> LibraryGraspResult:
     """A grasp for ``obj`` from a grasp library, in seconds instead of a plan from scratch.
 
     The object is seen once and touched ``touches`` times (seed ``seed``; or a given reconstruction is used), its GP
@@ -100,6 +101,10 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     policy trained for that task in the touch environment (``task="grasp"``) sends them (``"grasp_ppo"``, the shipped
     one, or a policy ``.zip``). The time of that first grasp and of choosing the touches counts after sensing.
 
+    ``carry_texels``: the pad texels each prototype grasp settles with before it is carried, ``"own"`` (those of
+    its grasp type) or ``"nearest"`` (:data:`~graspmoduli.library.CARRY_TEXELS`); None: as the library was built
+    (its coverage was measured that way).
+
     Args:
         library: a :class:`~graspmoduli.library.GraspLibrary`, a library folder, or None (the shipped library).
 
@@ -107,13 +112,16 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         LibraryError: the library is missing, of another format version, or empty.
         NoLibraryGraspError: (``fallback`` off) no tried prototype's grasp stayed force closed once settled on the
             object's path.
-        InvalidArgumentError: ``tries`` < 1, a hand the library's grasps are not for, or an unknown touch rule (or a
-            policy file that cannot be loaded, or one trained for the shape task).
+        InvalidArgumentError: ``tries`` < 1, a hand the library's grasps are not for, an unknown touch rule (or a
+            policy file that cannot be loaded, or one trained for the shape task) or ``carry_texels``.
     """
     from graspmoduli.library import GraspLibrary
 
     if int(tries) != tries or tries < 1:
         raise InvalidArgumentError(f"tries must be a positive integer; received {tries!r}")
+    if carry_texels is not None and carry_texels not in CARRY_TEXELS:
+        raise InvalidArgumentError(f"carry_texels must be one of {', '.join(CARRY_TEXELS)} or None; "
+                                   f"received {carry_texels!r}")
     risk = _risk(verify_touches, spread_weight, kappa, risk_samples, rank_by_posterior)
     lib = library if isinstance(library, GraspLibrary) else GraspLibrary.load(library)
     hand = load_hand(hand)
@@ -143,6 +151,8 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         rec = reconstruct(object_model, touches=touches, seed=seed, strategy=touch_rule)
     table = object_model.table_height
     steps = built_steps(lib)  # carry as the build did: its coverage is measured with these
+    if carry_texels is not None:
+        steps["own_texels"] = carry_texels == "own"
     t_touch = 0.0
     touch_record = None
     if strategy is not None:  # touches chosen for the grasp: a first grasp on the view alone

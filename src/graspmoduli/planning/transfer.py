@@ -186,7 +186,8 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
 
     def roll(surface_t, x: torch.Tensor, current, first: bool):
         """The rolled texels at x: one dict for B = 1, one per element otherwise."""
-        if B == 1:
+        if B == 1:  # one dict, also where one element's texels came as a list of one
+            current = current[0] if isinstance(current, list) else current
             return nearest_texels(hand, surface_t, x, None if first else current, hysteresis, fingers)
         per = current if isinstance(current, list) else [current] * B
         return [nearest_texels(hand, surface_t, x[i : i + 1], None if first else per[i], hysteresis, fingers)
