@@ -76,7 +76,8 @@ def run_one(spec, variant: str, seed: int = 0, index: int = 0, library: str | No
 
     warnings.simplefilter("ignore")
     obj = _object(spec)
-    rec = {"object": _label(spec, obj), "variant": variant, "index": index, "extent_m": float(obj.extent.max()),
+    rec = {"object": _label(spec, obj), "variant": variant, "index": index, "seed": seed,
+           "extent_m": float(obj.extent.max()),
            "settings": VARIANTS[variant], "carry_texels": carry_texels}
     t0 = time.perf_counter()
     try:
@@ -125,18 +126,21 @@ def table(records: list[dict]) -> str:
                     + (f"{sum(agreed)}/{len(agreed)}" if agreed else "-") + " | "
                     + (f"{sum(bool(r.get('fallback')) for r in rs)}/{n}" if any("fallback" in r for r in rs) else "-")
                     + " |")
-    per = ["", "| object | " + " | ".join(VARIANTS) + " |", "|---|" + "---|" * len(VARIANTS)]
-    for name in dict.fromkeys(r["object"] for r in records):
+    present = [v for v in names if any(r["variant"] == v for r in records)]
+    seeds = sorted({r.get("seed", 0) for r in records})
+    per = ["", "| object | " + " | ".join(present) + " |", "|---|" + "---|" * len(present)]
+    for name, seed in dict.fromkeys((r["object"], r.get("seed", 0)) for r in records):
         cells = []
-        for v in VARIANTS:
-            r = next((r for r in records if r["object"] == name and r["variant"] == v), None)
+        for v in present:
+            r = next((r for r in records if r["object"] == name and r.get("seed", 0) == seed and r["variant"] == v),
+                     None)
             if r is None:
                 cells.append("")
                 continue
             verdict = "holds" if r["physics"] else ("fails" if r["estimate_success"] else "no grasp")
             res = r.get("true_residual_m")
             cells.append(verdict + ("" if res is None else f", {res * 1000:.1f} mm"))
-        per.append(f"| {name} | " + " | ".join(cells) + " |")
+        per.append(f"| {name}{f' (seed {seed})' if len(seeds) > 1 else ''} | " + " | ".join(cells) + " |")
     return "\n".join(rows + per)
 
 
@@ -145,6 +149,8 @@ def main() -> None:
     ap.add_argument("--heldout-draws", type=int, default=8, help="objects drawn from envs/heldout.toml")
     ap.add_argument("--ycb", nargs="*", default=YCB, help="YCB scans (models/meshes/ycb)")
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0],
+                    help="sensing and grasp seeds, each object once per seed (default 0)")
     ap.add_argument("--workers", type=int, default=2, help="local Ray cluster CPUs")
     ap.add_argument("--library", help="grasp library folder (default: the shipped models/grasp_library)")
     ap.add_argument("--carry-texels", choices=("own", "nearest"),
@@ -159,10 +165,10 @@ def main() -> None:
         print(table([r for f in args.replot for r in json.loads(f.read_text())["records"]]))
         return
     specs = heldout_specs(args.heldout_draws, args.ycb) + [("builtin", n) for n in args.builtin]
-    records = run_on_ray(run_one, [(s, v, 0, i, args.library, args.carry_texels) for i, s in enumerate(specs)
-                                   for v in args.variants], args.workers, "bench_hold")
+    records = run_on_ray(run_one, [(s, v, seed, i, args.library, args.carry_texels) for seed in args.seeds
+                                   for i, s in enumerate(specs) for v in args.variants], args.workers, "bench_hold")
     order = list(VARIANTS)
-    records.sort(key=lambda r: (r["index"], order.index(r["variant"])))
+    records.sort(key=lambda r: (r.get("seed", 0), r["index"], order.index(r["variant"])))
     print(table(records))
     if args.json:
         args.json.write_text(json.dumps({"records": records, "workers": args.workers,

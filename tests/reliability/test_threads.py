@@ -1,4 +1,5 @@
-"""One seed, one result: reconstruct + plan and a transfer give bit-identical grasps with one and two torch threads.
+"""One seed, one result: reconstruct + plan, the GP's rank-k update and a transfer give bit-identical results with
+one and two torch threads.
 
 Each run is a fresh process (``torch.set_num_threads`` and ``OMP_NUM_THREADS`` set before any work, as a user
 would), so nothing is shared between them but the code. Before the sections were pinned to one thread
@@ -14,7 +15,7 @@ import sys
 import pytest
 
 CHILD = r"""
-import json, sys
+import copy, json, sys
 import numpy as np
 import torch
 n = int(sys.argv[1])
@@ -34,6 +35,9 @@ with torch.no_grad():
     terms = obj.terms(x)
 out["plan_x"], out["plan_Q"] = bits(x), float(obj.quality(terms)[0]).hex()
 out["plan_energy"] = float(info["energy"]).hex()
+grown = copy.deepcopy(gp)  # a verify round's rank-k update: felt contacts as new surface points
+grown.add_observations(rec.observation.points[:12] + 0.003)
+out["update_alpha"] = bits(grown.alpha)
 
 src, tgt = gm.reconstruct("box", seed=0), gm.reconstruct("cylinder", seed=1)
 path = fit_shape_pair(src.observation, tgt.observation, kernel=src.kernel)
@@ -64,7 +68,7 @@ def test_one_and_two_threads_give_the_same_bits():
     procs = [_start(1), _start(2)]  # side by side: the pinned sections use one core each
     one, two = (_result(p) for p in procs)
     assert one["threads_after"] == 1 and two["threads_after"] == 2  # the caller's count is restored
-    for key in ("plan_x", "plan_Q", "plan_energy", "transfer_x", "transfer_Q"):
+    for key in ("plan_x", "plan_Q", "plan_energy", "update_alpha", "transfer_x", "transfer_Q"):
         assert one[key] == two[key], key
 
 

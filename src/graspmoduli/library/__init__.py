@@ -8,6 +8,7 @@
 from graspmoduli.library.build import BuildSettings, build_library, coverage_curve
 from graspmoduli.library.embedding import Embedding, distances, embed
 from graspmoduli.library.matching import (
+    CARRY_TEXELS,
     TRANSFER_SETTINGS,
     Carried,
     aim_at_first_grasp,
@@ -18,6 +19,6 @@ from graspmoduli.library.matching import (
 )
 from graspmoduli.library.store import FORMAT_VERSION, GraspLibrary, LibraryError, Prototype
 
-__all__ = ["FORMAT_VERSION", "TRANSFER_SETTINGS", "BuildSettings", "Carried", "Embedding", "GraspLibrary",
+__all__ = ["CARRY_TEXELS", "FORMAT_VERSION", "TRANSFER_SETTINGS", "BuildSettings", "Carried", "Embedding", "GraspLibrary",
            "LibraryError", "Prototype", "aim_at_first_grasp", "build_library", "built_steps", "carry", "carry_nearest",
            "coverage_curve", "distances", "embed", "grasp_points"]

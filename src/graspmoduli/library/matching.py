@@ -17,14 +17,15 @@ from graspmoduli.planning.transfer import HandStep, transfer_hand
 from graspmoduli.sensing.observation import Observation
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 
-__all__ = ["CARRY_TEXELS", "TRANSFER_SETTINGS", "Carried", "aim_at_first_grasp", "built_steps", "carry", "carry_nearest",
-           "grasp_points"]
+__all__ = ["CARRY_TEXELS", "TRANSFER_SETTINGS", "Carried", "aim_at_first_grasp", "built_steps", "carry",
+           "carry_nearest", "grasp_points"]
 
 #: the library's transfer: a near prototype's path is short, so few steps
 TRANSFER_SETTINGS = {"steps": 5, "iters": 20, "final_iters": 40}
 #: how a carry settles a prototype's grasps on the aligned prototype: each with the pad texels its grasp type makes
-#: contact with (``"own"``), or with the texels nearest that surface (``"nearest"``: libraries built before the
-#: grasp types were recorded; a precision grasp's fingertip contact may jump to the flat of its pad)
+#: contact with (``"own"``), or with the texels nearest that surface (``"nearest"``, how a library that does not
+#: record the choice was built; a grasp's contacts then move 4-32 mm before the carry starts, a precision grasp's
+#: fingertip contacts to the flat of its pads)
 CARRY_TEXELS = ("own", "nearest")
 
 

@@ -374,6 +374,7 @@ class GPImplicitSurface(torch.nn.Module):
             f"{int(info)}); for the thin-plate kernel every point must lie within R of every other"
         )
 
+    @reproducible  # the triangular solves and Bᵀ B sum over the N training points
     def add_observations(self, points: torch.Tensor, value: float | None = None) -> None:
         """Add k surface points (e.g. new touches) by a rank-k extension of the Cholesky factor.
 
