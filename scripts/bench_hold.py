@@ -11,8 +11,10 @@ then grasped by ``graspmoduli.grasp`` in each variant:
   spread+verify   both;
   ranked by P(fc) both, and the candidates ranked by their probability of force closure over 32 posterior
                   samples after the success rule;
-  default         ``graspmoduli grasp``'s defaults: spread + verify, the probability of force closure over 32
-                  posterior samples reported (not ranking); the 5 probe touches at random;
+  default         ``graspmoduli grasp``'s defaults: the verify touches (no spread term: ``GRASP_SPREAD_WEIGHT``
+                  is 0), the probability of force closure over 32 posterior samples reported (not ranking); the 5
+                  probe touches at random (records of earlier runs keep their settings: there the default had the
+                  spread term);
                   where no prototype's grasp is force closed on the estimate, every variant plans from scratch (the
                   fallback);
   default, R touches   the 5 probe touches chosen by rule R instead: max_variance (the highest posterior variance
@@ -21,14 +23,16 @@ then grasped by ``graspmoduli.grasp`` in each variant:
                   environment, models/policies/grasp_ppo.zip), grasp_oracle (privileged: where a simulated touch
                   brings the estimate nearest the real surface at that grasp's contacts; the headroom of any rule).
 
-``--library DIR`` grasps from another library than the shipped one (e.g. ``models/grasp_library_v2``).
+``--library DIR`` grasps from another library than the shipped one (e.g. ``models/grasp_library_v1``),
+``--carry-texels`` overrides how its carries settle the prototype grasps, ``--builtin NAME ...`` adds built-in
+objects at their default sizes (not held out: the README's objects), ``--seeds`` runs every object once per seed.
 
 Columns: physics pass rate in MuJoCo on the true mesh (Wilson 95 % interval), median true-mesh contact residual
 and Q, touches used (5 probe touches + the verify touches), median wall time after sensing (GP fit, ranking,
 carry and the verify rounds' computation; not the physics check). One object and variant per Ray task
 (``--workers``, default 2).
 
-Run:  python scripts/bench_hold.py --json docs/hold_benchmark.json       (~25 min on 2 cores)
+Run:  python scripts/bench_hold.py --json docs/hold_benchmark.json       (~35 min on 2 cores)
       python scripts/bench_hold.py --replot docs/hold_benchmark.json
 """
 

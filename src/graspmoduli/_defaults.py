@@ -1,14 +1,16 @@
 """Defaults shared by the Python API and the command line (no heavy imports: the CLI reads them at start-up).
 
-``grasp`` (the library's job) verifies its grasp by touch and weighs the GP's spread by default: on the held-out
-benchmark (``scripts/bench_hold.py``) with the shipped library that is what makes its grasps hold. ``plan`` and
-``transfer`` keep the mean shape's objective and no verify touches unless asked (not benchmarked with them).
+``grasp`` (the library's job) verifies its grasp by touch by default, without the spread term: on the held-out
+benchmark (``scripts/bench_hold.py``, two seeds) with the shipped library the verify touches alone hold on 33 of 36
+held-out grasps, with the spread term 26. ``plan`` and ``transfer`` keep the mean shape's objective and no verify
+touches unless asked (not benchmarked with them).
 """
 
 #: verify touches before the library's grasp is committed (the hand closes at it on the object)
 GRASP_VERIFY_TOUCHES = 3
-#: weight of the GP's positional spread at the contacts in the library grasp's objective
-GRASP_SPREAD_WEIGHT = 0.01
+#: weight of the GP's positional spread at the contacts in the library grasp's objective (off: on the shipped
+#: library's carried grasps the term pulls contacts toward the seen side until some are no longer force closed)
+GRASP_SPREAD_WEIGHT = 0.0
 #: the spread term's weight where it is turned on (``--spread-weight``; the benchmarks' "spread" variants)
 SPREAD_WEIGHT = 0.01
 #: posterior samples of the estimate over which the library grasp's probability of force closure is reported
