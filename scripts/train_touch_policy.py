@@ -27,7 +27,7 @@ from pathlib import Path
 
 
 def make_env(rank: int, seed: int, object_set: str, touches: int, n_directions: int, reward: str | None,
-             sensor: str = "probe", task: str = "shape", reuse_starts: int = 1, spread_weight: float = 0.01):
+             sensor: str = "probe", task: str = "shape", reuse_starts: int = 1, spread_weight: float = 0.0):
     def _init():
         import torch
 
@@ -60,8 +60,9 @@ def main() -> None:
     ap.add_argument("--task", choices=["shape", "grasp"], default="shape",
                     help="what the touches serve: the whole shape, or the grasp the library carries onto the view")
     ap.add_argument("--reuse-starts", type=int, default=1, help="episodes per drawn start (the grasp task's are slow)")
-    ap.add_argument("--spread-weight", type=float, default=0.01,
-                    help="the grasp task's first grasp: the carry's spread term (default grasp's, 0.01)")
+    ap.add_argument("--spread-weight", type=float, default=0.0,
+                    help="the grasp task's first grasp: the carry's spread term (default grasp's, 0; the shipped "
+                         "grasp_ppo was trained with 0)")
     ap.add_argument("--n-steps", type=int, default=256, help="PPO rollout steps per environment")
     ap.add_argument("--batch-size", type=int, default=128)
     ap.add_argument("--sensor", choices=["probe", "sdh"], default="probe",

@@ -2,7 +2,7 @@
 
 ``grasp`` (the library's job) verifies its grasp by touch by default, without the spread term: on the held-out
 benchmark (``scripts/bench_hold.py``, two seeds) with the shipped library the verify touches alone hold on 33 of 36
-held-out grasps, with the spread term 26. ``plan`` and ``transfer`` keep the mean shape's objective and no verify
+held-out grasps, with the spread term 28 (library v1 with it, the earlier default: 26). ``plan`` and ``transfer`` keep the mean shape's objective and no verify
 touches unless asked (not benchmarked with them).
 """
 

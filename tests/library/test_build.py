@@ -74,6 +74,23 @@ def test_resume_with_other_settings_is_refused(serial_library, tmp_path):
         build_library("train", tmp_path / "lib", other, serial=True, progress=False)
 
 
+def test_a_build_begun_before_the_texel_choice_was_recorded_resumes_as_nearest(serial_library, tmp_path):
+    """A build folder whose settings do not name carry_texels was begun with the nearest texels: it resumes with
+    ``carry_texels="nearest"`` and is refused with the own texels."""
+    import shutil
+
+    shutil.copytree(serial_library, tmp_path / "lib")
+    f = tmp_path / "lib" / "build" / "settings.json"
+    rec = json.loads(f.read_text())
+    rec["settings"].pop("carry_texels")
+    f.write_text(json.dumps(rec))
+    with pytest.raises(LibraryError, match="other settings"):
+        build_library("train", tmp_path / "lib", TINY, serial=True, progress=False)
+    lib = build_library("train", tmp_path / "lib", BuildSettings(**{**TINY.__dict__, "carry_texels": "nearest"}),
+                        serial=True, progress=False)
+    assert lib.meta["settings"]["carry_texels"] == "nearest"
+
+
 def test_built_library_loads_and_ranks(serial_library):
     lib = GraspLibrary.load(serial_library)
     assert 1 <= len(lib) <= TINY.prototypes

@@ -34,7 +34,7 @@ explorer is aimed at the best one (:meth:`~graspmoduli.exploration.TouchExplorer
 collision samples within 1 cm of the estimate). The observation then has 6 features per candidate (the two more:
 the variance its touch removes at the grasp's points over the largest, and its nearness to the grasp's nearest
 contact). The carry is ``graspmoduli grasp``'s: ``tries`` prototypes at most (default 2) and the objective's spread
-term ``spread_weight`` (default ``grasp``'s, 0.01). An object none of whose prototypes' grasps settles is redrawn
+term ``spread_weight`` (default ``grasp``'s, 0). An object none of whose prototypes' grasps settles is redrawn
 (at most 10 draws per reset). A start with its first grasp costs seconds (the carry), a touch ~0.02 s;
 ``reuse_starts=R`` lets each freshly made start serve the next R − 1 resets that give neither a seed nor an object
 (a copy each time) — for training; a reset with a seed or an object always makes a fresh start.
@@ -66,7 +66,7 @@ The episode terminates after ``touches`` steps (default 10). There is no truncat
 
 ``gymnasium.make("graspmoduli/HapticExploration-v0", object_set="train", touches=10, n_directions=48,
 sensor="probe", reward=None, n_visual=200, kernel="thin_plate", task="shape", library=None, reuse_starts=1,
-spread_weight=0.01, tries=2)``; ``reward`` defaults to the task's
+spread_weight=0.0, tries=2)``; ``reward`` defaults to the task's
 (``"shape"``; the grasp task's is ``"grasp"``, the only one it takes); ``object_set`` is a shipped
 name (``"train"``, ``"heldout"``), a TOML path, or an :class:`~graspmoduli.exploration.ObjectSet`;
 ``sensor`` is ``"probe"`` (a point probe) or ``"sdh"`` (the hand closes its fingers; slower).

@@ -298,6 +298,8 @@ class _Store:
         f = root / "settings.json"
         if f.exists():
             have = json.loads(f.read_text())
+            if isinstance(have.get("settings"), dict):  # a build begun before the choice was recorded
+                have["settings"].setdefault("carry_texels", "nearest")
             if have != want:
                 raise LibraryError(f"{str(root)!r} holds a build with other settings ({have}); use another --out or "
                                    "delete it")

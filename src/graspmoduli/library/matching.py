@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.hands.hand import Hand
 from graspmoduli.library.embedding import Embedding, embed
 from graspmoduli.library.store import Prototype
@@ -52,6 +53,8 @@ class Carried:
     trace: list[HandStep]
     seconds: float
     rows: np.ndarray
+    #: the pad texels each carried grasp was settled with (one dict per row), None where they were re-chosen nearest
+    texels: list[dict] | None = None
 
 
 def carry(hand: Hand, proto: Prototype, query: Embedding, yaw_row: int, target: Observation, *,
@@ -70,14 +73,12 @@ def carry(hand: Hand, proto: Prototype, query: Embedding, yaw_row: int, target: 
     path = fit_shape_pair(obs, target, kernel=kernel)
     x0 = hand.pack_state(grasps.T_world_palm, grasps.q)
     ts = np.linspace(0.0, 1.0, steps + 1)
-    texels = None
-    if own_texels:  # each grasp settles with the pad points its type makes contact with, then rolls
-        texels = [dict(hand.grasp_types[g.get("grasp_type", "three_finger")].contact_texels) for g in proto.grasp_info]
+    texels = _own_texels(hand, proto) if own_texels else None
     first = transfer_hand(path, x0, ts[:1], iters=iters, hand=hand, table_height=table_height, texels=texels,
                           keep_start_texels=own_texels, **objective_kw)[0]
     closed = first.quality > 0
     if not closed.any():
-        return Carried(T, path, x0, [], time.perf_counter() - t0, np.zeros(0, dtype=int))
+        return Carried(T, path, x0, [], time.perf_counter() - t0, np.zeros(0, dtype=int), [] if own_texels else None)
     keep = torch.from_numpy(np.flatnonzero(closed))
     x0, first = x0[keep], first.select(keep)
     if texels is not None:
@@ -85,7 +86,20 @@ def carry(hand: Hand, proto: Prototype, query: Embedding, yaw_row: int, target: 
     trace = [first] + transfer_hand(path, first.x, ts[1:], iters=iters, final_iters=final_iters, track=True,
                                     warm_start=True, hand=hand, table_height=table_height, texels=texels,
                                     keep_start_texels=own_texels, **objective_kw)
-    return Carried(T, path, x0, trace, time.perf_counter() - t0, keep.numpy())
+    return Carried(T, path, x0, trace, time.perf_counter() - t0, keep.numpy(), texels)
+
+
+def _own_texels(hand: Hand, proto: Prototype) -> list[dict]:
+    """Per grasp of ``proto``, the pad texels of its grasp type (``grasp_info``; ``three_finger`` where a grasp
+    records none)."""
+    out = []
+    for i in range(len(proto.grasps)):
+        kind = proto.grasp_info[i].get("grasp_type", "three_finger") if i < len(proto.grasp_info) else "three_finger"
+        if kind not in hand.grasp_types:
+            raise InvalidArgumentError(f"prototype {proto.name}'s grasp {i} is of grasp type {kind!r}, which the "
+                                       f"{hand.name} does not have ({', '.join(hand.grasp_types)})")
+        out.append(dict(hand.grasp_types[kind].contact_texels))
+    return out
 
 
 def carry_nearest(lib, hand: Hand, surface, observation: Observation, table_height: float | None, tries: int,
