@@ -218,8 +218,8 @@ def main() -> None:
         GraspLibrary.load()
         loads.append(time.perf_counter() - t0)
     specs = heldout_specs(args.heldout_draws, args.ycb)
-    records = run_on_ray(run_one, [(s, m, 0, i, args.library) for i, s in enumerate(specs) for m in args.methods], args.workers,
-                         "bench_grasp")
+    records = run_on_ray(run_one, [(s, m, 0, i, args.library) for i, s in enumerate(specs) for m in args.methods],
+                         args.workers, "bench_grasp")
     records.sort(key=lambda r: (r["index"], METHODS.index(r["method"])))
     print(table(records))
     print(f"\nGraspLibrary.load(): median {np.median(loads) * 1000:.0f} ms of 5 (target < 1 s)")

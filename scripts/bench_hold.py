@@ -50,6 +50,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_grasp import YCB, _label, _object, heldout_specs, run_on_ray, wilson  # noqa: E402
 
 from graspmoduli._defaults import (  # noqa: E402
+    CARRY_TEXELS,
     GRASP_RISK_SAMPLES,
     GRASP_SPREAD_WEIGHT,
     GRASP_VERIFY_TOUCHES,
@@ -67,7 +68,6 @@ VARIANTS = {"mean": OFF, "spread": {**OFF, "spread_weight": SPREAD_WEIGHT},
                         "risk_samples": GRASP_RISK_SAMPLES}}
 for _rule in RULES:
     VARIANTS[f"default, {_rule} touches"] = {**VARIANTS["default"], "touch_rule": _rule}
-
 
 
 def run_one(spec, variant: str, seed: int = 0, index: int = 0, library: str | None = None,
@@ -157,7 +157,7 @@ def main() -> None:
                     help="sensing and grasp seeds, each object once per seed (default 0)")
     ap.add_argument("--workers", type=int, default=2, help="local Ray cluster CPUs")
     ap.add_argument("--library", help="grasp library folder (default: the shipped models/grasp_library)")
-    ap.add_argument("--carry-texels", choices=("own", "nearest"),
+    ap.add_argument("--carry-texels", choices=CARRY_TEXELS,
                     help="the texels a carry settles each prototype grasp with (default: as the library was built)")
     ap.add_argument("--builtin", nargs="*", default=[],
                     help="built-in objects at their default sizes, after the held-out ones (e.g. mug box bottle "

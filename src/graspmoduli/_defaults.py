@@ -15,5 +15,10 @@ GRASP_SPREAD_WEIGHT = 0.0
 SPREAD_WEIGHT = 0.01
 #: posterior samples of the estimate over which the library grasp's probability of force closure is reported
 GRASP_RISK_SAMPLES = 32
+#: how a library carry settles a prototype's grasps on the aligned prototype: each with the pad texels its grasp type
+#: makes contact with (``"own"``, a build's default), or with the texels nearest that surface (``"nearest"``, how a
+#: library that does not record the choice was built; a grasp's contacts then move 4-32 mm before the carry starts, a
+#: precision grasp's fingertip contacts to the flat of its pads)
+CARRY_TEXELS = ("own", "nearest")
 #: the SDH's grasp types, in the planner's order (:data:`graspmoduli.hands.sdh.GRASP_TYPES` has their contacts)
 SDH_GRASP_TYPES = ("three_finger", "precision", "power", "pinch")

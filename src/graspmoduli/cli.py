@@ -27,7 +27,13 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from graspmoduli import __version__
-from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_SPREAD_WEIGHT, GRASP_VERIFY_TOUCHES, SDH_GRASP_TYPES
+from graspmoduli._defaults import (
+    CARRY_TEXELS,
+    GRASP_RISK_SAMPLES,
+    GRASP_SPREAD_WEIGHT,
+    GRASP_VERIFY_TOUCHES,
+    SDH_GRASP_TYPES,
+)
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "build_parser", "main"]
@@ -477,7 +483,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--iters", type=_NONNEG_INT, default=100, help="planner annealing steps (default 100)")
     b.add_argument("--refine", type=_POS_INT, default=150, help="planner refinement iterations (default 150)")
     b.add_argument("--seed", type=_NONNEG_INT, default=0, help="seeds the shapes, sensing and planner (default 0)")
-    b.add_argument("--carry-texels", choices=("own", "nearest"), default="own",
+    b.add_argument("--carry-texels", choices=CARRY_TEXELS, default=CARRY_TEXELS[0],
                    help="pad texels a carry settles each prototype grasp with: those of its grasp type (default) or "
                         "those nearest the surface")
     b.add_argument("--name", help="library name (default SET-SHAPES)")

@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 import torch
 
+from graspmoduli._defaults import CARRY_TEXELS
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.library.embedding import Embedding, distances, embed
-from graspmoduli.library.matching import CARRY_TEXELS
 from graspmoduli.library.store import GraspLibrary, LibraryError, Prototype, write_text_atomic
 from graspmoduli.sensing.observation import Observation
 

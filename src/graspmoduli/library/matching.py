@@ -9,11 +9,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from graspmoduli.errors import InvalidArgumentError
+from graspmoduli._defaults import CARRY_TEXELS
 from graspmoduli.hands.hand import Hand
 from graspmoduli.library.embedding import Embedding, embed
 from graspmoduli.library.store import Prototype
 from graspmoduli.planning.criteria import best_candidate
+from graspmoduli.planning.planner import resolve_grasp_types
 from graspmoduli.planning.transfer import HandStep, transfer_hand
 from graspmoduli.sensing.observation import Observation
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
@@ -23,11 +24,6 @@ __all__ = ["CARRY_TEXELS", "TRANSFER_SETTINGS", "Carried", "aim_at_first_grasp",
 
 #: the library's transfer: a near prototype's path is short, so few steps
 TRANSFER_SETTINGS = {"steps": 5, "iters": 20, "final_iters": 40}
-#: how a carry settles a prototype's grasps on the aligned prototype: each with the pad texels its grasp type makes
-#: contact with (``"own"``), or with the texels nearest that surface (``"nearest"``, how a library that does not
-#: record the choice was built; a grasp's contacts then move 4-32 mm before the carry starts, a precision grasp's
-#: fingertip contacts to the flat of its pads)
-CARRY_TEXELS = ("own", "nearest")
 
 
 def built_steps(lib) -> dict:
@@ -91,15 +87,12 @@ def carry(hand: Hand, proto: Prototype, query: Embedding, yaw_row: int, target: 
 
 def _own_texels(hand: Hand, proto: Prototype) -> list[dict]:
     """Per grasp of ``proto``, the pad texels of its grasp type (``grasp_info``; ``three_finger`` where a grasp
-    records none)."""
-    out = []
-    for i in range(len(proto.grasps)):
-        kind = proto.grasp_info[i].get("grasp_type", "three_finger") if i < len(proto.grasp_info) else "three_finger"
-        if kind not in hand.grasp_types:
-            raise InvalidArgumentError(f"prototype {proto.name}'s grasp {i} is of grasp type {kind!r}, which the "
-                                       f"{hand.name} does not have ({', '.join(hand.grasp_types)})")
-        out.append(dict(hand.grasp_types[kind].contact_texels))
-    return out
+    records none) as the planner orders them (:func:`~graspmoduli.planning.planner.resolve_grasp_types`, which
+    refuses a type the hand does not have)."""
+    info = proto.grasp_info
+    kinds = [info[i].get("grasp_type", "three_finger") if i < len(info) else "three_finger"
+             for i in range(len(proto.grasps))]
+    return [dict(t.contact_texels) for t in resolve_grasp_types(hand, kinds, None)]
 
 
 def carry_nearest(lib, hand: Hand, surface, observation: Observation, table_height: float | None, tries: int,

@@ -178,6 +178,8 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     grid_value = path_grid_values(path, bounds, COM_RESOLUTION)
 
     B = x.shape[0]
+    if B == 1 and isinstance(texels, list):  # one element's texels as a list of one: the dict itself
+        texels = texels[0]
     q_floor = torch.full((B,), TRACK_QUALITY, dtype=x.dtype)  # re-bound after every t
 
     def tracked(terms: GraspTerms, rows: torch.Tensor) -> torch.Tensor:
@@ -186,8 +188,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
 
     def roll(surface_t, x: torch.Tensor, current, first: bool):
         """The rolled texels at x: one dict for B = 1, one per element otherwise."""
-        if B == 1:  # one dict, also where one element's texels came as a list of one
-            current = current[0] if isinstance(current, list) else current
+        if B == 1:
             return nearest_texels(hand, surface_t, x, None if first else current, hysteresis, fingers)
         per = current if isinstance(current, list) else [current] * B
         return [nearest_texels(hand, surface_t, x[i : i + 1], None if first else per[i], hysteresis, fingers)
