@@ -21,7 +21,8 @@ then grasped by ``graspmoduli.grasp`` in each variant:
                   on the estimate), grasp_variance (where they remove the most variance at a first grasp's points,
                   carried onto the view alone), grasp_ppo (the policy trained for that task in the touch
                   environment, models/policies/grasp_ppo.zip), grasp_oracle (privileged: where a simulated touch
-                  brings the estimate nearest the real surface at that grasp's contacts; the headroom of any rule).
+                  brings the estimate nearest the real surface at that grasp's contacts; the headroom of any rule);
+  default, N verify touch(es)   the defaults with a budget of 1, 2, 4 or 5 verify touches instead of 3.
 
 ``--library DIR`` grasps from another library than the shipped one (e.g. ``models/grasp_library_v1``),
 ``--carry-texels`` overrides how its carries settle the prototype grasps, ``--builtin NAME ...`` adds built-in
@@ -68,6 +69,8 @@ VARIANTS = {"mean": OFF, "spread": {**OFF, "spread_weight": SPREAD_WEIGHT},
                         "risk_samples": GRASP_RISK_SAMPLES}}
 for _rule in RULES:
     VARIANTS[f"default, {_rule} touches"] = {**VARIANTS["default"], "touch_rule": _rule}
+for _n in (1, 2, 4, 5):  # another verify budget: less time after sensing, or more touches
+    VARIANTS[f"default, {_n} verify touch{'es' if _n > 1 else ''}"] = {**VARIANTS["default"], "verify_touches": _n}
 
 
 def run_one(spec, variant: str, seed: int = 0, index: int = 0, library: str | None = None,

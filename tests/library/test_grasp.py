@@ -6,6 +6,7 @@ import json
 import warnings
 
 import pytest
+import torch
 
 import graspmoduli as gm
 from graspmoduli.cli import EXIT_BAD_INPUT, main
@@ -131,6 +132,16 @@ def test_grasp_verifies_by_touch_and_records_every_round(bottle_grasp, tmp_path)
     assert metrics["verification"]["touches"] == v["touches"] and metrics["posterior"] == r.transfer.posterior
     _figure(tmp_path / "out" / files["verify_figure"])
     assert "verified by" in r.summary()
+    from graspmoduli.hands import load_hand
+    from graspmoduli.pipeline.grasping import grasp_texels
+    from graspmoduli.planning import objective_on
+
+    hand = load_hand("sdh")
+    tex = grasp_texels(r.grasp, hand)  # grasp.json names the texels the final contacts are made with
+    assert tex is not None and list(tex) == v["fingers"]
+    end = r.transfer.path.end  # the touched estimate: the verify carries rolled the texels there
+    at = objective_on(hand, end, end.frame.bounds_world(), tex).terms(r.grasp.state(hand), with_quality=False)
+    torch.testing.assert_close(at.contacts, r.grasp.contacts, rtol=0, atol=1e-9)
 
 
 def test_grasp_without_verify_touches_is_the_mean_shapes(serial_library):

@@ -407,3 +407,25 @@ def test_one_element_with_its_texels_as_a_list_rolls_as_with_a_dict(sphere, plan
     as_list = transfer_hand(path, x, [0.5, 1.0], iters=2, texels=[given], keep_start_texels=True)
     for a, b in zip(as_dict, as_list):
         assert torch.equal(a.x, b.x) and torch.equal(a.terms.contacts, b.terms.contacts)
+
+
+def test_each_step_records_the_texels_that_make_its_contacts(sphere, planned):
+    """A step's ``texels`` are those its contacts were computed with (kept at the first t, rolled after), per element
+    for a batch, and selecting elements selects their texels."""
+    from graspmoduli.hands.sdh import GRASP_TYPES
+    from graspmoduli.planning import objective_on
+
+    x, _, _ = planned
+    hand = load_sdh()
+    given = GRASP_TYPES["power"].contact_texels
+    path = ShapePath(sphere, EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=(0.04, 0.035, 0.05), frame=FRAME))
+    trace = transfer_hand(path, x, [0.5, 1.0], iters=2, texels=given, keep_start_texels=True)
+    assert trace[0].texels == dict(given)
+    for st in trace:
+        at = objective_on(hand, path.at(st.t), FRAME.bounds_world(), st.texels).terms(st.x, with_quality=False)
+        assert torch.allclose(st.terms.contacts, at.contacts, atol=1e-12)
+    _, xb = _knocked_batch(planned)
+    batch = transfer_hand(path, xb, [0.5], iters=2)[0]
+    assert isinstance(batch.texels, list) and len(batch.texels) == xb.shape[0]
+    assert batch.select(1).texels == batch.texels[1]
+    assert batch.select(torch.tensor([2, 0])).texels == [batch.texels[2], batch.texels[0]]

@@ -212,14 +212,14 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
     verification, surface = None, None
     if verify_touches:
         step = HandStep(1.0, x.detach(), np.array([q]), terms.signed_quality.detach().numpy(),
-                        terms.contact_residual.numpy(), terms.penetration.numpy(), 0.0, terms)
+                        terms.contact_residual.numpy(), terms.penetration.numpy(), 0.0, terms, dict(o.contact_texels))
         v, verification = _verify(hand, gp, step, obj, verify_touches, obj.table_height, risk, fingers)
         verification["true_residual_before_m"] = _true_score(hand, obj, x, terms.contacts[0]).residual_m
         x, terms, q, surface = v.step.x, v.step.terms, float(v.step.quality[0]), v.surface
     res, pen = float(terms.contact_residual[0]), float(terms.penetration[0])
     ok = bool(succeeded(q, res, pen))
     pq = _posterior(gp if surface is None else surface, gp.frame.bounds_world(), terms.contacts, risk_samples, seed)
-    texels = o.contact_texels if surface is None else None  # after verify carries the texels have rolled
+    texels = o.contact_texels if surface is None else v.step.texels  # after verify carries: where they rolled to
     grasp = HandGrasp.from_state(hand, x, terms.contacts, terms.normals, [q], object=obj.name, made_by="plan",
                                  extra={"grasp_type": info["grasp_type"], "fingers": fingers,
                                         **({} if texels is None else {"contact_texels": _texels_json(texels)})})
@@ -432,9 +432,12 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
     else:
         chosen_pq = chosen
     posterior = None if pq is None else pq.to_json(chosen_pq)
+    final_texels = last.texels[0] if isinstance(last.texels, list) else last.texels
     final = HandGrasp.from_state(hand, last.x, last.terms.contacts, last.terms.normals, last.quality,
                                  object=target.name, made_by=made_by,
-                                 extra={"source": source.name, "fingers": fingers, **(extra or {})})
+                                 extra={"source": source.name, "fingers": fingers, **(extra or {}),
+                                        **({} if final_texels is None else
+                                           {"contact_texels": _texels_json(final_texels)})})
     x_start = x0[chosen : chosen + 1]
     tex = start_texels[chosen] if isinstance(start_texels, list) else start_texels
     obj0 = _start_objective(hand, path, x_start, table, fingers, tex)

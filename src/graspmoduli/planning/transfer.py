@@ -59,14 +59,21 @@ class HandStep:
     penetration: np.ndarray  # (B,) max penetration of the hand into S_t, metres
     seconds: float  # wall time of this t (the first t's includes the set-up: centre-of-mass grids)
     terms: GraspTerms
+    #: the pad texels that make the contacts at this t: one dict for the whole batch, or one per element
+    texels: dict[str, tuple[str, int]] | list[dict[str, tuple[str, int]]] | None = None
 
     def select(self, rows: int | torch.Tensor) -> HandStep:
         """Batch element ``rows`` (an int: a one-element step) or elements (a LongTensor); the wall time is
         the whole batch's."""
         rows = torch.tensor([rows]) if isinstance(rows, int) else rows
         r = rows.numpy()
+        texels = self.texels
+        if r.dtype == bool:
+            r = np.flatnonzero(r)
+        if isinstance(texels, list):
+            texels = texels[int(r[0])] if r.size == 1 else [texels[int(i)] for i in r]
         return HandStep(self.t, self.x[rows].clone(), self.quality[r], self.signed_quality[r], self.residual[r],
-                        self.penetration[r], self.seconds, self.terms.select(rows))
+                        self.penetration[r], self.seconds, self.terms.select(rows), texels)
 
 
 @reproducible
@@ -244,7 +251,8 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
         clearance = terms.clearance
         q_floor = torch.clamp(TRACK_KEEP * terms.signed_quality.detach(), min=TRACK_QUALITY)
         trace.append(HandStep(t, x.clone(), q, terms.signed_quality.detach().numpy(), terms.contact_residual.numpy(),
-                              terms.penetration.numpy(), time.perf_counter() - t0, terms))
+                              terms.penetration.numpy(), time.perf_counter() - t0, terms,
+                              [dict(d) for d in texels] if isinstance(texels, list) else dict(texels)))
         if progress is not None:
             progress(k + 1, len(ts), f"t={t:.2f} Q={q.max():.3f} res={terms.contact_residual.min() * 1000:.1f}mm")
     return trace
