@@ -22,7 +22,10 @@ then grasped by ``graspmoduli.grasp`` in each variant:
                   carried onto the view alone), grasp_ppo (the policy trained for that task in the touch
                   environment, models/policies/grasp_ppo.zip), grasp_oracle (privileged: where a simulated touch
                   brings the estimate nearest the real surface at that grasp's contacts; the headroom of any rule);
-  default, N verify touch(es)   the defaults with a budget of 1, 2, 4 or 5 verify touches instead of 3.
+  default, N verify touch(es)   the defaults with a budget of 1, 2, 4 or 5 verify touches instead of 3;
+  default, verify carries from the grasp's texels / felt contacts held (W) / felt contacts held or free (W)
+                  the defaults with a variant of the verify rounds' carry (``verify_grasp``'s ``own_texels``,
+                  ``anchor_weight`` W, and ``anchor_keep`` 1: see its docstring).
 
 ``--library DIR`` grasps from another library than the shipped one (e.g. ``models/grasp_library_v1``),
 ``--carry-texels`` overrides how its carries settle the prototype grasps, ``--builtin NAME ...`` adds built-in
@@ -40,6 +43,7 @@ Run:  python scripts/bench_hold.py --json docs/hold_benchmark.json       (~35 mi
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 import time
@@ -71,6 +75,13 @@ for _rule in RULES:
     VARIANTS[f"default, {_rule} touches"] = {**VARIANTS["default"], "touch_rule": _rule}
 for _n in (1, 2, 4, 5):  # another verify budget: less time after sensing, or more touches
     VARIANTS[f"default, {_n} verify touch{'es' if _n > 1 else ''}"] = {**VARIANTS["default"], "verify_touches": _n}
+#: variants of the verify carry (verify_grasp's options; none is grasp's default)
+VERIFY_OPTIONS = {"default, verify carries from the grasp's texels": {"own_texels": True},
+                  "default, felt contacts held (0.05)": {"anchor_weight": 0.05},
+                  "default, felt contacts held (0.3)": {"anchor_weight": 0.3},
+                  "default, felt contacts held or free (0.3)": {"anchor_weight": 0.3, "anchor_keep": 1.0}}
+for _name, _opts in VERIFY_OPTIONS.items():
+    VARIANTS[_name] = {**VARIANTS["default"], "verify_options": _opts}
 
 
 def run_one(spec, variant: str, seed: int = 0, index: int = 0, library: str | None = None,
@@ -87,8 +98,13 @@ def run_one(spec, variant: str, seed: int = 0, index: int = 0, library: str | No
            "extent_m": float(obj.extent.max()),
            "settings": VARIANTS[variant], "carry_texels": carry_texels}
     t0 = time.perf_counter()
+    from graspmoduli.pipeline import grasping
+
+    verify = grasping.verify_grasp
     try:
         settings = {**VARIANTS[variant], "carry_texels": carry_texels}
+        if "verify_options" in settings:  # this task's verify rounds carry with those options (the worker is reused)
+            grasping.verify_grasp = functools.partial(verify, **settings.pop("verify_options"))
         if "touch_rule" in settings:  # the touches are chosen inside grasp, for its first grasp
             r = gm.grasp(obj, touches=5, seed=seed, library=library, **settings)
         else:
@@ -111,6 +127,8 @@ def run_one(spec, variant: str, seed: int = 0, index: int = 0, library: str | No
         rec.update(estimate_success=False, physics=False, error=f"{type(exc).__name__}: {exc}", quality=0.0,
                    true_quality=0.0, true_residual_m=None, touches=5, after_sensing_s=time.perf_counter() - t0,
                    traceback=None if isinstance(exc, gm.pipeline.NoLibraryGraspError) else traceback.format_exc())
+    finally:
+        grasping.verify_grasp = verify
     return rec
 
 

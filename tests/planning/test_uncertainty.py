@@ -166,3 +166,31 @@ def test_posterior_quality_is_seeded_and_batched(hand, box_gp, box_state):
     assert 0.0 <= a.p_force_closure[0] <= 1.0 and a.q_low[0] <= np.median(a.quality[:, 0])
     with pytest.raises(InvalidArgumentError):
         posterior_quality(box_gp, c, obj.z, obj.rho, samples=0)
+
+
+def test_anchor_term_is_the_felt_contacts_squared_distance_and_its_gradient_is_exact(hand, box_gp, box_state):
+    """The felt-contact term adds w · Σ_k |c_k − a_k|² / σ² over the fingers with an anchor (NaN: none, no term), with
+    an exact gradient; all-NaN anchors are the plain objective."""
+    plain = _objective(hand, box_gp, box_state)
+    t = plain.terms(box_state)
+    anchors = t.contacts.detach() + torch.tensor([0.003, -0.002, 0.001], dtype=torch.float64)
+    anchors[0, 1] = float("nan")  # the second finger felt nothing
+    obj = _objective(hand, box_gp, box_state, anchors=anchors, w_anchor=0.2)
+    gap = ((t.contacts - anchors)[0, [0, 2]] ** 2).sum()
+    assert float(obj.terms(box_state).energy - t.energy) == pytest.approx(0.2 * float(gap) / plain.sigma**2, rel=1e-9)
+    none = _objective(hand, box_gp, box_state, anchors=torch.full_like(anchors, float("nan")), w_anchor=0.2)
+    assert torch.equal(none.terms(box_state).energy, t.energy)
+    x = box_state.clone().requires_grad_(True)
+    obj.terms(x).energy.sum().backward()
+    h, fd = 1e-6, []
+    for j in range(x.shape[1]):
+        e = torch.zeros_like(box_state)
+        e[0, j] = h
+        with torch.no_grad():
+            fd.append(float(obj.terms(box_state + e).energy - obj.terms(box_state - e).energy) / (2 * h))
+    fd = torch.tensor(fd, dtype=torch.float64)
+    assert torch.isfinite(x.grad).all() and float((x.grad[0] - fd).norm() / fd.norm()) < 1e-4
+    with pytest.raises(InvalidArgumentError, match="anchors must have shape"):
+        _objective(hand, box_gp, box_state, anchors=anchors[:, :2], w_anchor=0.2)
+    with pytest.raises(InvalidArgumentError, match="w_anchor"):
+        _objective(hand, box_gp, box_state, anchors=anchors, w_anchor=-1.0)

@@ -87,3 +87,59 @@ def test_verify_refuses_bad_budgets(hand, small_box, three_finger_grasp):
         verify_grasp(hand, None, step, small_box.mesh, touches=1)
     with pytest.raises(InvalidArgumentError, match="non-negative"):
         verify_grasp(hand, None, step, small_box.mesh, touches=-1)
+
+
+def _capture_carries(monkeypatch):
+    """Record the keywords of every carry the verify rounds start (the real carry still runs)."""
+    from graspmoduli.planning import verify as verify_mod
+
+    calls = []
+    real = verify_mod.transfer_hand
+
+    def spy(path, x0, ts, **kw):
+        calls.append({"x0": x0.clone(), **kw})
+        return real(path, x0, ts, **kw)
+
+    monkeypatch.setattr(verify_mod, "transfer_hand", spy)
+    return calls
+
+
+@pytest.mark.slow
+def test_verify_carry_options_reach_the_carry(hand, monkeypatch):
+    """own_texels starts each round's carry from the texels that make the grasp's contacts (the step's, then the
+    previous carry's last); anchor_weight holds each finger with a pad contact at its felt point (NaN where a finger
+    felt none), and anchor_keep carries a free copy beside it and keeps one of the two."""
+    import dataclasses
+
+    import graspmoduli as gm
+    from graspmoduli.pipeline.sensing import reconstruct
+
+    obj = _stepped_box()
+    rec = reconstruct(obj, touches=0, seed=0)
+    r = gm.grasp(rec, physics=False, verify_touches=0, risk_samples=0, fallback=False)
+    step, gp = r.transfer.trace[-1], r.transfer.path.end
+    assert isinstance(step.texels, dict) and list(step.texels) == list(hand.fingers)
+
+    calls = _capture_carries(monkeypatch)
+    v = verify_grasp(hand, gp, step, obj.mesh, touches=2, table_height=0.0, own_texels=True)
+    assert len(calls) == len(v.rounds) == 2
+    assert calls[0]["texels"] == step.texels and calls[0]["keep_start_texels"]
+    assert "anchors" not in calls[0]
+
+    calls.clear()
+    v = verify_grasp(hand, gp, step, obj.mesh, touches=1, table_height=0.0, anchor_weight=0.3)
+    felt = v.rounds[0].felt
+    a = calls[0]["anchors"]
+    assert a.shape == (1, 3, 3) and calls[0]["w_anchor"] == 0.3 and "texels" not in calls[0]
+    assert np.isfinite(felt).all(-1).any()
+    for k in range(3):  # the felt contact, or NaN for a finger that felt no pad contact
+        assert (torch.isnan(a[0, k]).all() if not np.isfinite(felt[k]).all() else
+                torch.equal(a[0, k], torch.from_numpy(felt[k])))
+
+    calls.clear()
+    v = verify_grasp(hand, gp, step, obj.mesh, touches=1, table_height=0.0, anchor_weight=0.3, anchor_keep=1.0)
+    a, x0 = calls[0]["anchors"], calls[0]["x0"]
+    assert a.shape == (2, 3, 3) and torch.isnan(a[1]).all() and x0.shape[0] == 2 and torch.equal(x0[0], x0[1])
+    assert v.step.x.shape[0] == 1
+    plain = verify_grasp(hand, gp, dataclasses.replace(step), obj.mesh, touches=1, table_height=0.0)
+    np.testing.assert_array_equal(plain.rounds[0].felt, v.rounds[0].felt)  # the same first touch

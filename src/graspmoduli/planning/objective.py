@@ -31,6 +31,9 @@ variance of f), enters two ways:
 
 With ``w_spread = κ = 0`` (the default) the objective is the mean shape's, term for term.
 
+**Felt contacts** (``anchors``): where a touch felt the real surface under a finger's pad, ``w_anchor · Σ_k |c_k −
+a_k|² / σ²`` keeps that finger's contact at the felt point ``a_k`` (fingers without an anchor: NaN, no term).
+
 Within the limits E is the plain energy (the penalty is 0 and the clamp the identity). Beyond them E(x) =
 E_kin(clamp(q)) + w_l · penalty(q): continuous, with a gradient that points back onto the limits in each
 joint past one, so a box-constrained minimum of the plain energy is a local minimum of E and the
@@ -104,14 +107,28 @@ class HandGraspObjective:
         q_margin, w_margin: the quality margin and the weight of falling below it.
         w_spread: weight of the contacts' spread σ_d (0: off). kappa: the clearance's κ (0: off). Both need a
             surface with ``variance`` and ``variance_gradient``.
+        anchors: ``(B or 1, K, 3)`` world points the contacts are held to (NaN rows: none), with weight
+            ``w_anchor``; None: no such term.
     """
 
     def __init__(self, hand: Hand, surface, center_of_mass: torch.Tensor, torque_radius: float,
                  contact_texels: dict[str, tuple[str, int]], *, mu: float = 0.5, n_edges: int = 8,
                  torsion: float | None = 0.005, table_height: float | None = 0.0, sigma: float = 0.002,
                  w_normal: float = 1.0, w_limits: float = 100.0, w_quality: float = 10.0,
-                 q_margin: float = 0.02, w_margin: float = 0.0, w_spread: float = 0.0, kappa: float = 0.0) -> None:
+                 q_margin: float = 0.02, w_margin: float = 0.0, w_spread: float = 0.0, kappa: float = 0.0,
+                 anchors: torch.Tensor | None = None, w_anchor: float = 0.0) -> None:
         self.hand = hand
+        if not (np.isfinite(w_anchor) and w_anchor >= 0):
+            raise InvalidArgumentError(f"w_anchor must be a finite number >= 0; received {w_anchor!r}")
+        self.w_anchor = float(w_anchor)
+        self.anchors = None
+        if anchors is not None and self.w_anchor:
+            a = torch.as_tensor(anchors, dtype=torch.float64)
+            if a.ndim != 3 or a.shape[1:] != (len(contact_texels if isinstance(contact_texels, dict)
+                                                   else contact_texels[0]), 3):
+                raise InvalidArgumentError(f"anchors must have shape (B, K, 3), one point per finger in contact; "
+                                           f"received {tuple(a.shape)}")
+            self.anchors = a
         self.vg, self.fgh = surface_functions(surface)
         for name, v in (("w_spread", w_spread), ("kappa", kappa)):
             if not (np.isfinite(v) and v >= 0):
@@ -165,6 +182,8 @@ class HandGraspObjective:
         """A shallow copy for the batch elements ``rows`` (LongTensor): per-element texels are indexed, and
         ``sigma`` and the checked samples (``active``) can be changed on the copy without touching this one."""
         sub = copy.copy(self)
+        if self.anchors is not None and self.anchors.shape[0] > 1:
+            sub.anchors = self.anchors[rows]
         if self._pts_b is not None:
             sub.contact_texels = [self.contact_texels[int(i)] for i in rows]
             sub._pts_b = [(li[rows], p[rows], n[rows]) for li, p, n in self._pts_b]
@@ -322,6 +341,10 @@ class HandGraspObjective:
         energy = (d_c**2).sum(-1) / s2 + self.w_normal * (opp**2).sum(-1) + pen_sq / s2
         if self.w_spread:
             energy = energy + self.w_spread * (spread**2).sum(-1) / s2
+        if self.anchors is not None:
+            a = self.anchors.to(c)
+            a = torch.where(torch.isfinite(a).all(-1, keepdim=True), a, c.detach())  # no anchor: no term, no slope
+            energy = energy + self.w_anchor * ((c - a) ** 2).sum((-1, -2)) / s2
         energy = energy + self.w_limits * self.hand.limit_penalty(q)
         if with_quality:
             g = Grasp(c, n_s, self.z.expand(c.shape[0], 3), torque_radius=self.rho)
@@ -361,8 +384,8 @@ class HandGraspObjective:
     def _residuals(self, x: torch.Tensor, jacobian: bool = False):
         import torch.autograd.forward_ad as fwd
 
-        if self.w_spread:
-            raise InvalidArgumentError("the residual form has no spread term; use L-BFGS with w_spread > 0")
+        if self.w_spread or self.anchors is not None:
+            raise InvalidArgumentError("the residual form has no spread or anchor term; use L-BFGS with them")
         q, c, d_c, n_s, opp, pen, clear, _, _ = self._geometry(x)
         lim = torch.relu(self.hand.lower - q) + torch.relu(q - self.hand.upper)
         if not jacobian:

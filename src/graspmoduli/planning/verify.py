@@ -197,12 +197,19 @@ def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, 
 def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3, tolerance: float = VERIFY_TOLERANCE,
                  open_by: float = 0.25, steps: int = 3, iters: int = 20, final_iters: int = 40,
                  free_margin: float = 0.002, max_free: int = 12, patch_radius: float = 0.004,
-                 table_height: float | None = 0.0, fingers=None, **objective_kw) -> Verified:
+                 table_height: float | None = 0.0, fingers=None, own_texels: bool = False,
+                 anchor_weight: float = 0.0, anchor_keep: float | None = None, **objective_kw) -> Verified:
     """Touch at the grasp ``step`` (one element, on GP ``surface``) up to ``touches`` times (see the module
     docstring). ``mesh`` is the real object the hand touches (a trimesh). The input surface is not changed.
     ``fingers``: the grasp's fingers in contact (default every finger of the hand; its contacts are in the hand's
     finger order, as the planner and the transfer make them); only they close, and the carries keep contact with
-    them."""
+    them.
+
+    Variants of the carry (off by default; measured on the held-out benchmark, none held more grasps):
+    ``own_texels`` carries from the texels that make the grasp's contacts (``step.texels``) instead of re-choosing
+    the nearest at the first step; ``anchor_weight`` > 0 holds each finger that felt a pad contact at the felt
+    point (the objective's ``anchors``); with ``anchor_keep`` a free copy is carried beside the anchored one and the
+    anchored is kept where it succeeds on the estimate with at least ``anchor_keep`` times the free one's Q."""
     if int(touches) != touches or touches < 0:
         raise InvalidArgumentError(f"verify touches must be a non-negative integer; received {touches!r}")
     if step.x.shape[0] != 1:
@@ -215,6 +222,9 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
     lower = hand.lower.numpy()
     rounds = []
     current, gp = step, surface
+    texels = step.texels if own_texels else None
+    if isinstance(texels, list):
+        texels = texels[0]
     for r in range(int(touches)):
         t0 = time.perf_counter()
         T, q = hand.split_state(current.x)
@@ -258,9 +268,28 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
             break
         path = ShapePath(gp, new)
         ts = np.linspace(0.0, 1.0, steps + 1)[1:]
-        trace = transfer_hand(path, current.x, ts, iters=iters, final_iters=final_iters, track=True, warm_start=True,
-                              hand=hand, table_height=table_height, fingers=fingers, **objective_kw)
-        current, gp = trace[-1], new
+        kw, x_start = dict(objective_kw), current.x
+        anchored = bool(anchor_weight) and bool(np.isfinite(felt).all(-1).any())
+        if anchored:  # hold each felt finger's contact where it felt (with anchor_keep, a free copy beside it)
+            a = torch.from_numpy(felt)[None]
+            if anchor_keep is not None:
+                a = torch.cat([a, torch.full_like(a, float("nan"))])
+                x_start = current.x.expand(2, -1).clone()
+            kw.update(anchors=a, w_anchor=float(anchor_weight))
+        if texels is not None:
+            kw.update(texels=texels if x_start.shape[0] == 1 else [texels] * x_start.shape[0], keep_start_texels=True)
+        trace = transfer_hand(path, x_start, ts, iters=iters, final_iters=final_iters, track=True, warm_start=True,
+                              hand=hand, table_height=table_height, fingers=fingers, **kw)
+        end = trace[-1]
+        if anchored and anchor_keep is not None:
+            from graspmoduli.planning.criteria import succeeded
+
+            ok = succeeded(end.quality, end.residual, end.penetration)
+            pick = 0 if (ok[0] and (not ok[1] or end.quality[0] >= anchor_keep * end.quality[1])) else 1
+            end = end.select(pick)
+        current, gp = end, new
+        if own_texels:
+            texels = current.texels
         rounds.append(VerifyRound(r, pred, felt, err, False, int(surf.shape[0]), n_free, q_before,
                                   float(current.quality[0]), float(current.residual[0]), time.perf_counter() - t0))
     return Verified(current, gp, rounds)
