@@ -241,7 +241,7 @@ def _cmd_grasp(args: argparse.Namespace) -> int:
     try:
         r = _run("grasp", gm.grasp, obj=_object(args), library=lib, hand=args.hand, touches=args.touches,
                  seed=args.seed, tries=args.tries, physics=not args.no_physics, touch_rule=args.touch_rule,
-                 fallback=not args.no_fallback, **_risk(args))
+                 fallback=not args.no_fallback, carry_texels=args.carry_texels, **_risk(args))
     except NoLibraryGraspError as exc:
         with run_folder(args.out, kind="grasp", seeds={"seed": args.seed}) as tmp:
             write_json(tmp / "metrics.json", {"success": False, "reason": str(exc), "candidates": exc.candidates})
@@ -455,6 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "they remove the most variance at its points), grasp_ppo (the shipped policy trained for that "
                         "task; or a policy .zip trained with --task grasp), grasp_oracle (privileged reference: uses "
                         "the true mesh)")
+    s.add_argument("--carry-texels", choices=CARRY_TEXELS, default=None,
+                   help="pad texels each prototype grasp settles with before it is carried: those of its grasp type "
+                        "(own) or those nearest the surface (nearest); default: as the library was built")
     phys = s.add_mutually_exclusive_group()
     phys.add_argument("--validate", action="store_true",
                       help="check the grasp in MuJoCo on the true mesh (the default; the primary verdict)")

@@ -59,6 +59,30 @@ def test_grasp_refuses_an_unknown_carry_texels_choice(serial_library):
         gm.grasp(make_object("bottle"), library=serial_library, carry_texels="closest")
 
 
+def test_cli_grasp_passes_the_carry_texels_choice(serial_library, tmp_path, monkeypatch, capsys):
+    """`grasp --carry-texels own|nearest` reaches gm.grasp (default None: as the library was built); another word
+    is refused by the parser with exit 2."""
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def spy(**kw):
+        seen.append(kw["carry_texels"])
+        raise Stop
+
+    monkeypatch.setattr(gm, "grasp", spy)
+    base = ["grasp", "--object", "box", "--library", str(serial_library), "--out", str(tmp_path / "g")]
+    for extra, want in (([], None), (["--carry-texels", "nearest"], "nearest"), (["--carry-texels", "own"], "own")):
+        with pytest.raises(Stop):
+            main(base + extra)
+        assert seen[-1] == want
+    capsys.readouterr()
+    assert main(base + ["--carry-texels", "closest"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "closest" in err[0] and err[0].startswith("graspmoduli: error:")
+
+
 def test_a_library_carries_with_the_texels_it_was_built_with(serial_library):
     """A build records how its carries settled the prototype grasps; a library that does not say (built before
     the choice existed) carries with the nearest texels, as it was built."""
@@ -137,11 +161,13 @@ def test_grasp_verifies_by_touch_and_records_every_round(bottle_grasp, tmp_path)
     from graspmoduli.planning import objective_on
 
     hand = load_hand("sdh")
-    tex = grasp_texels(r.grasp, hand)  # grasp.json names the texels the final contacts are made with
+    saved = gm.HandGrasp.load(tmp_path / "out" / files["grasp"])
+    tex = grasp_texels(saved, hand)  # grasp.json names the texels the final contacts are made with
     assert tex is not None and list(tex) == v["fingers"]
     end = r.transfer.path.end  # the touched estimate: the verify carries rolled the texels there
-    at = objective_on(hand, end, end.frame.bounds_world(), tex).terms(r.grasp.state(hand), with_quality=False)
-    torch.testing.assert_close(at.contacts, r.grasp.contacts, rtol=0, atol=1e-9)
+    at = objective_on(hand, end, end.frame.bounds_world(), tex).terms(saved.state(hand), with_quality=False)
+    torch.testing.assert_close(at.contacts, saved.contacts, rtol=0, atol=1e-9)
+    assert trace["steps"][-1]["contact_texels"] == {f: [p, i] for f, (p, i) in tex.items()}
 
 
 def test_grasp_without_verify_touches_is_the_mean_shapes(serial_library):

@@ -137,6 +137,13 @@ def test_a_pinch_plan_keeps_its_two_fingers_through_verify_save_and_transfer(tmp
     back = HandGrasp.load(tmp_path / "plan" / files["grasp"])
     assert back.extra["fingers"] == ["F1", "F3"] and back.extra["grasp_type"] == "pinch"
     assert jobs.grasp_fingers(back, load_hand_sdh()) == ["F1", "F3"]
+    from graspmoduli.planning import objective_on
+
+    tex = jobs.grasp_texels(back, load_hand_sdh())  # where the verify carry rolled the two contacts
+    s = p.verified_surface
+    at = objective_on(load_hand_sdh(), s, s.frame.bounds_world(), tex).terms(back.state(load_hand_sdh()),
+                                                                             with_quality=False)
+    torch.testing.assert_close(at.contacts, back.contacts, rtol=0, atol=1e-9)
     assert p.estimate_success  # (a transfer takes only a source grasp force closed on the source)
     t = jobs.transfer(make_object("sphere"), make_object("cylinder"), grasp=back, steps=2, physics=False)
     assert t.grasp.contacts.shape[1] == 2 and t.grasp.extra["fingers"] == ["F1", "F3"]

@@ -98,7 +98,9 @@ def _capture_carries(monkeypatch):
 
     def spy(path, x0, ts, **kw):
         calls.append({"x0": x0.clone(), **kw})
-        return real(path, x0, ts, **kw)
+        trace = real(path, x0, ts, **kw)
+        calls[-1]["trace"] = trace
+        return trace
 
     monkeypatch.setattr(verify_mod, "transfer_hand", spy)
     return calls
@@ -124,7 +126,10 @@ def test_verify_carry_options_reach_the_carry(hand, monkeypatch):
     v = verify_grasp(hand, gp, step, obj.mesh, touches=2, table_height=0.0, own_texels=True)
     assert len(calls) == len(v.rounds) == 2
     assert calls[0]["texels"] == step.texels and calls[0]["keep_start_texels"]
+    assert calls[1]["texels"] == calls[0]["trace"][-1].texels and calls[1]["keep_start_texels"]
     assert "anchors" not in calls[0]
+    with pytest.raises(InvalidArgumentError, match="own_texels needs"):
+        verify_grasp(hand, gp, dataclasses.replace(step, texels=None), obj.mesh, touches=1, own_texels=True)
 
     calls.clear()
     v = verify_grasp(hand, gp, step, obj.mesh, touches=1, table_height=0.0, anchor_weight=0.3)
@@ -143,3 +148,14 @@ def test_verify_carry_options_reach_the_carry(hand, monkeypatch):
     assert v.step.x.shape[0] == 1
     plain = verify_grasp(hand, gp, dataclasses.replace(step), obj.mesh, touches=1, table_height=0.0)
     np.testing.assert_array_equal(plain.rounds[0].felt, v.rounds[0].felt)  # the same first touch
+    from graspmoduli.planning import verify as verify_mod
+
+    end = calls[0]["trace"][-1]
+    for q_pair, kept in (((0.05, 0.04), 0), ((0.03, 0.04), 1)):  # the anchored is kept at a Q at least the free one's
+
+        def fixed(path, x0, ts, q_pair=q_pair, **kw):
+            return [dataclasses.replace(end, quality=np.array(q_pair), residual=np.zeros(2), penetration=np.zeros(2))]
+
+        monkeypatch.setattr(verify_mod, "transfer_hand", fixed)
+        v = verify_grasp(hand, gp, step, obj.mesh, touches=1, table_height=0.0, anchor_weight=0.3, anchor_keep=1.0)
+        assert torch.equal(v.step.x, end.x[kept : kept + 1]) and v.step.quality.tolist() == [q_pair[kept]]

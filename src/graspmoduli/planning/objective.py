@@ -122,13 +122,13 @@ class HandGraspObjective:
             raise InvalidArgumentError(f"w_anchor must be a finite number >= 0; received {w_anchor!r}")
         self.w_anchor = float(w_anchor)
         self.anchors = None
-        if anchors is not None and self.w_anchor:
+        if anchors is not None:
             a = torch.as_tensor(anchors, dtype=torch.float64)
             if a.ndim != 3 or a.shape[1:] != (len(contact_texels if isinstance(contact_texels, dict)
                                                    else contact_texels[0]), 3):
                 raise InvalidArgumentError(f"anchors must have shape (B, K, 3), one point per finger in contact; "
                                            f"received {tuple(a.shape)}")
-            self.anchors = a
+            self.anchors = a if self.w_anchor else None
         self.vg, self.fgh = surface_functions(surface)
         for name, v in (("w_spread", w_spread), ("kappa", kappa)):
             if not (np.isfinite(v) and v >= 0):
@@ -342,6 +342,9 @@ class HandGraspObjective:
         if self.w_spread:
             energy = energy + self.w_spread * (spread**2).sum(-1) / s2
         if self.anchors is not None:
+            if self.anchors.shape[0] not in (1, c.shape[0]):
+                raise InvalidArgumentError(f"this objective has anchors for {self.anchors.shape[0]} batch elements; "
+                                           f"received x of shape {tuple(x.shape)}")
             a = self.anchors.to(c)
             a = torch.where(torch.isfinite(a).all(-1, keepdim=True), a, c.detach())  # no anchor: no term, no slope
             energy = energy + self.w_anchor * ((c - a) ** 2).sum((-1, -2)) / s2

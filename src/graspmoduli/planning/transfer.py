@@ -220,7 +220,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
             (t1, x1), (t2, x2) = ((s.t, s.x) for s in trace[-2:])
             x_pred = x2 + (t - t2) / (t2 - t1) * (x2 - x1)
             with torch.no_grad():  # both starts in one evaluation (per-element texels: one each)
-                if isinstance(texels, list):
+                if isinstance(texels, list) or (obj.anchors is not None and obj.anchors.shape[0] > 1):
                     e_pred, e_x = obj.terms(x_pred).energy, obj.terms(x).energy
                 else:
                     e_pred, e_x = obj.terms(torch.cat([x_pred, x])).energy.split(x.shape[0])

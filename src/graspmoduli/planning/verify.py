@@ -223,6 +223,8 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
     rounds = []
     current, gp = step, surface
     texels = step.texels if own_texels else None
+    if own_texels and texels is None:
+        raise InvalidArgumentError("own_texels needs a step that records its contact texels (HandStep.texels)")
     if isinstance(texels, list):
         texels = texels[0]
     for r in range(int(touches)):
