@@ -68,6 +68,17 @@ class ScaledVariance:
         return mean + self.eps**0.5 * (self.gp.sample_posterior(x, n, generator) - mean)
 
 
+def _central_differences(obj, x: torch.Tensor, h: float = 1e-6) -> torch.Tensor:
+    """``(state_dim,)`` the energy's gradient at the one state ``x`` by central differences (step ``h``)."""
+    fd = []
+    for j in range(x.shape[1]):
+        e = torch.zeros_like(x)
+        e[0, j] = h
+        with torch.no_grad():
+            fd.append(float(obj.terms(x + e).energy - obj.terms(x - e).energy) / (2 * h))
+    return torch.tensor(fd, dtype=torch.float64)
+
+
 def _objective(hand, surface, x, **kw):
     return objective_on(hand, surface, surface.frame.bounds_world(), nearest_texels(hand, surface, x), **kw)
 
@@ -95,13 +106,7 @@ def test_spread_term_gradient_is_exact(hand, box_gp, box_state):
     assert float(obj.terms(box_state).energy - plain.terms(box_state).energy) > 1e-3  # the term is there
     x = box_state.clone().requires_grad_(True)
     obj.terms(x).energy.sum().backward()
-    h, fd = 1e-6, []
-    for j in range(x.shape[1]):
-        e = torch.zeros_like(box_state)
-        e[0, j] = h
-        with torch.no_grad():
-            fd.append(float(obj.terms(box_state + e).energy - obj.terms(box_state - e).energy) / (2 * h))
-    fd = torch.tensor(fd, dtype=torch.float64)
+    fd = _central_differences(obj, box_state)
     assert float((x.grad[0] - fd).norm() / fd.norm()) < 1e-4  # central differences, h = 1e-6
 
 
@@ -182,13 +187,7 @@ def test_anchor_term_is_the_felt_contacts_squared_distance_and_its_gradient_is_e
     assert torch.equal(none.terms(box_state).energy, t.energy)
     x = box_state.clone().requires_grad_(True)
     obj.terms(x).energy.sum().backward()
-    h, fd = 1e-6, []
-    for j in range(x.shape[1]):
-        e = torch.zeros_like(box_state)
-        e[0, j] = h
-        with torch.no_grad():
-            fd.append(float(obj.terms(box_state + e).energy - obj.terms(box_state - e).energy) / (2 * h))
-    fd = torch.tensor(fd, dtype=torch.float64)
+    fd = _central_differences(obj, box_state)
     assert torch.isfinite(x.grad).all() and float((x.grad[0] - fd).norm() / fd.norm()) < 1e-4
     with pytest.raises(InvalidArgumentError, match="anchors must have shape"):
         _objective(hand, box_gp, box_state, anchors=anchors[:, :2], w_anchor=0.2)

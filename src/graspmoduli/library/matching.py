@@ -41,7 +41,7 @@ def built_steps(lib) -> dict:
 class Carried:
     """A prototype's grasps carried to a target estimate (a batch; ``trace`` is empty when no grasp was still
     force closed after the settle on the aligned prototype; ``rows``: the prototype's grasps the batch holds, in
-    its order)."""
+    its order; the pad texels each was settled with are ``trace[0].texels``)."""
 
     T_align: np.ndarray
     path: ShapePath
@@ -49,8 +49,6 @@ class Carried:
     trace: list[HandStep]
     seconds: float
     rows: np.ndarray
-    #: the pad texels each carried grasp was settled with (one dict per row), None where they were re-chosen nearest
-    texels: list[dict] | None = None
 
 
 def carry(hand: Hand, proto: Prototype, query: Embedding, yaw_row: int, target: Observation, *,
@@ -74,7 +72,7 @@ def carry(hand: Hand, proto: Prototype, query: Embedding, yaw_row: int, target: 
                           keep_start_texels=own_texels, **objective_kw)[0]
     closed = first.quality > 0
     if not closed.any():
-        return Carried(T, path, x0, [], time.perf_counter() - t0, np.zeros(0, dtype=int), [] if own_texels else None)
+        return Carried(T, path, x0, [], time.perf_counter() - t0, np.zeros(0, dtype=int))
     keep = torch.from_numpy(np.flatnonzero(closed))
     x0, first = x0[keep], first.select(keep)
     if texels is not None:
@@ -82,7 +80,7 @@ def carry(hand: Hand, proto: Prototype, query: Embedding, yaw_row: int, target: 
     trace = [first] + transfer_hand(path, first.x, ts[1:], iters=iters, final_iters=final_iters, track=True,
                                     warm_start=True, hand=hand, table_height=table_height, texels=texels,
                                     keep_start_texels=own_texels, **objective_kw)
-    return Carried(T, path, x0, trace, time.perf_counter() - t0, keep.numpy(), texels)
+    return Carried(T, path, x0, trace, time.perf_counter() - t0, keep.numpy())
 
 
 def _own_texels(hand: Hand, proto: Prototype) -> list[dict]:

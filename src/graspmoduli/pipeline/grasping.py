@@ -26,7 +26,7 @@ from graspmoduli.hands.grasp import HandGrasp
 from graspmoduli.hands.hand import Hand, in_hand_order
 from graspmoduli.hands.registry import load_hand
 from graspmoduli.objects.model import ObjectModel
-from graspmoduli.pipeline.results import PlanResult, Reconstruction, TransferResult
+from graspmoduli.pipeline.results import PlanResult, Reconstruction, TransferResult, texels_json
 from graspmoduli.pipeline.sensing import as_object, reconstruct
 from graspmoduli.planning.criteria import best_candidate, check_graspable, succeeded, true_mesh_score
 from graspmoduli.planning.objective import COM_RESOLUTION, objective_on
@@ -72,10 +72,6 @@ def grasp_fingers(grasp: HandGrasp, hand: Hand) -> list[str]:
         raise InvalidArgumentError(f"the grasp's fingers {fingers!r} do not match the {hand.name}'s fingers "
                                    f"{list(hand.fingers)} and its {k} contacts")
     return in_hand_order(hand, fingers)
-
-
-def _texels_json(texels: dict[str, tuple[str, int]]) -> dict[str, list]:
-    return {f: [pad, int(i)] for f, (pad, i) in texels.items()}
 
 
 def grasp_texels(grasp: HandGrasp, hand: Hand) -> dict[str, tuple[str, int]] | None:
@@ -222,7 +218,7 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
     texels = o.contact_texels if surface is None else v.step.texels  # after verify carries: where they rolled to
     grasp = HandGrasp.from_state(hand, x, terms.contacts, terms.normals, [q], object=obj.name, made_by="plan",
                                  extra={"grasp_type": info["grasp_type"], "fingers": fingers,
-                                        **({} if texels is None else {"contact_texels": _texels_json(texels)})})
+                                        **({} if texels is None else {"contact_texels": texels_json(texels)})})
     true = _true_score(hand, obj, x, terms.contacts[0])
     sim = _physics(grasp, obj) if physics else None
     return PlanResult(grasp, ok, q, res, pen, true, reconstruction, hand, _planner_info(info),
@@ -432,12 +428,11 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
     else:
         chosen_pq = chosen
     posterior = None if pq is None else pq.to_json(chosen_pq)
-    final_texels = last.texels[0] if isinstance(last.texels, list) else last.texels
     final = HandGrasp.from_state(hand, last.x, last.terms.contacts, last.terms.normals, last.quality,
                                  object=target.name, made_by=made_by,
                                  extra={"source": source.name, "fingers": fingers, **(extra or {}),
-                                        **({} if final_texels is None else
-                                           {"contact_texels": _texels_json(final_texels)})})
+                                        **({} if last.texels is None else
+                                           {"contact_texels": texels_json(last.texels)})})
     x_start = x0[chosen : chosen + 1]
     tex = start_texels[chosen] if isinstance(start_texels, list) else start_texels
     obj0 = _start_objective(hand, path, x_start, table, fingers, tex)
@@ -447,7 +442,7 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
                                         object=source.name, made_by=source_made_by or
                                         ("plan" if planned is not None else "given"),
                                         extra={"fingers": fingers, **({} if tex is None else
-                                                                      {"contact_texels": _texels_json(tex)})})
+                                                                      {"contact_texels": texels_json(tex)})})
     true = _true_score(hand, target, last.x, last.terms.contacts[0])
     sim = _physics(final, target) if physics else None
     timings = {"plan_time_s": t_plan, "transfer_time_s": float(sum(s.seconds for s in trace)),

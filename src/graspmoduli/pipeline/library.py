@@ -181,7 +181,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         result = transfer_result(hand, c.path, c.trace, c.x0, source, object_model, table, settings, t0, 0.0,
                                  physics=False, made_by="library", source_made_by="library",
                                  verify_touches=verify_touches, objective_kw=risk, risk_samples=risk_samples,
-                                 rank_by_posterior=rank_by_posterior, start_texels=c.texels,
+                                 rank_by_posterior=rank_by_posterior, start_texels=c.trace[0].texels,
                                  extra={"prototype": proto.name, "library": f"{lib.meta.get('name')} "
                                                                             f"v{lib.meta.get('version')}"})
         row = int(c.rows[result.chosen_candidate])  # the prototype's grasp this one was carried from

@@ -50,6 +50,11 @@ def odd_resolution(n: int) -> int:
     return 4 * round((n - 1) / 4) + 1
 
 
+def texels_json(texels: dict[str, tuple[str, int]]) -> dict[str, list]:
+    """``{finger: (pad, texel index)}`` as JSON: ``{finger: [pad, index]}``."""
+    return {f: [pad, int(i)] for f, (pad, i) in texels.items()}
+
+
 def write_json(path: Path, data: dict[str, Any]) -> None:
     """Write ``data`` as indented JSON (to a temporary file, then renamed)."""
     import json
@@ -466,12 +471,11 @@ class TransferResult(_Verdicts):
         n = len(self.trace) - (self.verification is not None)
         for i, s in enumerate(self.trace):
             T, q = self.hand.split_state(s.x[:1])
-            tex = s.texels[0] if isinstance(s.texels, list) else s.texels  # where each contact is on its pad
             steps.append({"t": s.t, "stage": "transfer" if i < n else "after verify touches",
                           "quality": float(s.quality[0]), "signed_quality": float(s.signed_quality[0]),
                           "max_contact_residual_m": float(s.residual[0]), "max_penetration_m": float(s.penetration[0]),
                           "q": q[0].tolist(), "T_world_palm": T[0].tolist(), "time_s": s.seconds,
-                          "contact_texels": None if tex is None else {f: [p, int(j)] for f, (p, j) in tex.items()}})
+                          "contact_texels": None if s.texels is None else texels_json(s.texels)})  # on the pads
         out = {"steps": steps, "units": {"residual": "m", "penetration": "m", "q": "rad"}}
         if self.verification is not None:
             out["verify"] = self.verification

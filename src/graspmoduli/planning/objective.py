@@ -178,6 +178,12 @@ class HandGraspObjective:
         sub._set_texels(contact_texels)
         return sub
 
+    @property
+    def per_element(self) -> bool:
+        """Whether this objective holds data of each batch element (texels or anchors): it then evaluates exactly its
+        batch size, never a concatenation of two batches."""
+        return self._pts_b is not None or (self.anchors is not None and self.anchors.shape[0] > 1)
+
     def subset(self, rows: torch.Tensor) -> HandGraspObjective:
         """A shallow copy for the batch elements ``rows`` (LongTensor): per-element texels are indexed, and
         ``sigma`` and the checked samples (``active``) can be changed on the copy without touching this one."""

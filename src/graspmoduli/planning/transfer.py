@@ -59,8 +59,13 @@ class HandStep:
     penetration: np.ndarray  # (B,) max penetration of the hand into S_t, metres
     seconds: float  # wall time of this t (the first t's includes the set-up: centre-of-mass grids)
     terms: GraspTerms
-    #: the pad texels that make the contacts at this t: one dict for the whole batch, or one per element
+    #: the pad texels that make the contacts at this t: one dict for the whole batch (also for a batch of one), or
+    #: one per element
     texels: dict[str, tuple[str, int]] | list[dict[str, tuple[str, int]]] | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.texels, list) and len(self.texels) == 1:  # one element's texels: the dict itself
+            object.__setattr__(self, "texels", self.texels[0])
 
     def select(self, rows: int | torch.Tensor) -> HandStep:
         """Batch element ``rows`` (an int: a one-element step) or elements (a LongTensor); the wall time is
@@ -68,10 +73,8 @@ class HandStep:
         rows = torch.tensor([rows]) if isinstance(rows, int) else rows
         r = rows.numpy()
         texels = self.texels
-        if r.dtype == bool:
-            r = np.flatnonzero(r)
         if isinstance(texels, list):
-            texels = texels[int(r[0])] if r.size == 1 else [texels[int(i)] for i in r]
+            texels = [texels[int(i)] for i in (np.flatnonzero(r) if r.dtype == bool else r)]
         return HandStep(self.t, self.x[rows].clone(), self.quality[r], self.signed_quality[r], self.residual[r],
                         self.penetration[r], self.seconds, self.terms.select(rows), texels)
 
@@ -220,7 +223,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
             (t1, x1), (t2, x2) = ((s.t, s.x) for s in trace[-2:])
             x_pred = x2 + (t - t2) / (t2 - t1) * (x2 - x1)
             with torch.no_grad():  # both starts in one evaluation (per-element texels: one each)
-                if isinstance(texels, list) or (obj.anchors is not None and obj.anchors.shape[0] > 1):
+                if obj.per_element:
                     e_pred, e_x = obj.terms(x_pred).energy, obj.terms(x).energy
                 else:
                     e_pred, e_x = obj.terms(torch.cat([x_pred, x])).energy.split(x.shape[0])

@@ -225,8 +225,6 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
     texels = step.texels if own_texels else None
     if own_texels and texels is None:
         raise InvalidArgumentError("own_texels needs a step that records its contact texels (HandStep.texels)")
-    if isinstance(texels, list):
-        texels = texels[0]
     for r in range(int(touches)):
         t0 = time.perf_counter()
         T, q = hand.split_state(current.x)
