@@ -34,7 +34,7 @@ from graspmoduli.planning.planner import plan_grasp, resolve_grasp_types
 from graspmoduli.planning.posterior import posterior_quality
 from graspmoduli.planning.transfer import HandStep, check_tracking, nearest_texels, transfer_hand
 from graspmoduli.planning.verify import VERIFY_TOLERANCE, verify_grasp
-from graspmoduli.surfaces.geometry import path_grid_values, surface_functions, volume_centroid
+from graspmoduli.surfaces.geometry import path_grid_values, surface_functions, surface_grid_values, volume_centroid
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 
 __all__ = ["GIVEN_GRASP_TOLERANCE", "grasp_fingers", "grasp_texels", "plan", "transfer"]
@@ -135,7 +135,8 @@ def _posterior(surface, bounds: np.ndarray, contacts: torch.Tensor, samples: int
     ``samples`` is 0), with the same centre of mass as the objective's."""
     if not samples:
         return None
-    z, rho = volume_centroid(surface_functions(surface)[0], bounds, COM_RESOLUTION)
+    z, rho = volume_centroid(surface_functions(surface)[0], bounds, COM_RESOLUTION,
+                             surface_grid_values(surface, bounds, COM_RESOLUTION))
     return posterior_quality(surface, contacts, z, rho, samples=samples, seed=seed)
 
 

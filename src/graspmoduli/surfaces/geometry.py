@@ -8,13 +8,15 @@
 * :func:`project_to_surface` — Newton projection of points onto the zero level set;
 * :func:`volume_centroid` — the centroid of {f < 0} and the largest distance from it to the surface
   (the centre of mass and torque radius of a grasped shape);
-* :func:`path_grid_values` — the grid values of a linear shape path γ(t), from its two cached end grids.
+* :func:`path_grid_values` — the grid values of a linear shape path γ(t), from its two cached end grids;
+  :func:`surface_grid_values` — one surface's (a GP's kept while it is unchanged).
 
 Sign convention: f < 0 inside, f = 0 on the surface, f > 0 outside.
 """
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable
 
 import numpy as np
@@ -25,7 +27,7 @@ from graspmoduli.surfaces.base import hessian_by_differences, value_and_gradient
 from graspmoduli.surfaces.level_sets import grid_points
 
 __all__ = ["SurfaceDistance", "normalised_distance", "path_grid_values", "project_to_surface", "surface_functions",
-           "volume_centroid"]
+           "surface_grid_values", "volume_centroid"]
 
 ValueGrad = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
@@ -128,19 +130,57 @@ def volume_centroid(value_and_gradient: ValueGrad, bounds: np.ndarray, resolutio
     return z, float(torch.linalg.norm(proj - z, dim=-1).max())
 
 
+def _gp_state(surface) -> tuple | None:
+    """What a GP surface's values depend on (its α, kernel hyperparameters and frame), for :func:`surface_grid_values`'s
+    cache; None for any other surface (not cached per surface)."""
+    from graspmoduli.surfaces.gp import GPImplicitSurface
+
+    if not isinstance(surface, GPImplicitSurface):
+        return None
+    kernel = tuple(t.detach().clone() for t in (*surface.kernel.parameters(), *surface.kernel.buffers()))
+    return surface.alpha, kernel, surface.frame
+
+
+def _same_state(a: tuple, b: tuple) -> bool:
+    return (a[0] is b[0] and len(a[1]) == len(b[1]) and all(torch.equal(u, v) for u, v in zip(a[1], b[1]))
+            and a[2].same_as(b[2]))
+
+
+#: surface -> {(bounds, resolution): (state, values)}: GP surfaces' grid values while the surface is unchanged
+_GRIDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def surface_grid_values(surface, bounds: np.ndarray, resolution: int) -> torch.Tensor:
+    """``(resolution³,)`` values of ``surface`` on :func:`~graspmoduli.surfaces.level_sets.grid_points` ``(bounds,
+    resolution)``, flattened. A GP surface's are kept (on a weak reference to it) and reused while its α, kernel and
+    frame are those they were computed with — the centre-of-mass grid of every path and posterior check that shares
+    the surface (a verify round's new estimate is the next round's start) is evaluated once."""
+    key = (np.asarray(bounds, dtype=float).tobytes(), int(resolution))
+    state = _gp_state(surface)
+    if state is not None:
+        hit = _GRIDS.get(surface, {}).get(key)
+        if hit is not None and _same_state(hit[0], state):
+            return hit[1]
+    values = surface.value(grid_points(bounds, resolution).reshape(-1, 3))
+    if state is not None:
+        _GRIDS.setdefault(surface, {})[key] = (state, values)
+    return values
+
+
 def path_grid_values(path, bounds: np.ndarray, resolution: int) -> Callable[[float], torch.Tensor | None]:
     """``t -> values of γ(t) on the grid``: for a linear :class:`~graspmoduli.surfaces.ShapePath` both ends
     are evaluated once and mixed per t; for any other path it returns None (evaluate per t).
 
     The two end grids are kept on the path (keyed by its ends, the bounds and the resolution), so a
-    second call on the same path — the transfer after the source grasp's settle — evaluates nothing."""
+    second call on the same path — the transfer after the source grasp's settle — evaluates nothing; a GP end's
+    grid is also kept on the surface (:func:`surface_grid_values`), so another path that shares it reuses it."""
     if not (hasattr(path, "start") and hasattr(path, "end")):
         return lambda t: None
     key = (id(path.start), id(path.end), np.asarray(bounds, dtype=float).tobytes(), int(resolution))
     cache = path.__dict__.setdefault("_grid_values_cache", {})
     if key not in cache:
-        pts = grid_points(bounds, resolution).reshape(-1, 3)
         cache.clear()
-        cache[key] = (path.start.value(pts), path.end.value(pts))
+        cache[key] = (surface_grid_values(path.start, bounds, resolution),
+                      surface_grid_values(path.end, bounds, resolution))
     v1, v2 = cache[key]
     return lambda t: (1 - t) * v1 + t * v2
