@@ -25,7 +25,9 @@ then grasped by ``graspmoduli.grasp`` in each variant:
   default, N verify touch(es)   the defaults with a budget of 1, 2, 4 or 5 verify touches instead of 3;
   default, verify carries from the grasp's texels / felt contacts held (W) / felt contacts held or free (W)
                   the defaults with a variant of the verify rounds' carry (``verify_grasp``'s ``own_texels``,
-                  ``anchor_weight`` W, and ``anchor_keep`` 1: see its docstring).
+                  ``anchor_weight`` W, and ``anchor_keep`` 1: see its docstring);
+  default, verify polishes the last round only / retries at t = 1 only / both
+                  lighter verify carries (``verify_grasp``'s ``polish_last_only`` and ``retry_last_only``).
 
 ``--library DIR`` grasps from another library than the shipped one (e.g. ``models/grasp_library_v1``),
 ``--carry-texels`` overrides how its carries settle the prototype grasps, ``--builtin NAME ...`` adds built-in
@@ -79,7 +81,11 @@ for _n in (1, 2, 4, 5):  # another verify budget: less time after sensing, or mo
 VERIFY_OPTIONS = {"default, verify carries from the grasp's texels": {"own_texels": True},
                   "default, felt contacts held (0.05)": {"anchor_weight": 0.05},
                   "default, felt contacts held (0.3)": {"anchor_weight": 0.3},
-                  "default, felt contacts held or free (0.3)": {"anchor_weight": 0.3, "anchor_keep": 1.0}}
+                  "default, felt contacts held or free (0.3)": {"anchor_weight": 0.3, "anchor_keep": 1.0},
+                  "default, verify polishes the last round only": {"polish_last_only": True},
+                  "default, verify retries at t = 1 only": {"retry_last_only": True},
+                  "default, verify polishes the last round and retries at t = 1 only":
+                      {"polish_last_only": True, "retry_last_only": True}}
 for _name, _opts in VERIFY_OPTIONS.items():
     VARIANTS[_name] = {**VARIANTS["default"], "verify_options": _opts}
 

@@ -196,6 +196,39 @@ def test_tracking_transfer_needs_fewer_evaluations(sphere, planned, monkeypatch)
         transfer_hand(path, x, [0.0, 1.0], track=True, method="adam")
 
 
+def test_an_unpolished_carry_and_retries_at_the_last_step_only(sphere, planned, monkeypatch):
+    """polish=False ends the carry at t = 1 as at the steps before it (iters, the tracking stop); retry_last_only
+    retries only at t = 1. Every step is made to fail the success rule here, so each t retries where it may."""
+    x, _, _ = planned
+    ell = EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=(0.04, 0.035, 0.05), frame=FRAME)
+    path = ShapePath(sphere, ell)
+    import graspmoduli.planning.transfer as ht
+
+    calls = []
+    real = ht.minimize
+
+    def spy(obj, x0, **k):
+        calls.append((k["iters"], k["until"] is not None))
+        return real(obj, x0, **k)
+
+    monkeypatch.setattr(ht, "minimize", spy)
+    ts = [0.5, 1.0]
+    transfer_hand(path, x, ts, track=True, final_iters=30)
+    polished = list(calls)
+    calls.clear()
+    transfer_hand(path, x, ts, track=True, final_iters=30, polish=False)
+    assert polished[-1] == (30, False) and calls[-1] == (20, True)
+    assert calls[:-1] == polished[:-1]  # the steps before t = 1 are the same
+
+    monkeypatch.setattr(ht, "succeeded", lambda q, r, p: np.zeros(len(q), dtype=bool))
+    calls.clear()
+    transfer_hand(path, x, ts, track=True, final_iters=30, retries=2)
+    assert calls == [(20, True)] * 3 + [(30, False)] * 3
+    calls.clear()
+    transfer_hand(path, x, ts, track=True, final_iters=30, retries=2, retry_last_only=True)
+    assert calls == [(20, True)] + [(30, False)] * 3
+
+
 def test_restrict_by_clearance_equals_restrict_to_near(planned):
     x, obj, _ = planned
     obj.active = None

@@ -159,3 +159,49 @@ def test_verify_carry_options_reach_the_carry(hand, monkeypatch):
         monkeypatch.setattr(verify_mod, "transfer_hand", fixed)
         v = verify_grasp(hand, gp, step, obj.mesh, touches=1, table_height=0.0, anchor_weight=0.3, anchor_keep=1.0)
         assert torch.equal(v.step.x, end.x[kept : kept + 1]) and v.step.quality.tolist() == [q_pair[kept]]
+
+
+@pytest.mark.slow
+def test_polish_last_only_polishes_the_grasp_that_is_kept(hand, monkeypatch):
+    """With polish_last_only the rounds that another touch follows end their carries unpolished and the last round
+    polishes; when the fingers agree before the budget is spent, the grasp is polished on the final estimate."""
+    import dataclasses
+
+    import graspmoduli as gm
+    from graspmoduli.pipeline.sensing import reconstruct
+    from graspmoduli.planning import verify as verify_mod
+
+    obj = _stepped_box()
+    rec = reconstruct(obj, touches=0, seed=0)
+    r = gm.grasp(rec, physics=False, verify_touches=0, risk_samples=0, fallback=False)
+    step, gp = r.transfer.trace[-1], r.transfer.path.end
+    calls = []
+    real = verify_mod.transfer_hand
+
+    def spy(path, x0, ts, **kw):
+        calls.append({"ts": list(ts), "polish": kw.get("polish", True), "retry": kw.get("retry_last_only", False),
+                      "path": path})
+        return real(path, x0, ts, **kw)
+
+    monkeypatch.setattr(verify_mod, "transfer_hand", spy)
+    v = verify_grasp(hand, gp, step, obj.mesh, touches=2, table_height=0.0, polish_last_only=True,
+                     retry_last_only=True)
+    assert len(v.rounds) == 2 and not any(rd.agreed for rd in v.rounds)
+    assert [c["polish"] for c in calls] == [False, True] and all(c["retry"] for c in calls)
+    assert v.step is not None and v.rounds[-1].quality_after == float(v.step.quality[0])
+
+    calls.clear()
+    real_close = verify_mod.close_along
+    n_close = []
+
+    def agree_second(*a, **k):  # the second touch agrees: the rounds end before the last one's polish
+        touches = real_close(*a, **k)
+        n_close.append(1)
+        return [dataclasses.replace(t, error=0.0) for t in touches] if len(n_close) == 2 else touches
+
+    monkeypatch.setattr(verify_mod, "close_along", agree_second)
+    v = verify_grasp(hand, gp, step, obj.mesh, touches=3, table_height=0.0, polish_last_only=True)
+    assert [rd.agreed for rd in v.rounds] == [False, True]
+    assert [c["polish"] for c in calls] == [False, True] and calls[-1]["ts"] == [1.0]
+    assert calls[-1]["path"].start is v.surface and calls[-1]["path"].end is v.surface  # on the final estimate
+    assert float(v.step.quality[0]) > 0

@@ -126,6 +126,7 @@ def check_tracking(track: bool, method: str) -> None:
 @reproducible
 def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = "lbfgs", iters: int = 20,
                   final_iters: int | None = None, track: bool = False, retries: int = 2,
+                  polish: bool = True, retry_last_only: bool = False,
                   texels: dict[str, tuple[str, int]] | None = None, hand: Hand | str | None = None,
                   fingers=None, rolling: bool = True, keep_start_texels: bool = False, hysteresis: float = 0.0,
                   predictor: bool = True, warm_start: bool = True,
@@ -142,7 +143,8 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     ``TRACK_PENETRATION`` (half the success tolerances), Q above ``TRACK_QUALITY`` and above
     ``TRACK_KEEP`` (3/4) of the previous t's Q, tested at every point the optimiser evaluates — rather
     than spending all ``iters`` on raising Q; the last t (the grasp that is returned) gets the full
-    ``final_iters``.
+    ``final_iters``. Without ``polish`` the last t is treated as the others (``iters``, and with ``track`` the
+    same stop): for a carry whose grasp is carried again before it is used.
 
     With ``rolling`` (default) each finger's contact texel is re-chosen at every t as the one nearest the
     surface and facing it (:func:`nearest_texels`), so contacts roll along the pads. Without it the texels stay those given.
@@ -166,7 +168,8 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     At a t where a grasp is not yet successful (Q <= 0, residual or penetration >= 2 mm) the optimiser
     is restarted from where it stopped, at most ``retries`` more times, each time with the residual
     scale σ halved (contact and penetration penalties 4× stronger) and the samples re-selected: a penalty
-    method trades a violation ∝ σ² against quality, and the restart also drops L-BFGS's stale curvature.
+    method trades a violation ∝ σ² against quality, and the restart also drops L-BFGS's stale curvature. With
+    ``retry_last_only`` only the last t retries; every t before it makes one attempt.
 
     Joint limits: a start past a limit is projected onto it (:meth:`~graspmoduli.hands.Hand.project_state`),
     and every step's states are within the limits (the optimisers keep them). The result does not depend on
@@ -210,6 +213,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     for k, t in enumerate(ts):
         t0 = time.perf_counter() if k else t_setup
         last = k == len(ts) - 1
+        polished = last and polish  # the returned grasp's full optimisation (no tracking stop)
         surface_t = path.at(t)
         if rolling and not (k == 0 and keep_start_texels):
             texels = roll(surface_t, x, texels, k == 0)
@@ -233,13 +237,13 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
                 if clearance is None:
                     obj.restrict_to_near(x, RESTRICT_MARGIN)
         todo = torch.arange(B)  # the elements still to optimise at this t
-        for attempt in range(1 + max(0, retries)):
+        for attempt in range(1 + max(0, retries) if (last or not retry_last_only) else 1):
             sub = obj.subset(todo)
             if attempt:
                 sub.sigma = sigma * 0.5**attempt  # a retry tightens the contact and penetration penalties 4x
                 sub.restrict_to_near(x[todo], RESTRICT_MARGIN)
-            until = None if (last or not track) else (lambda terms, rows, todo=todo: tracked(terms, todo[rows]))
-            x_new, _ = minimize(sub, x[todo], method=method, iters=final_iters if (last and final_iters) else iters,
+            until = None if (polished or not track) else (lambda terms, rows, todo=todo: tracked(terms, todo[rows]))
+            x_new, _ = minimize(sub, x[todo], method=method, iters=final_iters if (polished and final_iters) else iters,
                                 until=until, memory=None if memory is None else [memory[int(i)] for i in todo])
             x = x.clone()
             x[todo] = x_new

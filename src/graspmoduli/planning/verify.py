@@ -198,7 +198,8 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
                  open_by: float = 0.25, steps: int = 3, iters: int = 20, final_iters: int = 40,
                  free_margin: float = 0.002, max_free: int = 12, patch_radius: float = 0.004,
                  table_height: float | None = 0.0, fingers=None, own_texels: bool = False,
-                 anchor_weight: float = 0.0, anchor_keep: float | None = None, **objective_kw) -> Verified:
+                 anchor_weight: float = 0.0, anchor_keep: float | None = None, polish_last_only: bool = False,
+                 retry_last_only: bool = False, **objective_kw) -> Verified:
     """Touch at the grasp ``step`` (one element, on GP ``surface``) up to ``touches`` times (see the module
     docstring). ``mesh`` is the real object the hand touches (a trimesh). The input surface is not changed.
     ``fingers``: the grasp's fingers in contact (default every finger of the hand; its contacts are in the hand's
@@ -209,7 +210,14 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
     ``own_texels`` carries from the texels that make the grasp's contacts (``step.texels``) instead of re-choosing
     the nearest at the first step; ``anchor_weight`` > 0 holds each finger that felt a pad contact at the felt
     point (the objective's ``anchors``); with ``anchor_keep`` a free copy is carried beside the anchored one and the
-    anchored is kept where it succeeds on the estimate with at least ``anchor_keep`` times the free one's Q."""
+    anchored is kept where it succeeds on the estimate with at least ``anchor_keep`` times the free one's Q.
+
+    Lighter carries (off by default): with ``polish_last_only`` a round that another touch follows ends its carry
+    at t = 1 as at the steps before it (``iters``, stopping once the grasp is back in the tracking region) instead
+    of spending ``final_iters`` on Q; only the last round's carry is polished — or, when the rounds end early (the
+    fingers agree, or nothing was felt), the grasp is polished on the final estimate then. With
+    ``retry_last_only`` a carry's steps before t = 1 make one attempt each
+    (:func:`~graspmoduli.planning.transfer.transfer_hand`'s ``retry_last_only``)."""
     if int(touches) != touches or touches < 0:
         raise InvalidArgumentError(f"verify touches must be a non-negative integer; received {touches!r}")
     if step.x.shape[0] != 1:
@@ -225,6 +233,7 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
     texels = step.texels if own_texels else None
     if own_texels and texels is None:
         raise InvalidArgumentError("own_texels needs a step that records its contact texels (HandStep.texels)")
+    polished = True  # the grasp given is a finished one
     for r in range(int(touches)):
         t0 = time.perf_counter()
         T, q = hand.split_state(current.x)
@@ -278,8 +287,10 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
             kw.update(anchors=a, w_anchor=float(anchor_weight))
         if texels is not None:
             kw.update(texels=texels if x_start.shape[0] == 1 else [texels] * x_start.shape[0], keep_start_texels=True)
+        polished = not (polish_last_only and r < int(touches) - 1)  # another touch follows: no polish
         trace = transfer_hand(path, x_start, ts, iters=iters, final_iters=final_iters, track=True, warm_start=True,
-                              hand=hand, table_height=table_height, fingers=fingers, **kw)
+                              polish=polished, retry_last_only=retry_last_only, hand=hand, table_height=table_height,
+                              fingers=fingers, **kw)
         end = trace[-1]
         if anchored and anchor_keep is not None:
             from graspmoduli.planning.criteria import succeeded
@@ -292,4 +303,10 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
             texels = current.texels
         rounds.append(VerifyRound(r, pred, felt, err, False, int(surf.shape[0]), n_free, q_before,
                                   float(current.quality[0]), float(current.residual[0]), time.perf_counter() - t0))
+    if not polished:  # the rounds ended before the last one's polish: polish the grasp on the final estimate
+        kw = dict(objective_kw)
+        if texels is not None:
+            kw.update(texels=texels, keep_start_texels=True)
+        current = transfer_hand(ShapePath(gp, gp), current.x, [1.0], iters=iters, final_iters=final_iters, track=True,
+                                warm_start=True, hand=hand, table_height=table_height, fingers=fingers, **kw)[-1]
     return Verified(current, gp, rounds)
