@@ -164,7 +164,8 @@ def test_verify_carry_options_reach_the_carry(hand, monkeypatch):
 @pytest.mark.slow
 def test_polish_last_only_polishes_the_grasp_that_is_kept(hand, monkeypatch):
     """With polish_last_only the rounds that another touch follows end their carries unpolished and the last round
-    polishes; when the fingers agree before the budget is spent, the grasp is polished on the final estimate."""
+    polishes; a grasp the fingers agree with is kept as touched; when a touch feels nothing to update the estimate
+    with, the grasp is polished on the final estimate."""
     import dataclasses
 
     import graspmoduli as gm
@@ -179,29 +180,40 @@ def test_polish_last_only_polishes_the_grasp_that_is_kept(hand, monkeypatch):
     real = verify_mod.transfer_hand
 
     def spy(path, x0, ts, **kw):
+        trace = real(path, x0, ts, **kw)
         calls.append({"ts": list(ts), "polish": kw.get("polish", True), "retry": kw.get("retry_last_only", False),
-                      "path": path})
-        return real(path, x0, ts, **kw)
+                      "path": path, "end": trace[-1]})
+        return trace
 
     monkeypatch.setattr(verify_mod, "transfer_hand", spy)
     v = verify_grasp(hand, gp, step, obj.mesh, touches=2, table_height=0.0, polish_last_only=True,
                      retry_last_only=True)
     assert len(v.rounds) == 2 and not any(rd.agreed for rd in v.rounds)
     assert [c["polish"] for c in calls] == [False, True] and all(c["retry"] for c in calls)
-    assert v.step is not None and v.rounds[-1].quality_after == float(v.step.quality[0])
+    assert v.step is calls[-1]["end"]
 
-    calls.clear()
     real_close = verify_mod.close_along
     n_close = []
 
-    def agree_second(*a, **k):  # the second touch agrees: the rounds end before the last one's polish
-        touches = real_close(*a, **k)
-        n_close.append(1)
-        return [dataclasses.replace(t, error=0.0) for t in touches] if len(n_close) == 2 else touches
+    def second_touch(change):
+        def close(*a, **k):
+            touches = real_close(*a, **k)
+            n_close.append(1)
+            return [change(t) for t in touches] if len(n_close) % 2 == 0 else touches
+        return close
 
-    monkeypatch.setattr(verify_mod, "close_along", agree_second)
+    calls.clear()  # the second touch agrees: the grasp it confirmed is kept, unpolished
+    monkeypatch.setattr(verify_mod, "close_along", second_touch(lambda t: dataclasses.replace(t, error=0.0)))
     v = verify_grasp(hand, gp, step, obj.mesh, touches=3, table_height=0.0, polish_last_only=True)
     assert [rd.agreed for rd in v.rounds] == [False, True]
+    assert [c["polish"] for c in calls] == [False] and v.step is calls[0]["end"]
+
+    calls.clear()  # the second touch feels nothing: the grasp is polished on the final estimate
+    n_close.clear()
+    nothing = lambda t: dataclasses.replace(t, point=None, normal=None, stall=None, swept=np.zeros((0, 3)))  # noqa: E731
+    monkeypatch.setattr(verify_mod, "close_along", second_touch(nothing))
+    v = verify_grasp(hand, gp, step, obj.mesh, touches=3, table_height=0.0, polish_last_only=True)
+    assert len(v.rounds) == 2 and v.rounds[-1].added_surface == 0 and v.rounds[-1].quality_after is None
     assert [c["polish"] for c in calls] == [False, True] and calls[-1]["ts"] == [1.0]
     assert calls[-1]["path"].start is v.surface and calls[-1]["path"].end is v.surface  # on the final estimate
-    assert float(v.step.quality[0]) > 0
+    assert v.step is calls[-1]["end"]

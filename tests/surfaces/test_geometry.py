@@ -78,3 +78,11 @@ def test_a_gp_surfaces_grid_is_evaluated_once_for_every_path_that_shares_it(monk
     assert torch.equal(surface_grid_values(c, bounds, 10), real(c, grid)) and len(calls) == n + 1
     surface_grid_values(a, bounds, 12)  # another grid is another entry
     assert calls[-1] == id(a)
+    for change in (lambda s: setattr(s, "prior_mean", s.prior_mean + 0.25),  # everything the mean depends on
+                   lambda s: s.alpha.mul_(1.01),
+                   lambda s: s.kernel.R.mul_(1.01)):
+        with torch.no_grad():
+            change(c)
+        n = len(calls)
+        assert torch.equal(surface_grid_values(c, bounds, 10), real(c, grid)) and len(calls) == n + 1
+        assert torch.equal(surface_grid_values(c, bounds, 10), real(c, grid)) and len(calls) == n + 1  # kept again

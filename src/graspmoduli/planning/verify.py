@@ -214,8 +214,9 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
 
     Lighter carries (off by default): with ``polish_last_only`` a round that another touch follows ends its carry
     at t = 1 as at the steps before it (``iters``, stopping once the grasp is back in the tracking region) instead
-    of spending ``final_iters`` on Q; only the last round's carry is polished — or, when the rounds end early (the
-    fingers agree, or nothing was felt), the grasp is polished on the final estimate then. With
+    of spending ``final_iters`` on Q; only the last round's carry is polished — or, when a touch felt nothing to
+    update the estimate with, the grasp is polished on the final estimate then (a grasp the fingers agreed with is
+    kept as it was touched: that one was confirmed on the object). With
     ``retry_last_only`` a carry's steps before t = 1 make one attempt each
     (:func:`~graspmoduli.planning.transfer.transfer_hand`'s ``retry_last_only``)."""
     if int(touches) != touches or touches < 0:
@@ -247,6 +248,7 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
         q_before = float(current.quality[0])
         if agreed:
             rounds.append(VerifyRound(r, pred, felt, err, True, 0, 0, q_before, None, None, time.perf_counter() - t0))
+            polished = True  # the grasp the fingers agreed with is the one kept
             break
         # the update: felt contacts on the surface, swept pad positions that the estimate put inside as free
         surf = _patches([t for t in felt_fingers if t.point is not None], patch_radius)
@@ -303,7 +305,7 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
             texels = current.texels
         rounds.append(VerifyRound(r, pred, felt, err, False, int(surf.shape[0]), n_free, q_before,
                                   float(current.quality[0]), float(current.residual[0]), time.perf_counter() - t0))
-    if not polished:  # the rounds ended before the last one's polish: polish the grasp on the final estimate
+    if not polished:  # nothing to update with before the last round's polish: polish the grasp on the final estimate
         kw = dict(objective_kw)
         if texels is not None:
             kw.update(texels=texels, keep_start_texels=True)

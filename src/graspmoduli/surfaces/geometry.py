@@ -131,19 +131,23 @@ def volume_centroid(value_and_gradient: ValueGrad, bounds: np.ndarray, resolutio
 
 
 def _gp_state(surface) -> tuple | None:
-    """What a GP surface's values depend on (its α, kernel hyperparameters and frame), for :func:`surface_grid_values`'s
-    cache; None for any other surface (not cached per surface)."""
+    """What a GP surface's mean depends on — its α (the tensor and its in-place version), training inputs, prior
+    mean, kernel hyperparameters and frame — for :func:`surface_grid_values`'s cache; None for any other surface
+    (not cached per surface)."""
     from graspmoduli.surfaces.gp import GPImplicitSurface
 
     if not isinstance(surface, GPImplicitSurface):
         return None
     kernel = tuple(t.detach().clone() for t in (*surface.kernel.parameters(), *surface.kernel.buffers()))
-    return surface.alpha, kernel, surface.frame
+    f = surface.frame
+    return (surface.alpha, surface.alpha._version, surface.train_x, surface.train_x._version,
+            float(surface.prior_mean), kernel, (np.array(f.center, dtype=float), float(f.scale), float(f.side)))
 
 
 def _same_state(a: tuple, b: tuple) -> bool:
-    return (a[0] is b[0] and len(a[1]) == len(b[1]) and all(torch.equal(u, v) for u, v in zip(a[1], b[1]))
-            and a[2].same_as(b[2]))
+    return (a[0] is b[0] and a[1] == b[1] and a[2] is b[2] and a[3] == b[3] and a[4] == b[4]
+            and len(a[5]) == len(b[5]) and all(torch.equal(u, v) for u, v in zip(a[5], b[5]))
+            and np.array_equal(a[6][0], b[6][0]) and a[6][1:] == b[6][1:])
 
 
 #: surface -> {(bounds, resolution): (state, values)}: GP surfaces' grid values while the surface is unchanged
@@ -152,9 +156,11 @@ _GRIDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 def surface_grid_values(surface, bounds: np.ndarray, resolution: int) -> torch.Tensor:
     """``(resolution³,)`` values of ``surface`` on :func:`~graspmoduli.surfaces.level_sets.grid_points` ``(bounds,
-    resolution)``, flattened. A GP surface's are kept (on a weak reference to it) and reused while its α, kernel and
-    frame are those they were computed with — the centre-of-mass grid of every path and posterior check that shares
-    the surface (a verify round's new estimate is the next round's start) is evaluated once."""
+    resolution)``, flattened (``surface.value``). A GP surface's are kept (on a weak reference to it) and reused
+    while its α, training inputs, prior mean, kernel and frame are those they were computed with (a refit, an added
+    observation or an in-place change of α is seen) — the centre-of-mass grid of every path and posterior check that
+    shares the surface (a verify round's new estimate is the next round's start) is evaluated once. The tensor
+    returned may be the kept one: read it, do not modify it."""
     key = (np.asarray(bounds, dtype=float).tobytes(), int(resolution))
     state = _gp_state(surface)
     if state is not None:
@@ -171,16 +177,22 @@ def path_grid_values(path, bounds: np.ndarray, resolution: int) -> Callable[[flo
     """``t -> values of γ(t) on the grid``: for a linear :class:`~graspmoduli.surfaces.ShapePath` both ends
     are evaluated once and mixed per t; for any other path it returns None (evaluate per t).
 
-    The two end grids are kept on the path (keyed by its ends, the bounds and the resolution), so a
-    second call on the same path — the transfer after the source grasp's settle — evaluates nothing; a GP end's
-    grid is also kept on the surface (:func:`surface_grid_values`), so another path that shares it reuses it."""
+    A GP end's grid is kept on the surface (:func:`surface_grid_values`), so a second call — the transfer after
+    the source grasp's settle, or another path that shares the end — evaluates nothing while that surface is
+    unchanged; any other end's grid is kept on the path (keyed by the end, the bounds and the resolution)."""
     if not (hasattr(path, "start") and hasattr(path, "end")):
         return lambda t: None
-    key = (id(path.start), id(path.end), np.asarray(bounds, dtype=float).tobytes(), int(resolution))
     cache = path.__dict__.setdefault("_grid_values_cache", {})
-    if key not in cache:
-        cache.clear()
-        cache[key] = (surface_grid_values(path.start, bounds, resolution),
-                      surface_grid_values(path.end, bounds, resolution))
-    v1, v2 = cache[key]
+
+    from graspmoduli.surfaces.gp import GPImplicitSurface
+
+    def end_values(surface):
+        if isinstance(surface, GPImplicitSurface):
+            return surface_grid_values(surface, bounds, resolution)
+        key = (id(surface), np.asarray(bounds, dtype=float).tobytes(), int(resolution))
+        if key not in cache:
+            cache[key] = surface_grid_values(surface, bounds, resolution)
+        return cache[key]
+
+    v1, v2 = end_values(path.start), end_values(path.end)
     return lambda t: (1 - t) * v1 + t * v2
