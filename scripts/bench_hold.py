@@ -23,6 +23,7 @@ then grasped by ``graspmoduli.grasp`` in each variant:
                   environment, models/policies/grasp_ppo.zip), grasp_oracle (privileged: where a simulated touch
                   brings the estimate nearest the real surface at that grasp's contacts; the headroom of any rule);
   default, N verify touch(es)   the defaults with a budget of 1, 2, 4 or 5 verify touches instead of 3;
+  default, N probe touches   the defaults after 8 or 12 probe touches at random instead of 5;
   default, verify carries from the grasp's texels / felt contacts held (W) / felt contacts held or free (W)
                   the defaults with a variant of the verify rounds' carry (``verify_grasp``'s ``own_texels``,
                   ``anchor_weight`` W, and ``anchor_keep`` 1: see its docstring);
@@ -77,6 +78,8 @@ for _rule in RULES:
     VARIANTS[f"default, {_rule} touches"] = {**VARIANTS["default"], "touch_rule": _rule}
 for _n in (1, 2, 4, 5):  # another verify budget: less time after sensing, or more touches
     VARIANTS[f"default, {_n} verify touch{'es' if _n > 1 else ''}"] = {**VARIANTS["default"], "verify_touches": _n}
+for _n in (8, 12):  # more probe touches before the grasp (sensing: not counted in the time after sensing)
+    VARIANTS[f"default, {_n} probe touches"] = {**VARIANTS["default"], "probe_touches": _n}
 #: variants of the verify carry (verify_grasp's options; none is grasp's default)
 VERIFY_OPTIONS = {"default, verify carries from the grasp's texels": {"own_texels": True},
                   "default, felt contacts held (0.05)": {"anchor_weight": 0.05},
@@ -109,17 +112,19 @@ def run_one(spec, variant: str, seed: int = 0, index: int = 0, library: str | No
     verify = grasping.verify_grasp
     try:
         settings = {**VARIANTS[variant], "carry_texels": carry_texels}
+        probes = settings.pop("probe_touches", 5)
         if "verify_options" in settings:  # this task's verify rounds carry with those options (the worker is reused)
             grasping.verify_grasp = functools.partial(verify, **settings.pop("verify_options"))
         if "touch_rule" in settings:  # the touches are chosen inside grasp, for its first grasp
-            r = gm.grasp(obj, touches=5, seed=seed, library=library, **settings)
+            r = gm.grasp(obj, touches=probes, seed=seed, library=library, **settings)
         else:
-            r = gm.grasp(reconstruct(obj, touches=5, seed=seed), seed=seed, library=library, **settings)
+            r = gm.grasp(reconstruct(obj, touches=probes, seed=seed), seed=seed, library=library, **settings)
         v = r.chosen.verification
         used = [x.verification for x in (r.transfer, r.fallback) if x is not None and x.verification]
         t = r.true_mesh
         rec.update(after_sensing_s=r.timings["after_sensing_s"], verify_s=r.timings.get("verify_s", 0.0),
-                   prototype=r.prototype, touches=5 + sum(x["touches"] for x in used), fallback=r.fallback is not None,
+                   prototype=r.prototype, touches=probes + sum(x["touches"] for x in used),
+                   fallback=r.fallback is not None,
                    verify_agreed=None if v is None else v["agreed"],
                    verify_max_error_mm=None if v is None else [x["max_error_mm"] for x in v["rounds"]],
                    posterior=r.chosen.posterior,
@@ -131,7 +136,8 @@ def run_one(spec, variant: str, seed: int = 0, index: int = 0, library: str | No
         import traceback
 
         rec.update(estimate_success=False, physics=False, error=f"{type(exc).__name__}: {exc}", quality=0.0,
-                   true_quality=0.0, true_residual_m=None, touches=5, after_sensing_s=time.perf_counter() - t0,
+                   true_quality=0.0, true_residual_m=None, touches=VARIANTS[variant].get("probe_touches", 5),
+                   after_sensing_s=time.perf_counter() - t0,
                    traceback=None if isinstance(exc, gm.pipeline.NoLibraryGraspError) else traceback.format_exc())
     finally:
         grasping.verify_grasp = verify
