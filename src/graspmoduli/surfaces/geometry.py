@@ -24,6 +24,7 @@ import torch
 
 from graspmoduli.errors import EmptyLevelSetError, InvalidArgumentError
 from graspmoduli.surfaces.base import hessian_by_differences, value_and_gradient, value_gradient_hessian
+from graspmoduli.surfaces.gp import GPImplicitSurface
 from graspmoduli.surfaces.level_sets import grid_points
 
 __all__ = ["SurfaceDistance", "normalised_distance", "path_grid_values", "project_to_surface", "surface_functions",
@@ -134,8 +135,6 @@ def _gp_state(surface) -> tuple | None:
     """What a GP surface's mean depends on — its α (the tensor and its in-place version), training inputs, prior
     mean, kernel hyperparameters and frame — for :func:`surface_grid_values`'s cache; None for any other surface
     (not cached per surface)."""
-    from graspmoduli.surfaces.gp import GPImplicitSurface
-
     if not isinstance(surface, GPImplicitSurface):
         return None
     kernel = tuple(t.detach().clone() for t in (*surface.kernel.parameters(), *surface.kernel.buffers()))
@@ -183,8 +182,6 @@ def path_grid_values(path, bounds: np.ndarray, resolution: int) -> Callable[[flo
     if not (hasattr(path, "start") and hasattr(path, "end")):
         return lambda t: None
     cache = path.__dict__.setdefault("_grid_values_cache", {})
-
-    from graspmoduli.surfaces.gp import GPImplicitSurface
 
     def end_values(surface):
         if isinstance(surface, GPImplicitSurface):
