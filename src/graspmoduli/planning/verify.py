@@ -35,6 +35,7 @@ from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.hands.hand import Hand, in_hand_order
 from graspmoduli.hands.sdh import FINGERS as FINGER_LINKS
 from graspmoduli.hands.touch import PROXIMAL_JOINT
+from graspmoduli.planning.criteria import succeeded
 from graspmoduli.planning.transfer import HandStep, transfer_hand
 from graspmoduli.surfaces.paths import ShapePath
 
@@ -295,8 +296,6 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
                               fingers=fingers, **kw)
         end = trace[-1]
         if anchored and anchor_keep is not None:
-            from graspmoduli.planning.criteria import succeeded
-
             ok = succeeded(end.quality, end.residual, end.penetration)
             pick = 0 if (ok[0] and (not ok[1] or end.quality[0] >= anchor_keep * end.quality[1])) else 1
             end = end.select(pick)

@@ -131,24 +131,6 @@ def volume_centroid(value_and_gradient: ValueGrad, bounds: np.ndarray, resolutio
     return z, float(torch.linalg.norm(proj - z, dim=-1).max())
 
 
-def _gp_state(surface) -> tuple | None:
-    """What a GP surface's mean depends on — its α (the tensor and its in-place version), training inputs, prior
-    mean, kernel hyperparameters and frame — for :func:`surface_grid_values`'s cache; None for any other surface
-    (not cached per surface)."""
-    if not isinstance(surface, GPImplicitSurface):
-        return None
-    kernel = tuple(t.detach().clone() for t in (*surface.kernel.parameters(), *surface.kernel.buffers()))
-    f = surface.frame
-    return (surface.alpha, surface.alpha._version, surface.train_x, surface.train_x._version,
-            float(surface.prior_mean), kernel, (np.array(f.center, dtype=float), float(f.scale), float(f.side)))
-
-
-def _same_state(a: tuple, b: tuple) -> bool:
-    return (a[0] is b[0] and a[1] == b[1] and a[2] is b[2] and a[3] == b[3] and a[4] == b[4]
-            and len(a[5]) == len(b[5]) and all(torch.equal(u, v) for u, v in zip(a[5], b[5]))
-            and np.array_equal(a[6][0], b[6][0]) and a[6][1:] == b[6][1:])
-
-
 #: surface -> {(bounds, resolution): (state, values)}: GP surfaces' grid values while the surface is unchanged
 _GRIDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -156,19 +138,20 @@ _GRIDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 def surface_grid_values(surface, bounds: np.ndarray, resolution: int) -> torch.Tensor:
     """``(resolution³,)`` values of ``surface`` on :func:`~graspmoduli.surfaces.level_sets.grid_points` ``(bounds,
     resolution)``, flattened (``surface.value``). A GP surface's are kept (on a weak reference to it) and reused
-    while its α, training inputs, prior mean, kernel and frame are those they were computed with (a refit, an added
-    observation or an in-place change of α is seen) — the centre-of-mass grid of every path and posterior check that
-    shares the surface (a verify round's new estimate is the next round's start) is evaluated once. The tensor
+    while its mean is the one they were computed with (:meth:`GPImplicitSurface.mean_unchanged
+    <graspmoduli.surfaces.GPImplicitSurface.mean_unchanged>`: a refit, an added observation or an in-place change of
+    α is seen) — the centre-of-mass grid of every path and posterior check that shares the surface (a verify round's
+    new estimate is the next round's start) is evaluated once. The tensor
     returned may be the kept one: read it, do not modify it."""
     key = (np.asarray(bounds, dtype=float).tobytes(), int(resolution))
-    state = _gp_state(surface)
-    if state is not None:
+    gp = isinstance(surface, GPImplicitSurface)
+    if gp:
         hit = _GRIDS.get(surface, {}).get(key)
-        if hit is not None and _same_state(hit[0], state):
+        if hit is not None and surface.mean_unchanged(hit[0]):
             return hit[1]
     values = surface.value(grid_points(bounds, resolution).reshape(-1, 3))
-    if state is not None:
-        _GRIDS.setdefault(surface, {})[key] = (state, values)
+    if gp:
+        _GRIDS.setdefault(surface, {})[key] = (surface.mean_state(), values)
     return values
 
 

@@ -522,6 +522,22 @@ class GPImplicitSurface(torch.nn.Module):
         :func:`thin_plate_mean_expansion`), else None."""
         return float(self.kernel.R) if type(self.kernel) is ThinPlateKernel else None
 
+    def mean_state(self) -> tuple:
+        """What the posterior mean depends on, to tell later whether it changed (:meth:`mean_unchanged`): α and the
+        training inputs (the tensors, and their in-place versions), the prior mean, the kernel's hyperparameters and
+        the frame. A refit or an added observation replaces α; a hyperparameter set by hand changes the kernel's."""
+        kernel = tuple(t.detach().clone() for t in (*self.kernel.parameters(), *self.kernel.buffers()))
+        return (self.alpha, self.alpha._version, self.train_x, self.train_x._version, float(self.prior_mean), kernel,
+                self.frame)
+
+    def mean_unchanged(self, state: tuple) -> bool:
+        """True while the mean is the one :meth:`mean_state` gave ``state`` for."""
+        alpha, alpha_v, x, x_v, prior, kernel, frame = state
+        live = (*self.kernel.parameters(), *self.kernel.buffers())
+        return (self.alpha is alpha and self.alpha._version == alpha_v and self.train_x is x
+                and self.train_x._version == x_v and float(self.prior_mean) == prior and self.frame == frame
+                and len(live) == len(kernel) and all(torch.equal(t, v) for t, v in zip(live, kernel)))
+
     def _mean_gradient_model(self, c: torch.Tensor, X: torch.Tensor) -> torch.Tensor:
         """``(m, 3)`` ∇_model m at model points ``c``."""
         if self._dk is not None:
@@ -669,17 +685,14 @@ class BlendedExpansion:
     points, weighted α and (thin plate) the training-side moments are concatenated once.
 
     Calling it is :func:`blend_value_gradient_hessian`. :meth:`current` says whether the surfaces are still
-    the ones it was built from (a refit or an added observation replaces a surface's α; a hyperparameter
-    set by hand changes the kernel's state)."""
+    the ones it was built from, with the means it was built from (:meth:`GPImplicitSurface.mean_unchanged`)."""
 
     def __init__(self, surfaces, weights) -> None:
         if not can_blend(surfaces):
             raise InvalidArgumentError("BlendedExpansion needs GP surfaces in one frame with the same radial kernel "
                                        f"(see can_blend); received {[type(s).__name__ for s in surfaces]}")
         self.first = surfaces[0]
-        self._surfaces, self._alphas = list(surfaces), [s.alpha for s in surfaces]
-        self._kernel_state = [(t, t.detach().clone()) for s in surfaces
-                              for t in (*s.kernel.parameters(), *s.kernel.buffers())]
+        self._surfaces, self._states = list(surfaces), [s.mean_state() for s in surfaces]
         self.X = torch.cat([s.train_x for s in surfaces])
         self.alpha = torch.cat([float(w) * s.alpha for s, w in zip(surfaces, weights)])
         self.prior = sum(float(w) * s.prior_mean for s, w in zip(surfaces, weights))
@@ -687,10 +700,9 @@ class BlendedExpansion:
         self.moments = None if self.R is None else thin_plate_moments(self.X, self.alpha)
 
     def current(self, surfaces) -> bool:
-        """True while every surface still has the α and kernel hyperparameters this expansion was built from."""
-        return (len(surfaces) == len(self._alphas)
-                and all(s.alpha is a and s is s0 for s, a, s0 in zip(surfaces, self._alphas, self._surfaces))
-                and all(torch.equal(t, v) for t, v in self._kernel_state))
+        """True while these are the surfaces this expansion was built from, each with the same mean."""
+        return (len(surfaces) == len(self._surfaces)
+                and all(s is s0 and s.mean_unchanged(st) for s, s0, st in zip(surfaces, self._surfaces, self._states)))
 
     @torch.no_grad()
     def __call__(self, x: torch.Tensor, hessian: bool = True):
