@@ -240,3 +240,41 @@ def test_thin_plate_mean_fast_path_equals_the_generic_expansion(sphere_obs):
     x = _query_points(gp, 30, 5)
     m_ref = gp.mean_and_variance(x)[0]
     assert torch.allclose(gp.mean(x), m_ref, atol=1e-10) and torch.allclose(gp.value_and_gradient(x)[0], m_ref, atol=1e-10)
+
+
+def test_the_compiled_thin_plate_pass_equals_the_torch_expansion(sphere_obs):
+    from graspmoduli.surfaces._thin_plate import BLOCK
+    from graspmoduli.surfaces.gp import BlendedExpansion, thin_plate_mean, thin_plate_mean_expansion
+
+    gp = GPImplicitSurface(sphere_obs, kernel="thin_plate")
+    X, alpha, R = gp.train_x, gp.alpha, gp.thin_plate_radius
+    # more points than a block (its edge crossed), training points among them (r = 0: the Hessian's floor)
+    c = torch.cat([gp.frame.to_model(_query_points(gp, BLOCK + 37, 6)), X[:5]])
+    f, G, H = thin_plate_mean(c, X, alpha, R, hessian=True)
+    f0, G0, H0 = thin_plate_mean_expansion(c, X, alpha, R, hessian=True)
+    for a, b in ((f, f0), (G, G0), (H[:-5], H0[:-5])):
+        assert torch.allclose(a, b, rtol=0, atol=1e-12 * float(b.abs().max()))
+    # at a training point the reference's Hessian weight 6α/r (r at its 1e-6 floor) multiplies the moment form's
+    # cancellation (~1e-9); the compiled pass has δ = 0 there exactly
+    assert torch.allclose(H[-5:], H0[-5:], rtol=0, atol=1e-8 * float(H0.abs().max()))
+    assert not torch.equal(f, f0)  # another order of the same sums: it is the compiled pass that ran
+    f1, G1, H1 = thin_plate_mean(c, X, alpha, R)
+    assert H1 is None and torch.equal(f1, f) and torch.equal(G1, G)
+    f2, G2, _ = thin_plate_mean(c, X, alpha, R, gradient=False)
+    assert G2 is None and torch.equal(f2, f)
+    # each point's sums run over the training points in order: any split of the points gives the same bits
+    parts = [thin_plate_mean(c[i : i + 50], X, alpha, R, hessian=True) for i in range(0, c.shape[0], 50)]
+    for k, ref in enumerate((f, G, H)):
+        assert torch.equal(torch.cat([p[k] for p in parts]), ref)
+    cT = c.T.contiguous().T  # a non-contiguous view is read as it is
+    assert not cT.is_contiguous() and torch.equal(thin_plate_mean(cT, X, alpha, R)[0], f)
+    c32, X32, a32 = c.float(), X.float(), alpha.float()  # float32 takes the torch expansion
+    assert torch.equal(thin_plate_mean(c32, X32, a32, R)[0], thin_plate_mean_expansion(c32, X32, a32, R)[0])
+    # the surface's queries and a blended path are the compiled pass's, to rounding of the reference
+    x = _query_points(gp, 30, 5)
+    xm = gp.frame.to_model(x)
+    assert torch.equal(gp.mean(x), thin_plate_mean(xm, X, alpha, R, gradient=False)[0] + gp.prior_mean)
+    fb, gb, Hb = BlendedExpansion([gp, gp], [0.25, 0.75])(x)
+    ref = thin_plate_mean_expansion(xm, torch.cat([X, X]), torch.cat([0.25 * alpha, 0.75 * alpha]), R, hessian=True)
+    assert torch.allclose(fb, ref[0] + gp.prior_mean, rtol=0, atol=1e-12 * float(ref[0].abs().max()))
+    assert torch.allclose(gb, ref[1] * gp.frame.scale, rtol=0, atol=1e-12 * float(ref[1].abs().max()) * gp.frame.scale)

@@ -47,6 +47,7 @@ from graspmoduli.errors import (
 )
 from graspmoduli.objects.frame import ModelFrame
 from graspmoduli.sensing.observation import Observation
+from graspmoduli.surfaces import _thin_plate as _tp
 from graspmoduli.surfaces.base import hessian_by_differences
 from graspmoduli.surfaces.hyperparameters import HyperparameterFit, fit_exact_mll
 from graspmoduli.surfaces.kernels import (
@@ -58,7 +59,7 @@ from graspmoduli.surfaces.kernels import (
 )
 
 __all__ = ["BlendedExpansion", "GPImplicitSurface", "blend_value_gradient_hessian", "can_blend", "fibonacci_sphere",
-           "make_kernel", "radial_expansion", "thin_plate_mean_expansion", "thin_plate_moments"]
+           "make_kernel", "radial_expansion", "thin_plate_mean", "thin_plate_mean_expansion", "thin_plate_moments"]
 
 KernelName = Literal["thin_plate", "matern32"]
 
@@ -167,6 +168,32 @@ def thin_plate_mean_expansion(c: torch.Tensor, X: torch.Tensor, alpha: torch.Ten
     r3a = r2.mul_(r) @ alpha  # r2 is r³ from here
     r2a = cc * sa - 2.0 * (c @ aX) + xxa
     return 2.0 * r3a - 3.0 * R * r2a + R**3 * sa, G, H
+
+
+def _compiled(*tensors: torch.Tensor) -> bool:
+    """Whether :func:`thin_plate_mean` takes the compiled pass for these tensors (CPU, float64)."""
+    return all(t.device.type == "cpu" and t.dtype == torch.float64 for t in tensors)
+
+
+def thin_plate_mean(c: torch.Tensor, X: torch.Tensor, alpha: torch.Tensor, R: float, hessian: bool = False,
+                    gradient: bool = True, moments: tuple[torch.Tensor, ...] | None = None
+                    ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+    """What :func:`thin_plate_mean_expansion` gives, by the compiled single pass over the training points
+    (:mod:`graspmoduli.surfaces._thin_plate`) for CPU float64 tensors — the mean's hot path, 5-20x faster than the
+    torch expansion — and by the torch expansion otherwise (``moments`` are that one's)."""
+    if not _compiled(c, X, alpha):
+        return thin_plate_mean_expansion(c, X, alpha, R, hessian, moments, gradient)
+    cn, Xn, an = (t.detach().contiguous().numpy() for t in (c, X, alpha))
+    m = cn.shape[0]
+    f = torch.empty(m, dtype=torch.float64)
+    G = torch.empty(m, 3, dtype=torch.float64) if gradient else None
+    _tp.thin_plate_value_gradient(cn, Xn, an, float(R), bool(gradient), f.numpy(),
+                                  (G if gradient else torch.empty(0, 3, dtype=torch.float64)).numpy())
+    H = None
+    if hessian:
+        H = torch.empty(m, 3, 3, dtype=torch.float64)
+        _tp.thin_plate_hessian(cn, Xn, an, float(R), _R_FLOOR, H.numpy())
+    return f, G, H
 
 
 class _ImplicitGP(gpytorch.models.ExactGP):
@@ -490,12 +517,12 @@ class GPImplicitSurface(torch.nn.Module):
         fused = (gradient or hessian) and self.radial_profiles is not None
         R = self.thin_plate_radius
         tp = R is not None and not variance  # the mean's fast path
-        moments = thin_plate_moments(X, self.alpha) if tp else None
+        moments = thin_plate_moments(X, self.alpha) if tp and not _compiled(X, self.alpha) else None
         s = self.frame.scale
         for c in self._chunks(xm, chunk_size):
             f = Ks = G = H = None
             if tp:
-                f, G, H = thin_plate_mean_expansion(c, X, self.alpha, R, hessian, moments, gradient)
+                f, G, H = thin_plate_mean(c, X, self.alpha, R, hessian, gradient, moments)
             elif fused:
                 Ks, G, H = radial_expansion(c, X, self.alpha, self.radial_profiles, gradient, hessian)
             elif mean or variance:
@@ -697,7 +724,8 @@ class BlendedExpansion:
         self.alpha = torch.cat([float(w) * s.alpha for s, w in zip(surfaces, weights)])
         self.prior = sum(float(w) * s.prior_mean for s, w in zip(surfaces, weights))
         self.R = self.first.thin_plate_radius
-        self.moments = None if self.R is None else thin_plate_moments(self.X, self.alpha)
+        self.moments = (None if self.R is None or _compiled(self.X, self.alpha)
+                        else thin_plate_moments(self.X, self.alpha))
 
     def current(self, surfaces) -> bool:
         """True while these are the surfaces this expansion was built from, each with the same mean."""
@@ -711,7 +739,7 @@ class BlendedExpansion:
         fs, gs, hs = [], [], []
         for c in _chunked(xm, X.shape[0]):
             if self.R is not None:
-                f, G, H = thin_plate_mean_expansion(c, X, alpha, self.R, hessian, self.moments)
+                f, G, H = thin_plate_mean(c, X, alpha, self.R, hessian, True, self.moments)
             else:
                 Ks, G, H = radial_expansion(c, X, alpha, self.first.radial_profiles, True, hessian)
                 f = Ks @ alpha
