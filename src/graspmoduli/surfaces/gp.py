@@ -179,7 +179,7 @@ def thin_plate_mean(c: torch.Tensor, X: torch.Tensor, alpha: torch.Tensor, R: fl
                     gradient: bool = True, moments: tuple[torch.Tensor, ...] | None = None
                     ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
     """What :func:`thin_plate_mean_expansion` gives, by the compiled single pass over the training points
-    (:mod:`graspmoduli.surfaces._thin_plate`) for CPU float64 tensors — the mean's hot path, 5-20x faster than the
+    (:mod:`graspmoduli.surfaces._thin_plate`) for CPU float64 tensors — the mean's hot path, 5-17x faster than the
     torch expansion — and by the torch expansion otherwise (``moments`` are that one's)."""
     if not _compiled(c, X, alpha):
         return thin_plate_mean_expansion(c, X, alpha, R, hessian, moments, gradient)
