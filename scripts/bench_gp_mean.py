@@ -14,7 +14,7 @@ at the three kinds of query of a grasp: the hand's ~1,100 collision samples and 
 every evaluation of the grasp objective), the contacts' Hessians (3 points) and the 40³ centre-of-mass grid (the
 mean alone), each in the chunks the surface uses. One thread, medians of ``--repeats`` timings, and the largest
 difference of the compiled and the torch paths from the generic expansion, relative to its largest value (so a
-fast but wrong path cannot win).
+fast but wrong path cannot win: more than 1e-9 stops the run).
 
 Run:  python scripts/bench_gp_mean.py            (about a minute on a 2-core CPU)
 """
@@ -30,7 +30,13 @@ import torch
 from graspmoduli.objects import make_object
 from graspmoduli.sensing import observe
 from graspmoduli.surfaces import GPImplicitSurface
-from graspmoduli.surfaces.gp import _chunked, radial_expansion, thin_plate_mean, thin_plate_mean_expansion
+from graspmoduli.surfaces.gp import (
+    _chunked,
+    radial_expansion,
+    thin_plate_mean,
+    thin_plate_mean_expansion,
+    thin_plate_moments,
+)
 
 
 def timed(fn, repeats: int) -> tuple[float, tuple]:
@@ -58,6 +64,7 @@ def main() -> None:
         touches = 5
         gp = GPImplicitSurface(observe(obj.mesh, n_visual=max(N - 16 - touches, 50), touches=touches, seed=0))
         X, alpha, R, profiles = gp.train_x, gp.alpha, gp.thin_plate_radius, gp.radial_profiles
+        moments = thin_plate_moments(X, alpha)
         lo, hi = (torch.from_numpy(b) for b in gp.frame.bounds_world())
         hand = gp.frame.to_model(lo + (hi - lo) * (0.3 + 0.4 * torch.rand(1100, 3, generator=g, dtype=torch.float64)))
         axes = [torch.linspace(-1.2, 1.2, 40, dtype=torch.float64)] * 3
@@ -71,8 +78,8 @@ def main() -> None:
                 for ch in _chunked(c, X.shape[0]):
                     if kind == "compiled":
                         parts.append(thin_plate_mean(ch, X, alpha, R, hess, grad))
-                    elif kind == "torch":
-                        parts.append(thin_plate_mean_expansion(ch, X, alpha, R, hess, None, grad))
+                    elif kind == "torch":  # with the training-side moments kept, as the surface keeps them
+                        parts.append(thin_plate_mean_expansion(ch, X, alpha, R, hess, moments, grad))
                     else:
                         K, G, H = radial_expansion(ch, X, alpha, profiles, grad, hess)
                         parts.append((K @ alpha, G, H))
@@ -85,6 +92,8 @@ def main() -> None:
             ref = outs["generic"]
             diff = {kind: max(float((a - b).abs().max() / b.abs().max()) for a, b in zip(outs[kind], ref)
                               if b is not None) for kind in ("compiled", "torch")}
+            if max(diff.values()) > 1e-9:
+                raise SystemExit(f"bench_gp_mean: a path differs from the generic expansion by {max(diff.values()):.1e}")
             print(f"| {X.shape[0]} | {name} | {c.shape[0]:,} | {t['compiled'] * 1e3:.2f} | {t['torch'] * 1e3:.2f} | "
                   f"{t['torch'] / t['compiled']:.1f}x | {t['generic'] * 1e3:.2f} | {t['generic'] / t['compiled']:.1f}x "
                   f"| {diff['compiled']:.1e} / {diff['torch']:.1e} |")

@@ -274,7 +274,53 @@ def test_the_compiled_thin_plate_pass_equals_the_torch_expansion(sphere_obs):
     x = _query_points(gp, 30, 5)
     xm = gp.frame.to_model(x)
     assert torch.equal(gp.mean(x), thin_plate_mean(xm, X, alpha, R, gradient=False)[0] + gp.prior_mean)
+    s = gp.frame.scale
+    p = gp.predict(x, gradient=True, hessian=True)
+    ref = thin_plate_mean_expansion(xm, X, alpha, R, hessian=True)
+    for got, want, unit in ((p["mean"], ref[0] + gp.prior_mean, 1.0), (p["gradient"], ref[1], s),
+                            (p["hessian"], ref[2], s * s)):
+        assert torch.allclose(got, want * unit, rtol=0, atol=1e-12 * float(want.abs().max()) * unit)
     fb, gb, Hb = BlendedExpansion([gp, gp], [0.25, 0.75])(x)
     ref = thin_plate_mean_expansion(xm, torch.cat([X, X]), torch.cat([0.25 * alpha, 0.75 * alpha]), R, hessian=True)
-    assert torch.allclose(fb, ref[0] + gp.prior_mean, rtol=0, atol=1e-12 * float(ref[0].abs().max()))
-    assert torch.allclose(gb, ref[1] * gp.frame.scale, rtol=0, atol=1e-12 * float(ref[1].abs().max()) * gp.frame.scale)
+    for got, want, unit in ((fb, ref[0] + gp.prior_mean, 1.0), (gb, ref[1], s), (Hb, ref[2], s * s)):
+        assert torch.allclose(got, want * unit, rtol=0, atol=1e-12 * float(want.abs().max()) * unit)
+
+
+def test_the_compiled_thin_plate_pass_at_its_edges(sphere_obs):
+    from graspmoduli.surfaces import _thin_plate
+    from graspmoduli.surfaces._thin_plate import BLOCK
+    from graspmoduli.surfaces.gp import _R_FLOOR, thin_plate_mean, thin_plate_mean_expansion
+
+    gp = GPImplicitSurface(sphere_obs, kernel="thin_plate")
+    X, alpha, R = gp.train_x, gp.alpha, gp.thin_plate_radius
+    # no points; exactly one block
+    f, G, H = thin_plate_mean(X[:0], X, alpha, R, hessian=True)
+    assert f.shape == (0,) and G.shape == (0, 3) and H.shape == (0, 3, 3)
+    c = gp.frame.to_model(_query_points(gp, BLOCK, 8))
+    for a, b in zip(thin_plate_mean(c, X, alpha, R), thin_plate_mean_expansion(c, X, alpha, R)):
+        assert b is None or torch.allclose(a, b, rtol=0, atol=1e-12 * float(b.abs().max()))
+    # a point closer to a training point than the Hessian's floor: its weight 6α/r is taken at the floor
+    near = X[:1] + torch.tensor([[0.3, -0.2, 0.1]], dtype=torch.float64) * _R_FLOOR
+    H_near = thin_plate_mean(near, X, alpha, R, hessian=True)[2]
+    d = near[0] - X
+    r = d.norm(dim=-1)
+    want = (6 * alpha * (r - R)).sum() * torch.eye(3, dtype=torch.float64) + torch.einsum(
+        "j,ji,jk->ik", 6 * alpha / r.clamp_min(_R_FLOOR), d, d)
+    assert torch.allclose(H_near[0], want, rtol=0, atol=1e-12 * float(want.abs().max()))
+    # the Hessian without the gradient, and a non-contiguous training set, give the same numbers
+    f1, G1, H1 = thin_plate_mean(c[:7], X, alpha, R, hessian=True, gradient=False)
+    f2, G2, H2 = thin_plate_mean(c[:7], X.T.contiguous().T, alpha, R, hessian=True)
+    assert G1 is None and torch.equal(f1, f2) and torch.equal(H1, H2)
+    # inputs that need a graph take the torch expansion, which keeps it
+    cg = c[:5].clone().requires_grad_(True)
+    calls = []
+    real = _thin_plate.thin_plate_value_gradient
+    try:
+        _thin_plate.thin_plate_value_gradient = lambda *a: calls.append(1) or real(*a)
+        fg = thin_plate_mean(cg, X, alpha, R)[0]
+        assert fg.requires_grad and not calls
+        with torch.no_grad():
+            thin_plate_mean(cg, X, alpha, R)
+        assert calls == [1]
+    finally:
+        _thin_plate.thin_plate_value_gradient = real

@@ -179,9 +179,11 @@ def thin_plate_mean(c: torch.Tensor, X: torch.Tensor, alpha: torch.Tensor, R: fl
                     gradient: bool = True, moments: tuple[torch.Tensor, ...] | None = None
                     ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
     """What :func:`thin_plate_mean_expansion` gives, by the compiled single pass over the training points
-    (:mod:`graspmoduli.surfaces._thin_plate`) for CPU float64 tensors — the mean's hot path, 5-17x faster than the
-    torch expansion — and by the torch expansion otherwise (``moments`` are that one's)."""
-    if not _compiled(c, X, alpha):
+    (:mod:`graspmoduli.surfaces._thin_plate`) for CPU float64 tensors — the mean's hot path, about 5-17x faster than
+    the torch expansion, values only — and by the torch expansion otherwise (``moments`` are that one's): other
+    dtypes or devices, and inputs that need a graph (gradients on and an input that requires them)."""
+    if not _compiled(c, X, alpha) or (torch.is_grad_enabled() and (c.requires_grad or X.requires_grad
+                                                                   or alpha.requires_grad)):
         return thin_plate_mean_expansion(c, X, alpha, R, hessian, moments, gradient)
     cn, Xn, an = (t.detach().contiguous().numpy() for t in (c, X, alpha))
     m = cn.shape[0]
