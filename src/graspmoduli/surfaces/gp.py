@@ -179,7 +179,7 @@ def thin_plate_mean(c: torch.Tensor, X: torch.Tensor, alpha: torch.Tensor, R: fl
                     gradient: bool = True, moments: tuple[torch.Tensor, ...] | None = None
                     ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
     """What :func:`thin_plate_mean_expansion` gives, by the compiled single pass over the training points
-    (:mod:`graspmoduli.surfaces._thin_plate`) for CPU float64 tensors — the mean's hot path, about 5-17x faster than
+    (:mod:`graspmoduli.surfaces._thin_plate`) for CPU float64 tensors — the mean's hot path, about 4-12x faster than
     the torch expansion, values only — and by the torch expansion otherwise (``moments`` are that one's): other
     dtypes or devices, and inputs that need a graph (gradients on and an input that requires them)."""
     if not _compiled(c, X, alpha) or (torch.is_grad_enabled() and (c.requires_grad or X.requires_grad
