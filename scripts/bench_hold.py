@@ -11,8 +11,9 @@ then grasped by ``graspmoduli.grasp`` in each variant:
   spread+verify   both;
   ranked by P(fc) both, and the candidates ranked by their probability of force closure over 32 posterior
                   samples after the success rule;
-  default         ``graspmoduli grasp``'s defaults: the verify touches (no spread term: ``GRASP_SPREAD_WEIGHT``
-                  is 0), the probability of force closure over 32 posterior samples reported (not ranking); the 5
+  default         ``graspmoduli grasp``'s defaults: the verify touches, each round with 4 closings 10 mm beside
+                  the grasp (``VERIFY_SIDE_CLOSINGS``; no spread term: ``GRASP_SPREAD_WEIGHT`` is 0), the
+                  probability of force closure over 32 posterior samples reported (not ranking); the 5
                   probe touches at random (records of earlier runs keep their settings: there the default had the
                   spread term);
                   where no prototype's grasp is force closed on the estimate, every variant plans from scratch (the
@@ -28,7 +29,10 @@ then grasped by ``graspmoduli.grasp`` in each variant:
                   the defaults with a variant of the verify rounds' carry (``verify_grasp``'s ``own_texels``,
                   ``anchor_weight`` W, and ``anchor_keep`` 1: see its docstring);
   default, verify polishes the last round only / retries at t = 1 only / both
-                  lighter verify carries (``verify_grasp``'s ``polish_last_only`` and ``retry_last_only``).
+                  lighter verify carries (``verify_grasp``'s ``polish_last_only`` and ``retry_last_only``);
+  default, N side closings D mm beside (, 4 verify touches)
+                  N closings beside the grasp in each verify round, the palm moved D mm (``grasp``'s
+                  ``side_closings``, ``verify_grasp``'s ``side_offset``; 4 at 10 mm is the default).
 
 ``--library DIR`` grasps from another library than the shipped one (e.g. ``models/grasp_library_v1``),
 ``--carry-texels`` overrides how its carries settle the prototype grasps, ``--builtin NAME ...`` adds built-in
@@ -91,6 +95,13 @@ VERIFY_OPTIONS = {"default, verify carries from the grasp's texels": {"own_texel
                       {"polish_last_only": True, "retry_last_only": True}}
 for _name, _opts in VERIFY_OPTIONS.items():
     VARIANTS[_name] = {**VARIANTS["default"], "verify_options": _opts}
+#: N closings beside the grasp in every verify round whose fingers disagree, the palm moved D mm (grasp's
+#: side_closings; verify_grasp's side_offset)
+for _n, _mm in ((2, 6), (4, 6), (2, 10), (4, 10), (4, 15)):
+    VARIANTS[f"default, {_n} side closings {_mm} mm beside"] = {**VARIANTS["default"], "side_closings": _n,
+                                                                "verify_options": {"side_offset": _mm / 1e3}}
+VARIANTS["default, 4 verify touches, 4 side closings 6 mm beside"] = {
+    **VARIANTS["default"], "verify_touches": 4, "side_closings": 4, "verify_options": {"side_offset": 0.006}}
 
 
 def run_one(spec, variant: str, seed: int = 0, index: int = 0, library: str | None = None,

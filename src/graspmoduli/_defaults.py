@@ -2,12 +2,19 @@
 
 ``grasp`` (the library's job) verifies its grasp by touch by default, without the spread term: on the held-out
 benchmark (``scripts/bench_hold.py``, two seeds) with the shipped library the verify touches alone hold on 33 of 36
-held-out grasps, with the spread term 28 (library v1 with it, the earlier default: 26). ``plan`` and ``transfer`` keep the mean shape's objective and no verify
-touches unless asked (not benchmarked with them).
+held-out grasps, with the spread term 28 (library v1 with it, the earlier default: 26). Each verify round whose
+fingers disagree also closes the hand four times beside the grasp, 10 mm away: the contacts end 1.6-2.6 mm from the
+real surface instead of 4.0-4.2 mm (medians over 36 held-out grasps, seeds 0-1 and 2-3), with as many grasps holding
+or more. ``plan`` and ``transfer`` keep the mean shape's objective and no verify touches unless asked (not
+benchmarked with them); asked, their rounds close beside the grasp too.
 """
 
 #: verify touches before the library's grasp is committed (the hand closes at it on the object)
 GRASP_VERIFY_TOUCHES = 3
+#: closings beside the grasp in each verify round whose fingers disagree (``verify_grasp``'s ``side_closings``), the
+#: palm moved VERIFY_SIDE_OFFSET metres; their contacts pin the estimate around the grasp's, where its carry moves them
+VERIFY_SIDE_CLOSINGS = 4
+VERIFY_SIDE_OFFSET = 0.01
 #: weight of the GP's positional spread at the contacts in the library grasp's objective (off: on the shipped
 #: library's carried grasps the term pulls contacts toward the seen side until some are no longer force closed)
 GRASP_SPREAD_WEIGHT = 0.0

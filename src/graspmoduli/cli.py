@@ -33,6 +33,8 @@ from graspmoduli._defaults import (
     GRASP_SPREAD_WEIGHT,
     GRASP_VERIFY_TOUCHES,
     SDH_GRASP_TYPES,
+    VERIFY_SIDE_CLOSINGS,
+    VERIFY_SIDE_OFFSET,
 )
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
 
@@ -120,6 +122,7 @@ def _number(kind: type, *, lo: float | None = None, hi: float | None = None, lo_
 
 _POS_INT = _number(int, lo=1)
 _NONNEG_INT = _number(int, lo=0)
+_SIDE_CLOSINGS = _number(int, lo=0, hi=4)
 _POS_FLOAT = _number(float, lo=0.0, lo_open=True)
 _NONNEG_FLOAT = _number(float, lo=0.0)
 
@@ -196,8 +199,8 @@ def _cmd_deform(args: argparse.Namespace) -> int:
 
 
 def _risk(args: argparse.Namespace) -> dict:
-    out = {"verify_touches": args.verify_touches, "spread_weight": args.spread_weight, "kappa": args.kappa,
-           "risk_samples": args.risk_samples}
+    out = {"verify_touches": args.verify_touches, "side_closings": args.side_closings,
+           "spread_weight": args.spread_weight, "kappa": args.kappa, "risk_samples": args.risk_samples}
     if hasattr(args, "rank_by_risk"):
         out["rank_by_posterior"] = args.rank_by_risk
     return out
@@ -329,7 +332,7 @@ def _cmd_explore(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------------------------- the parser
-def _risk_options(verify_touches: int, spread_weight: float, risk_samples: int, *,
+def _risk_options(verify_touches: int, spread_weight: float, risk_samples: int, *, side_closings: int = 0,
                   rank: bool = True) -> argparse.ArgumentParser:
     """The uncertainty options (verify touches, the GP's spread in the objective), with these defaults."""
     risk = argparse.ArgumentParser(add_help=False)
@@ -337,6 +340,10 @@ def _risk_options(verify_touches: int, spread_weight: float, risk_samples: int, 
                       help="before the grasp is committed, close the hand at it on the object up to N times; a finger "
                            "whose touch is more than 2 mm from the prediction updates the estimate and the grasp is "
                            f"carried onto it (default {verify_touches}; 0: none)")
+    risk.add_argument("--side-closings", type=_SIDE_CLOSINGS, default=side_closings, metavar="N",
+                      help="in each verify round whose fingers disagree, also close the hand N times (0-4) beside the "
+                           f"grasp, the palm moved {VERIFY_SIDE_OFFSET * 1e3:g} mm across the closing or along the "
+                           f"approach, and add what those closings feel to the update (default {side_closings})")
     risk.add_argument("--spread-weight", type=_NONNEG_FLOAT, default=spread_weight, metavar="W",
                       help="weight of the GP's positional spread at the contacts in the grasp objective: contacts "
                            f"drawn to where the surface is known (default {spread_weight:g}; 0: off)")
@@ -378,8 +385,10 @@ def _parents() -> dict[str, argparse.ArgumentParser]:
     pair.add_argument("--source", required=True, help="built-in name or mesh path")
     pair.add_argument("--target", required=True, help="built-in name or mesh path")
     return {"object": obj, "scale": scale, "seed": seed, "out": out, "hand": hand, "touches": touches, "pair": pair,
-            "risk": _risk_options(0, 0.0, 0), "risk_plan": _risk_options(0, 0.0, 0, rank=False),
-            "risk_grasp": _risk_options(GRASP_VERIFY_TOUCHES, GRASP_SPREAD_WEIGHT, GRASP_RISK_SAMPLES)}
+            "risk": _risk_options(0, 0.0, 0, side_closings=VERIFY_SIDE_CLOSINGS),
+            "risk_plan": _risk_options(0, 0.0, 0, side_closings=VERIFY_SIDE_CLOSINGS, rank=False),
+            "risk_grasp": _risk_options(GRASP_VERIFY_TOUCHES, GRASP_SPREAD_WEIGHT, GRASP_RISK_SAMPLES,
+                                        side_closings=VERIFY_SIDE_CLOSINGS)}
 
 
 def build_parser() -> argparse.ArgumentParser:

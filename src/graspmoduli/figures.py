@@ -199,20 +199,23 @@ def save_transfer_figure(path: str | Path, *, ts: Sequence[float], quality: Sequ
 
 def save_verify_figure(path: str | Path, panels: Sequence[tuple[str, trimesh.Trimesh, Sequence[trimesh.Trimesh],
                                                              np.ndarray | None]], title: str = "") -> Path:
-    """Side-by-side 3-D panels ``(title, surface, hand meshes, points or None)`` on one scale: e.g. the estimate
-    and the grasp before the verify touches, after them (the felt contacts in red), and the real object."""
+    """Side-by-side 3-D panels ``(title, surface, hand meshes, points or None[, more points or None])`` on one
+    scale: e.g. the estimate and the grasp before the verify touches, after them (the felt contacts in red, those the
+    closings beside the grasp felt in orange), and the real object."""
     path = Path(path)
     n = len(panels)
     fig = plt.figure(figsize=(4.2 * n, 4.4), dpi=110)
-    allv = np.vstack([m.vertices for _, s, hands, _ in panels for m in (s, *hands)])
+    allv = np.vstack([m.vertices for panel in panels for m in (panel[1], *panel[2])])
     lo, hi = allv.min(0), allv.max(0)
     colors = [(0.7, 0.85, 0.7), (0.6, 0.8, 0.95), (0.85, 0.75, 0.6)]
-    for j, (name, surface, hand_meshes, pts) in enumerate(panels):
+    for j, (name, surface, hand_meshes, pts, *more) in enumerate(panels):
         ax = fig.add_subplot(1, n, j + 1, projection="3d")
         ax.computed_zorder = False  # draw in call order: the contacts stay visible over the meshes
         draw_mesh(ax, surface, color=colors[j % len(colors)], alpha=0.8)
         for m in hand_meshes:
             draw_mesh(ax, m, color=(0.72, 0.74, 0.78), alpha=0.45)
+        if more and more[0] is not None and len(more[0]):
+            ax.scatter(*np.asarray(more[0]).T, color="darkorange", s=18, depthshade=False, zorder=9)
         if pts is not None and len(pts):
             ax.scatter(*np.asarray(pts).T, color="red", s=40, depthshade=False, zorder=10)
         _set_equal(ax, lo, hi)

@@ -12,7 +12,7 @@ from graspmoduli.hands import load_hand
 from graspmoduli.objects.model import ObjectModel
 from graspmoduli.planning import VERIFY_TOLERANCE, close_along, verify_grasp
 from graspmoduli.planning.criteria import true_mesh_score
-from graspmoduli.planning.verify import _opened
+from graspmoduli.planning.verify import _opened, close_beside
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +41,32 @@ def test_a_finger_opened_wide_meets_nothing(hand, small_box, one_side_grasp):
     thumb = close_along(hand, small_box.mesh, T, q_open, q, fingers=("F2",), s_max=1.0,
                         predicted=np.zeros((3, 3)))[0]
     assert thumb.point is None and thumb.error == float("inf")
+
+
+def test_close_beside_touch_beside_the_grasp(hand, small_box, three_finger_grasp):
+    """Each side closing is the closing at the grasp with the palm moved: across the closing (palm y, along the box's
+    face) its pads meet the box beside the grasp's contacts, moved with the palm; one whose start has the palm
+    inside an obstacle is not made."""
+    T, q, _, _ = three_finger_grasp
+    q_open = _opened(q, hand.fingers, 0.25, hand.lower.numpy())
+    at = close_along(hand, small_box.mesh, T, q_open, q)
+    d = 0.004
+    side, made = close_beside(hand, small_box.mesh, T, q_open, q, 4, d)
+    assert made == 4
+    assert [t.finger for t in side] == list(hand.fingers) * 4
+    for k, sign in enumerate((1.0, -1.0)):  # +y, -y: the same contacts, moved with the palm
+        for t, a in zip(side[3 * k : 3 * k + 3], at):
+            assert t.point is not None and a.point is not None
+            np.testing.assert_allclose(t.point - a.point, sign * d * T[:3, 1], atol=5e-4)
+    back = side[6:9]  # backed off along the approach: the contacts move back with the palm, or the pads miss
+    assert all(t.point is None or np.dot(t.point - a.point, T[:3, 2]) < 0 for t, a in zip(back, at))
+    obstacle = trimesh.creation.box((0.02, 0.02, 0.02))
+    obstacle.apply_translation(T[:3, 3] + 0.09 * T[:3, 1])  # at the palm's +y edge once it moves 3 cm that way
+    walled = trimesh.util.concatenate([small_box.mesh, obstacle])
+    kept, made = close_beside(hand, walled, T, q_open, q, 2, 0.03)
+    assert made == 1
+    assert len(kept) == len(hand.fingers)  # the +y closing would start with the palm in the obstacle: only -y
+    np.testing.assert_allclose(kept[1].point - at[1].point, -0.03 * T[:3, 1], atol=5e-4)  # F2, beside its contact
 
 
 def _stepped_box() -> ObjectModel:
@@ -159,6 +185,34 @@ def test_verify_carry_options_reach_the_carry(hand, monkeypatch):
         monkeypatch.setattr(verify_mod, "transfer_hand", fixed)
         v = verify_grasp(hand, gp, step, obj.mesh, touches=1, table_height=0.0, anchor_weight=0.3, anchor_keep=1.0)
         assert torch.equal(v.step.x, end.x[kept : kept + 1]) and v.step.quality.tolist() == [q_pair[kept]]
+
+
+@pytest.mark.slow
+def test_side_closings_join_the_update(hand, monkeypatch):
+    """With side closings a round's update holds the patches of every pad contact they felt beside the closing at
+    the grasp's (whose touch alone decides the agreement), the carry starts from the same grasp, and the result
+    is deterministic; bad counts are refused."""
+    import graspmoduli as gm
+    from graspmoduli.pipeline.sensing import reconstruct
+
+    obj = _stepped_box()
+    rec = reconstruct(obj, touches=0, seed=0)
+    r = gm.grasp(rec, physics=False, verify_touches=0, risk_samples=0, fallback=False)
+    step, gp = r.transfer.trace[-1], r.transfer.path.end
+    plain = verify_grasp(hand, gp, step, obj.mesh, touches=1, table_height=0.0)
+    runs = [verify_grasp(hand, gp, step, obj.mesh, touches=1, table_height=0.0, side_closings=2) for _ in range(2)]
+    a, b = plain.rounds[0], runs[0].rounds[0]
+    np.testing.assert_array_equal(a.felt, b.felt)  # the closing at the grasp is the same touch
+    np.testing.assert_array_equal(a.error, b.error)
+    assert a.side_closings == a.side_contacts == 0 and b.side_closings == 2 and b.side_contacts >= 1
+    assert b.added_surface > a.added_surface  # the side contacts' patches too
+    assert runs[0].surface.n_data > plain.surface.n_data
+    torch.testing.assert_close(runs[1].step.x, runs[0].step.x, rtol=0, atol=0)
+    for bad in (-1, 5, 1.5):
+        with pytest.raises(InvalidArgumentError, match="side_closings"):
+            verify_grasp(hand, gp, step, obj.mesh, touches=1, side_closings=bad)
+    with pytest.raises(InvalidArgumentError, match="side_offset"):
+        verify_grasp(hand, gp, step, obj.mesh, touches=1, side_closings=1, side_offset=0.0)
 
 
 @pytest.mark.slow

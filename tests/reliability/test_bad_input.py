@@ -51,6 +51,9 @@ NUMERIC = [
     (["grasp", "--object", "box"], "--spread-weight", "nonneg_float"),
     (["grasp", "--object", "box"], "--kappa", "nonneg_float"),
     (["grasp", "--object", "box"], "--risk-samples", "nonneg_int"),
+    (["plan", "--object", "box"], "--side-closings", "int_0_4"),
+    (["transfer", "--source", "box", "--target", "bottle"], "--side-closings", "int_0_4"),
+    (["grasp", "--object", "box"], "--side-closings", "int_0_4"),
 ]
 
 _garbage = st.sampled_from(["", "nan", "inf", "-inf", "NaN", "1e400", "abc", "1,2", "0x10", "--", " ", "∞", "1.5.2"])
@@ -60,6 +63,9 @@ _text = st.text(alphabet=st.characters(blacklist_categories=("Cs",), blacklist_c
 def _invalid(kind: str):
     """Values the option must refuse."""
     not_number = _garbage | _text.filter(lambda s: not _parses(s))
+    fraction = st.floats(allow_nan=False, allow_infinity=False).filter(lambda f: f != int(f)).map(repr)
+    if kind == "int_0_4":
+        return not_number | st.integers(max_value=-1).map(str) | st.integers(min_value=5).map(str) | fraction
     if kind == "int":
         return not_number | st.floats(allow_nan=False, allow_infinity=False).filter(lambda f: f != int(f)).map(repr)
     if kind.endswith("int"):

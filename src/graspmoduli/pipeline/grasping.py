@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from graspmoduli._defaults import VERIFY_SIDE_CLOSINGS
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.hands.grasp import HandGrasp
 from graspmoduli.hands.hand import Hand, in_hand_order
@@ -114,13 +115,14 @@ def _physics(grasp: HandGrasp, obj: ObjectModel):
 
 
 def _verify(hand: Hand, surface, step, obj: ObjectModel, touches: int, table: float | None,
-            objective_kw: dict | None, fingers=None):
+            objective_kw: dict | None, fingers=None, side_closings: int = 0):
     """:func:`~graspmoduli.planning.verify_grasp` on the real ``obj`` and its record for metrics and trace."""
     t0 = time.perf_counter()
     fingers = in_hand_order(hand, fingers)
     v = verify_grasp(hand, surface, step, obj.mesh, touches=touches, table_height=table, fingers=fingers,
-                     **(objective_kw or {}))
+                     side_closings=side_closings, **(objective_kw or {}))
     record = {"touches": v.touches, "budget": int(touches), "agreed": v.agreed, "fingers": fingers,
+              "side_closings": int(side_closings),
               "tolerance_mm": VERIFY_TOLERANCE * 1e3, "rounds": [r.to_json() for r in v.rounds],
               "seconds": time.perf_counter() - t0,
               "rule": "the hand closes at the grasp on the real object; each finger's predicted contact texel must "
@@ -141,8 +143,10 @@ def _posterior(surface, bounds: np.ndarray, contacts: torch.Tensor, samples: int
 
 
 def _risk(verify_touches: int, spread_weight: float, kappa: float, risk_samples: int = 0,
-          rank_by_posterior: bool = False) -> dict:
+          rank_by_posterior: bool = False, side_closings: int = 0) -> dict:
     """Check the uncertainty options; the objective's keywords for them."""
+    if int(side_closings) != side_closings or not 0 <= side_closings <= 4:
+        raise InvalidArgumentError(f"side_closings must be an integer from 0 to 4; received {side_closings!r}")
     if rank_by_posterior and not risk_samples:
         raise InvalidArgumentError("rank_by_posterior needs risk_samples > 0 (the posterior samples it ranks by)")
     for name, v in (("verify_touches", verify_touches), ("risk_samples", risk_samples)):
@@ -163,7 +167,7 @@ def _table(*objs: ObjectModel) -> float | None:
 def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str | Hand | None = None,
          chains: int = 16, iters: int = 100, seed: int | None = None, touches: int = 5, physics: bool = True,
          verify_touches: int = 0, spread_weight: float = 0.0, kappa: float = 0.0, risk_samples: int = 0,
-         grasp_types=None, progress: Progress | None = None) -> PlanResult:
+         grasp_types=None, side_closings: int = VERIFY_SIDE_CLOSINGS, progress: Progress | None = None) -> PlanResult:
     """Plan a grasp from scratch on a reconstructed surface (simulated annealing + L-BFGS refinement).
 
     Args:
@@ -176,6 +180,8 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
             non-convex mesh is decomposed).
         verify_touches: up to this many touches at the planned grasp on the real object before it is committed
             (:func:`~graspmoduli.planning.verify_grasp`; 0: none).
+        side_closings: in each verify round whose fingers disagree, this many more closings beside the grasp (0-4;
+            :func:`~graspmoduli.planning.verify.close_beside`), whose contacts join the update.
         spread_weight, kappa: the objective's uncertainty terms (``w_spread``, ``kappa`` of
             :class:`~graspmoduli.planning.HandGraspObjective`; 0: the mean shape's objective).
         risk_samples: K > 0 reports the grasp's probability of force closure and lower Q quantile over K joint
@@ -187,7 +193,7 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
     Raises:
         InvalidArgumentError: ``chains`` or ``iters`` < 1, an unknown hand or grasp type.
     """
-    risk = _risk(verify_touches, spread_weight, kappa, risk_samples)
+    risk = _risk(verify_touches, spread_weight, kappa, risk_samples, side_closings=side_closings)
     if int(chains) != chains or chains < 1 or int(iters) != iters or iters < 0:
         raise InvalidArgumentError(f"chains must be >= 1 and iters >= 0; received chains={chains!r}, iters={iters!r}")
     hand = load_hand(hand)
@@ -210,7 +216,7 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
     if verify_touches:
         step = HandStep(1.0, x.detach(), np.array([q]), terms.signed_quality.detach().numpy(),
                         terms.contact_residual.numpy(), terms.penetration.numpy(), 0.0, terms, dict(o.contact_texels))
-        v, verification = _verify(hand, gp, step, obj, verify_touches, obj.table_height, risk, fingers)
+        v, verification = _verify(hand, gp, step, obj, verify_touches, obj.table_height, risk, fingers, side_closings)
         verification["true_residual_before_m"] = _true_score(hand, obj, x, terms.contacts[0]).residual_m
         x, terms, q, surface = v.step.x, v.step.terms, float(v.step.quality[0]), v.surface
     res, pen = float(terms.contact_residual[0]), float(terms.penetration[0])
@@ -241,7 +247,8 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
              final_iters: int | None = None, track: bool | None = None, warm_start: bool = True, seed: int = 0,
              touches: int = 5, plan_attempts: int = 3, candidates: int = 1, physics: bool = True,
              verify_touches: int = 0, spread_weight: float = 0.0, kappa: float = 0.0, risk_samples: int = 0,
-             rank_by_posterior: bool = False, grasp_types=None, progress: Progress | None = None) -> TransferResult:
+             rank_by_posterior: bool = False, grasp_types=None, side_closings: int = VERIFY_SIDE_CLOSINGS,
+             progress: Progress | None = None) -> TransferResult:
     """Carry a grasp from the source shape to the target shape along γ(t) = (1 − t)·m_source + t·m_target.
 
     Both reconstructions' observations are fitted again as one GP pair in a shared model frame; the grasp is
@@ -261,15 +268,15 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
 
     Objects or names given as ``source`` / ``target`` are reconstructed with ``touches`` random touches, seeds
     ``seed`` and ``seed + 1``. ``physics`` checks the final grasp in MuJoCo on the real target (the primary
-    verdict). ``verify_touches``, ``spread_weight``, ``kappa`` and ``risk_samples`` as in :func:`plan` (the
-    uncertainty terms act on the transfer and on the verify rounds' carries); ``rank_by_posterior`` ranks the
+    verdict). ``verify_touches``, ``side_closings``, ``spread_weight``, ``kappa`` and ``risk_samples`` as in
+    :func:`plan` (the uncertainty terms act on the transfer and on the verify rounds' carries); ``rank_by_posterior`` ranks the
     candidates at t = 1 by their probability of force closure over the ``risk_samples`` after the success rule.
 
     Raises:
         InvalidArgumentError: bad settings, a grasp for another hand, or a source grasp (given, or every planned
             one) that is not force closed on the source.
     """
-    risk = _risk(verify_touches, spread_weight, kappa, risk_samples, rank_by_posterior)
+    risk = _risk(verify_touches, spread_weight, kappa, risk_samples, rank_by_posterior, side_closings)
     if steps < 1:
         raise InvalidArgumentError(f"steps must be >= 1; received {steps}")
     track = method == "lbfgs" if track is None else track
@@ -361,12 +368,13 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
                            texels=start_texels, fingers=fingers, keep_start_texels=keep, **risk)
     settings = {"steps": steps, "method": method, "iters": iters, "final_iters": final_iters, "track": track,
                 "warm_start": warm_start, "seed": seed, "verify_touches": int(verify_touches),
-                "spread_weight": float(spread_weight), "kappa": float(kappa), "risk_samples": int(risk_samples),
+                "side_closings": int(side_closings), "spread_weight": float(spread_weight), "kappa": float(kappa), "risk_samples": int(risk_samples),
                 "rank_by_posterior": bool(rank_by_posterior)}
     return transfer_result(hand, path, trace, x0, src.object, target.object, table, settings, t0, t_plan,
                            planned=planned, failed_plans=failed_plans, physics=physics,
                            verify_touches=verify_touches, objective_kw=risk, risk_samples=risk_samples,
-                           rank_by_posterior=rank_by_posterior, fingers=fingers, start_texels=start_texels)
+                           rank_by_posterior=rank_by_posterior, fingers=fingers, start_texels=start_texels,
+                           side_closings=side_closings)
 
 
 def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectModel, target: ObjectModel,
@@ -374,7 +382,8 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
                     failed_plans: list[int] | None = None, physics: bool = True, made_by: str = "transfer",
                     source_made_by: str | None = None, extra: dict | None = None, verify_touches: int = 0,
                     objective_kw: dict | None = None, risk_samples: int = 0,
-                    rank_by_posterior: bool = False, fingers=None, start_texels=None) -> TransferResult:
+                    rank_by_posterior: bool = False, fingers=None, start_texels=None,
+                    side_closings: int = 0) -> TransferResult:
     """The :class:`TransferResult` of a batch of transfers ``trace`` (from starts ``x0``) along ``path``: the best
     candidate at t = 1 (successful on the estimate first, then — with ``rank_by_posterior`` and ``risk_samples`` K > 0
     — the highest probability of force closure over K posterior samples of the estimate, then the highest Q; K > 0
@@ -401,7 +410,8 @@ def transfer_result(hand: Hand, path, trace, x0: torch.Tensor, source: ObjectMod
     ok = bool(ok_end[chosen])
     verification, before = None, None
     if verify_touches:
-        v, verification = _verify(hand, path.end, last, target, verify_touches, table, objective_kw, fingers)
+        v, verification = _verify(hand, path.end, last, target, verify_touches, table, objective_kw, fingers,
+                                  side_closings)
         verification["true_residual_before_m"] = _true_score(hand, target, last.x, last.terms.contacts[0]).residual_m
         before = (path.end, last)
         path = ShapePath(path.start, v.surface)  # S_1 is now the touched estimate

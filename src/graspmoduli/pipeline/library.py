@@ -7,7 +7,12 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from graspmoduli._defaults import GRASP_RISK_SAMPLES, GRASP_SPREAD_WEIGHT, GRASP_VERIFY_TOUCHES
+from graspmoduli._defaults import (
+    GRASP_RISK_SAMPLES,
+    GRASP_SPREAD_WEIGHT,
+    GRASP_VERIFY_TOUCHES,
+    VERIFY_SIDE_CLOSINGS,
+)
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
 from graspmoduli.hands.hand import Hand
 from graspmoduli.hands.registry import load_hand
@@ -64,7 +69,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
           verify_touches: int = GRASP_VERIFY_TOUCHES, spread_weight: float = GRASP_SPREAD_WEIGHT,
           kappa: float = 0.0, risk_samples: int = GRASP_RISK_SAMPLES, rank_by_posterior: bool = False,
           touch_rule: str = "random", fallback: bool = True, carry_texels: str | None = None,
-          progress: Progress | None = None) -> LibraryGraspResult:
+          side_closings: int = VERIFY_SIDE_CLOSINGS, progress: Progress | None = None) -> LibraryGraspResult:
     """A grasp for ``obj`` from a grasp library, in seconds instead of a plan from scratch.
 
     The object is seen once and touched ``touches`` times (seed ``seed``; or a given reconstruction is used), its GP
@@ -86,7 +91,10 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
 
     ``verify_touches`` (N > 0): before the grasp is committed the hand closes at it on the real object, up to N
     times; each disagreement between felt and predicted contacts updates the estimate and carries the grasp onto
-    it (:func:`~graspmoduli.planning.verify_grasp`). ``spread_weight`` and ``kappa``: the objective's uncertainty
+    it (:func:`~graspmoduli.planning.verify_grasp`); in each round whose fingers disagree the hand also closes
+    ``side_closings`` times beside the grasp (:func:`~graspmoduli.planning.verify.close_beside`: the palm moved
+    10 mm across the closing or along the approach), and what those closings feel joins the update.
+    ``spread_weight`` and ``kappa``: the objective's uncertainty
     terms (:class:`~graspmoduli.planning.HandGraspObjective`'s ``w_spread`` and ``kappa``) on the carry and the
     verify rounds (0: the mean shape's objective). ``risk_samples`` K > 0: the final grasp's probability of force
     closure and lower Q quantile over K joint posterior samples of the estimate are reported (seed ``seed``;
@@ -122,7 +130,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     if carry_texels is not None and carry_texels not in CARRY_TEXELS:
         raise InvalidArgumentError(f"carry_texels must be one of {', '.join(CARRY_TEXELS)} or None; "
                                    f"received {carry_texels!r}")
-    risk = _risk(verify_touches, spread_weight, kappa, risk_samples, rank_by_posterior)
+    risk = _risk(verify_touches, spread_weight, kappa, risk_samples, rank_by_posterior, side_closings)
     lib = library if isinstance(library, GraspLibrary) else GraspLibrary.load(library)
     hand = load_hand(hand)
     lib.prototypes[0].grasps.check_hand(hand)
@@ -175,12 +183,14 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         source = ObjectModel(name=f"prototype {proto.name}", mesh=proto.object.mesh.copy().apply_transform(c.T_align),
                              params=proto.object.params, source=f"grasp library {lib.meta.get('name')}")
         settings = {**steps, "method": "lbfgs", "track": True, "warm_start": True, "seed": seed,
-                    "verify_touches": int(verify_touches), "spread_weight": float(spread_weight),
+                    "verify_touches": int(verify_touches), "side_closings": int(side_closings),
+                    "spread_weight": float(spread_weight),
                     "kappa": float(kappa), "risk_samples": int(risk_samples),
                     "rank_by_posterior": bool(rank_by_posterior)}
         result = transfer_result(hand, c.path, c.trace, c.x0, source, object_model, table, settings, t0, 0.0,
                                  physics=False, made_by="library", source_made_by="library",
-                                 verify_touches=verify_touches, objective_kw=risk, risk_samples=risk_samples,
+                                 verify_touches=verify_touches, side_closings=side_closings, objective_kw=risk,
+                                 risk_samples=risk_samples,
                                  rank_by_posterior=rank_by_posterior, start_texels=c.trace[0].texels,
                                  extra={"prototype": proto.name, "library": f"{lib.meta.get('name')} "
                                                                             f"v{lib.meta.get('version')}"})
@@ -193,6 +203,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         if progress is not None:
             progress(len(tried), len(tried) + 1, "no prototype's grasp is force closed: planning from scratch")
         planned = plan(rec, hand=hand, seed=seed, physics=False, verify_touches=verify_touches,
+                       side_closings=side_closings,
                        spread_weight=spread_weight, kappa=kappa, risk_samples=risk_samples, progress=progress)
         planned.grasp.extra["library_fallback"] = True
     t_done = time.perf_counter()

@@ -518,22 +518,25 @@ class TransferResult(_Verdicts):
         return files
 
     def _verify_figure(self, path: Path) -> Path:
-        """The estimate and the grasp before the verify touches, after them (felt contacts in red), the real
-        object with the final grasp."""
+        """The estimate and the grasp before the verify touches, after them (felt contacts in red, those of the
+        closings beside the grasp in orange), the real object with the final grasp."""
         from graspmoduli.figures import save_verify_figure
 
         old_surface, old_step = self.before_verify
         T0, q0 = self.hand.split_state(old_step.x[:1])
         T1, q1 = self.hand.split_state(self.trace[-1].x[:1])
         felt = [p for r in self.verification["rounds"] for p in r["felt"] if p is not None]
+        beside = [p for r in self.verification["rounds"] for p in r.get("side_felt", [])]
         v = self.verification
         res = "" if self.true_mesh is None else f"\n(contacts {self.true_mesh.residual_m * 1000:.1f} mm off)"
         was = v.get("true_residual_before_m")
         was = "" if was is None else f"\n(contacts {was * 1000:.1f} mm off the real object)"
         return save_verify_figure(path, [
             (f"the estimate before the touches{was}", extract_level_set(old_surface, resolution=41).mesh, self.hand.meshes(q0, T0), None),
-            (f"after {v['touches']} touch{'es' if v['touches'] != 1 else ''}\n(felt contacts in red)",
-             extract_level_set(self.path.end, resolution=41).mesh, self.hand.meshes(q1, T1), np.array(felt)),
+            (f"after {v['touches']} touch{'es' if v['touches'] != 1 else ''}\n(felt contacts in red"
+             + (", beside the grasp in orange)" if beside else ")"),
+             extract_level_set(self.path.end, resolution=41).mesh, self.hand.meshes(q1, T1), np.array(felt),
+             np.array(beside) if beside else None),
             (f"the real object and the final grasp{res}", self.target.mesh, self.hand.meshes(q1, T1), None)],
             title=f"{self.target.name}: verify touches ({'contacts agreed' if v['agreed'] else 'budget spent'})")
 
@@ -689,7 +692,10 @@ def _verify_line(v: dict | None) -> str:
     errs = v["rounds"][-1]["error_mm"] if v["rounds"] else []
     per = ", ".join(f"{f} {'no pad contact' if e is None else f'{e:.1f} mm'}" for f, e in zip(v["fingers"], errs))
     how = "the last touch agreed with the prediction" if v["agreed"] else f"last touch off by {per}"
-    return f"\n  verified by {v['touches']} touch{'es' if v['touches'] != 1 else ''} on the object ({how})"
+    side = sum(r.get("side_closings", 0) for r in v["rounds"])
+    beside = f", and {side} closing{'s' if side != 1 else ''} beside it" if side else ""
+    return (f"\n  verified by {v['touches']} touch{'es' if v['touches'] != 1 else ''} on the object{beside} "
+            f"({how})")
 
 
 # ---------------------------------------------------------------------------------------------- library grasps

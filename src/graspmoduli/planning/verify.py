@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from graspmoduli._defaults import VERIFY_SIDE_OFFSET
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.hands.hand import Hand, in_hand_order
 from graspmoduli.hands.sdh import FINGERS as FINGER_LINKS
@@ -39,10 +40,19 @@ from graspmoduli.planning.criteria import succeeded
 from graspmoduli.planning.transfer import HandStep, transfer_hand
 from graspmoduli.surfaces.paths import ShapePath
 
-__all__ = ["VERIFY_TOLERANCE", "FingerTouch", "Verified", "VerifyRound", "close_along", "verify_grasp"]
+__all__ = ["VERIFY_TOLERANCE", "FingerTouch", "Verified", "VerifyRound", "close_along", "close_beside",
+           "verify_grasp"]
 
 #: metres: a finger whose touch (:attr:`FingerTouch.error`) is within this of the prediction agrees
 VERIFY_TOLERANCE = 0.002
+#: the closing line of :func:`close_along`: s in (0, CLOSE_S_MAX] in CLOSE_STEPS steps
+CLOSE_S_MAX, CLOSE_STEPS = 2.0, 60
+#: steps of a closing tested against the object at a time (each point's test is its own: the result is the same)
+CLOSE_CHUNK = 12
+#: links that do not close (the palm and the finger bases): a side closing whose start puts one inside is not made
+BASE_LINKS = ("sdh_palm_link", "sdh_finger_11_link", "sdh_finger_21_link", "sdh_thumb_1_link")
+#: the side closings' palm moves: (palm axis, sign), in the order :func:`close_beside` makes them
+SIDE_SHIFTS = ((1, 1.0), (1, -1.0), (2, -1.0), (2, 1.0))
 
 
 @dataclass(frozen=True)
@@ -60,6 +70,9 @@ class VerifyRound:
     quality_after: float | None  # Q on the updated estimate after the carry (None: no carry, the round ended it)
     residual_after: float | None
     seconds: float
+    side_contacts: int = 0  # pad contacts felt by the side closings (their patches are among added_surface)
+    side_closings: int = 0  # side closings made (those whose start put the palm or a finger base inside: not made)
+    side_felt: np.ndarray | None = None  # (M, 3) their pad contacts
 
     def to_json(self) -> dict:
         fin = np.isfinite(self.error)
@@ -71,6 +84,8 @@ class VerifyRound:
                 "added_free_points": self.added_free, "quality_before": self.quality_before,
                 "quality_after": self.quality_after,
                 "residual_after_mm": None if self.residual_after is None else self.residual_after * 1e3,
+                "side_closings": self.side_closings, "side_contacts": self.side_contacts,
+                "side_felt": [] if self.side_felt is None else self.side_felt.tolist(),
                 "seconds": self.seconds}
 
 
@@ -140,8 +155,8 @@ class FingerTouch:
 
 
 def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, q_grasp: np.ndarray, *,
-                fingers=("F1", "F2", "F3"), predicted: np.ndarray | None = None, s_max: float = 2.0, n: int = 60,
-                inside=None) -> list[FingerTouch]:
+                fingers=("F1", "F2", "F3"), predicted: np.ndarray | None = None, s_max: float = CLOSE_S_MAX,
+                n: int = CLOSE_STEPS, inside=None) -> list[FingerTouch]:
     """Close each finger on the line q(s) = q_open + s (q_grasp − q_open), s in (0, ``s_max``] (``n`` steps, s = 1
     among them; the other joints as in ``q_grasp``), until one of its pad texels is inside ``mesh`` (a contact: the
     surface point nearest the penetrating texels' mean; those texels fire) or another part of the finger is (a
@@ -169,10 +184,18 @@ def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, 
         body = torch.cat([hand.points(None, link, hand.collision_points[link], frames=frames) for link in links],
                          dim=1).numpy()
         P = pad_pts.shape[1]
-        flags = inside(np.concatenate([pad_pts, body], axis=1).reshape(-1, 3)).reshape(n, -1)
+        pts = np.concatenate([pad_pts, body], axis=1)
+        flags = np.zeros(pts.shape[:2], dtype=bool)
+        stop = n
+        for a in range(0, n, CLOSE_CHUNK):  # the steps in order, a chunk at a time, up to the first that meets it
+            b = min(n, a + CLOSE_CHUNK)
+            flags[a:b] = np.asarray(inside(pts[a:b].reshape(-1, 3))).reshape(b - a, -1)
+            met = np.flatnonzero(flags[a:b].any(1))
+            if met.size:
+                stop = a + int(met[0])
+                break
         pad_in, body_in = flags[:, :P], flags[:, P:]
-        hit = np.flatnonzero(pad_in.any(1) | body_in.any(1))
-        stop = int(hit[0]) if hit.size else n
+        hit = np.arange(stop, stop + 1) if stop < n else np.zeros(0, dtype=int)
         swept = np.concatenate([pad_pts[:stop], body[:stop]], axis=1).reshape(-1, 3)
         point = normal = None
         if hit.size and pad_in[stop].any():
@@ -195,12 +218,40 @@ def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, 
     return out
 
 
+def close_beside(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, q_grasp: np.ndarray, count: int,
+                 offset: float, *, fingers=("F1", "F2", "F3"), inside=None) -> tuple[list[FingerTouch], int]:
+    """The closing of :func:`close_along` made again beside the grasp: the palm moved ``offset`` metres along its
+    y axis (+y, −y; across the fingers' closing at the SDH's default knuckle) and then along its approach axis z
+    (back, −z, then forward, +z): the first ``count`` of the four, so that the pads meet the object next to the
+    grasp's contacts. A closing whose start has the palm or a finger base inside the object is not
+    made (the hand would collide on the way there), and a finger already inside at its first step is dropped:
+    ``(the touches that met the object while closing or swept free space, the number of closings made)``."""
+    inside = inside or _inside_fn(mesh)
+    first = CLOSE_S_MAX / CLOSE_STEPS
+    out, made = [], 0
+    for k in range(int(count)):
+        axis, sign = SIDE_SHIFTS[k]
+        T = np.array(T_world_palm, dtype=float)
+        T[:3, 3] += sign * offset * T[:3, axis]
+        Tt = torch.from_numpy(T)[None]
+        frames = hand.frames(torch.from_numpy(np.asarray(q_open, dtype=float))[None], Tt, limits="ignore")
+        base = torch.cat([hand.points(None, link, hand.collision_points[link], frames=frames) for link in BASE_LINKS
+                          if link in hand.collision_points], dim=1)[0].numpy()
+        if base.shape[0] and inside(base).any():
+            continue
+        made += 1
+        out += [t for t in close_along(hand, mesh, T, q_open, q_grasp, fingers=fingers, inside=inside)
+                if t.s > first]
+    return out, made
+
+
 def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3, tolerance: float = VERIFY_TOLERANCE,
                  open_by: float = 0.25, steps: int = 3, iters: int = 20, final_iters: int = 40,
                  free_margin: float = 0.002, max_free: int = 12, patch_radius: float = 0.004,
                  table_height: float | None = 0.0, fingers=None, own_texels: bool = False,
                  anchor_weight: float = 0.0, anchor_keep: float | None = None, polish_last_only: bool = False,
-                 retry_last_only: bool = False, **objective_kw) -> Verified:
+                 retry_last_only: bool = False, side_closings: int = 0, side_offset: float = VERIFY_SIDE_OFFSET,
+                 **objective_kw) -> Verified:
     """Touch at the grasp ``step`` (one element, on GP ``surface``) up to ``touches`` times (see the module
     docstring). ``mesh`` is the real object the hand touches (a trimesh). The input surface is not changed.
     ``fingers``: the grasp's fingers in contact (default every finger of the hand; its contacts are in the hand's
@@ -219,11 +270,21 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
     update the estimate with, the grasp is polished on the final estimate then (a grasp the fingers agreed with is
     kept as it was touched: that one was confirmed on the object). With
     ``retry_last_only`` a carry's steps before t = 1 make one attempt each
-    (:func:`~graspmoduli.planning.transfer.transfer_hand`'s ``retry_last_only``)."""
+    (:func:`~graspmoduli.planning.transfer.transfer_hand`'s ``retry_last_only``).
+
+    ``side_closings`` (0-4): in a round whose fingers disagree, the hand also closes that many times beside the
+    grasp, the palm moved ``side_offset`` across the closing or along the approach (:func:`close_beside`); their
+    pad contacts join the update as surface patches and their sweeps as free-space candidates, so the estimate is
+    pinned around the contacts, where the carry's polish moves them, and not only at them. The agreement is
+    judged on the closing at the grasp alone."""
     if int(touches) != touches or touches < 0:
         raise InvalidArgumentError(f"verify touches must be a non-negative integer; received {touches!r}")
     if step.x.shape[0] != 1:
         raise InvalidArgumentError(f"verify_grasp takes one grasp; received a batch of {step.x.shape[0]}")
+    if int(side_closings) != side_closings or not 0 <= side_closings <= 4:
+        raise InvalidArgumentError(f"side_closings must be an integer from 0 to 4; received {side_closings!r}")
+    if not (np.isfinite(side_offset) and side_offset > 0):
+        raise InvalidArgumentError(f"side_offset must be a positive distance in metres; received {side_offset!r}")
     inside = _inside_fn(mesh)
     fingers = in_hand_order(hand, fingers)
     if step.terms.contacts.shape[1] != len(fingers):
@@ -251,22 +312,27 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
             rounds.append(VerifyRound(r, pred, felt, err, True, 0, 0, q_before, None, None, time.perf_counter() - t0))
             polished = True  # the grasp the fingers agreed with is the one kept
             break
+        side, n_closings = close_beside(hand, mesh, Tn, q_open, qn, int(side_closings), side_offset,
+                                        fingers=fingers, inside=inside) if side_closings else ([], 0)
+        side_felt = np.array([t.point for t in side if t.point is not None]).reshape(-1, 3)
+        n_side = side_felt.shape[0]
         # the update: felt contacts on the surface, swept pad positions that the estimate put inside as free
-        surf = _patches([t for t in felt_fingers if t.point is not None], patch_radius)
-        stalls = [t.stall for t in felt_fingers if t.stall is not None]
+        surf = _patches([t for t in felt_fingers + side if t.point is not None], patch_radius)
+        stalls = [t.stall for t in felt_fingers + side if t.stall is not None]
         if stalls:
             surf = np.concatenate([surf, np.array(stalls)])
         if surf.shape[0]:  # the model cube bounds what the GP can take (the object lies well inside it)
             surf = surf[(gp.frame.to_model(torch.from_numpy(surf)).abs() <= gp.frame.side / 2).all(-1).numpy()]
-        free = torch.from_numpy(np.concatenate([t.swept for t in felt_fingers]))
+        free = torch.from_numpy(np.concatenate([t.swept for t in felt_fingers + side]))
         new = copy.deepcopy(gp)
         n_free = 0
         with torch.no_grad():
             if free.shape[0]:
                 m, g = gp.value_and_gradient(free)
                 wrong = (m < 0) & (gp.frame.to_model(free).abs() <= gp.frame.side / 2).all(-1)
-                if surf.shape[0]:  # not within the pads' reach of a felt contact (those are on the surface)
-                    wrong &= torch.cdist(free, torch.from_numpy(surf)).min(-1).values > 2 * free_margin
+                if surf.shape[0] and bool(wrong.any()):  # not within the pads' reach of a felt contact (those are
+                    cand = torch.nonzero(wrong).flatten()  # on the surface); measured for the candidates only
+                    wrong[cand] = torch.cdist(free[cand], torch.from_numpy(surf)).min(-1).values > 2 * free_margin
                 idx = torch.nonzero(wrong).flatten()
                 idx = idx[torch.argsort(m[idx])][:max_free]  # the deepest inside the estimate: the most wrong
                 if idx.numel():
@@ -303,7 +369,8 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
         if own_texels:
             texels = current.texels
         rounds.append(VerifyRound(r, pred, felt, err, False, int(surf.shape[0]), n_free, q_before,
-                                  float(current.quality[0]), float(current.residual[0]), time.perf_counter() - t0))
+                                  float(current.quality[0]), float(current.residual[0]), time.perf_counter() - t0,
+                                  n_side, n_closings, side_felt))
     if not polished:  # nothing to update with before the last round's polish: polish the grasp on the final estimate
         kw = dict(objective_kw)
         if texels is not None:
