@@ -30,6 +30,7 @@ then grasped by ``graspmoduli.grasp`` in each variant:
                   ``anchor_weight`` W, and ``anchor_keep`` 1: see its docstring);
   default, verify polishes the last round only / retries at t = 1 only / both
                   lighter verify carries (``verify_grasp``'s ``polish_last_only`` and ``retry_last_only``);
+  default, no side closings   the verify rounds without closings beside the grasp (the default before them);
   default, N side closings D mm beside (, 4 verify touches)
                   N closings beside the grasp in each verify round, the palm moved D mm (``grasp``'s
                   ``side_closings``, ``verify_grasp``'s ``side_offset``; 4 at 10 mm is the default).
@@ -67,6 +68,7 @@ from graspmoduli._defaults import (  # noqa: E402
     GRASP_SPREAD_WEIGHT,
     GRASP_VERIFY_TOUCHES,
     SPREAD_WEIGHT,
+    VERIFY_SIDE_CLOSINGS,
 )
 
 OFF = {"verify_touches": 0, "spread_weight": 0.0, "risk_samples": 0}
@@ -77,7 +79,7 @@ VARIANTS = {"mean": OFF, "spread": {**OFF, "spread_weight": SPREAD_WEIGHT},
             "ranked by P(fc)": {"spread_weight": SPREAD_WEIGHT, "verify_touches": GRASP_VERIFY_TOUCHES,
                                 "risk_samples": GRASP_RISK_SAMPLES, "rank_by_posterior": True},
             "default": {"spread_weight": GRASP_SPREAD_WEIGHT, "verify_touches": GRASP_VERIFY_TOUCHES,
-                        "risk_samples": GRASP_RISK_SAMPLES}}
+                        "risk_samples": GRASP_RISK_SAMPLES, "side_closings": VERIFY_SIDE_CLOSINGS}}
 for _rule in RULES:
     VARIANTS[f"default, {_rule} touches"] = {**VARIANTS["default"], "touch_rule": _rule}
 for _n in (1, 2, 4, 5):  # another verify budget: less time after sensing, or more touches
@@ -97,6 +99,7 @@ for _name, _opts in VERIFY_OPTIONS.items():
     VARIANTS[_name] = {**VARIANTS["default"], "verify_options": _opts}
 #: N closings beside the grasp in every verify round whose fingers disagree, the palm moved D mm (grasp's
 #: side_closings; verify_grasp's side_offset)
+VARIANTS["default, no side closings"] = {**VARIANTS["default"], "side_closings": 0}
 for _n, _mm in ((2, 6), (4, 6), (2, 10), (4, 10), (4, 15)):
     VARIANTS[f"default, {_n} side closings {_mm} mm beside"] = {**VARIANTS["default"], "side_closings": _n,
                                                                 "verify_options": {"side_offset": _mm / 1e3}}

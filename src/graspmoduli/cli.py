@@ -342,8 +342,9 @@ def _risk_options(verify_touches: int, spread_weight: float, risk_samples: int, 
                            f"carried onto it (default {verify_touches}; 0: none)")
     risk.add_argument("--side-closings", type=_SIDE_CLOSINGS, default=side_closings, metavar="N",
                       help="in each verify round whose fingers disagree, also close the hand N times (0-4) beside the "
-                           f"grasp, the palm moved {VERIFY_SIDE_OFFSET * 1e3:g} mm across the closing or along the "
-                           f"approach, and add what those closings feel to the update (default {side_closings})")
+                           f"grasp: the palm moved {VERIFY_SIDE_OFFSET * 1e3:g} mm along its y axis, both ways, then "
+                           "back and forward along the approach; what those closings feel joins the update "
+                           f"(default {side_closings})")
     risk.add_argument("--spread-weight", type=_NONNEG_FLOAT, default=spread_weight, metavar="W",
                       help="weight of the GP's positional spread at the contacts in the grasp objective: contacts "
                            f"drawn to where the surface is known (default {spread_weight:g}; 0: off)")

@@ -67,6 +67,31 @@ def test_close_beside_touch_beside_the_grasp(hand, small_box, three_finger_grasp
     assert made == 1
     assert len(kept) == len(hand.fingers)  # the +y closing would start with the palm in the obstacle: only -y
     np.testing.assert_allclose(kept[1].point - at[1].point, -0.03 * T[:3, 1], atol=5e-4)  # F2, beside its contact
+    # the table blocks as the object does: a closing whose palm would start below it is not made
+    assert close_beside(hand, small_box.mesh, T, q_open, q, 2, 0.03)[1] == 2
+    assert close_beside(hand, small_box.mesh, T, q_open, q, 2, 0.03, table_height=-0.02)[1] == 1  # only -y
+    with pytest.raises(InvalidArgumentError, match="count"):
+        close_beside(hand, small_box.mesh, T, q_open, q, 5, d)
+    with pytest.raises(InvalidArgumentError, match="offset"):
+        close_beside(hand, small_box.mesh, T, q_open, q, 1, -d)
+
+
+def test_a_closing_stops_at_the_floor(hand, small_box, three_finger_grasp):
+    """With a floor a finger stops where it would go below it — no contact there, no stall — and a finger that
+    stays above it closes as without one."""
+    T, q, _, contacts = three_finger_grasp
+    q_open = _opened(q, hand.fingers, 0.25, hand.lower.numpy())
+    free = close_along(hand, small_box.mesh, T, q_open, q)
+    floored = close_along(hand, small_box.mesh, T, q_open, q, floor=0.03)
+    low = [k for k, c in enumerate(contacts) if c.point[2] < 0.03]
+    high = [k for k, c in enumerate(contacts) if c.point[2] > 0.07]
+    assert low and high
+    for k in low:
+        assert floored[k].point is None and floored[k].stall is None and floored[k].step < free[k].step
+        assert (floored[k].swept[:, 2] >= 0.03).all()  # what it swept before the stop is above the floor
+    for k in high:
+        np.testing.assert_array_equal(floored[k].point, free[k].point)
+        assert floored[k].step == free[k].step
 
 
 def _stepped_box() -> ObjectModel:

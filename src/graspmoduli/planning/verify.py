@@ -16,6 +16,11 @@ with
   "inside" (the deepest first), with target value ``+|∇m|·free_margin``: at least ``free_margin`` outside the
   surface, to first order;
 
+* with ``side_closings`` (``grasp``'s default: 4), what as many more closings beside the grasp felt
+  (:func:`close_beside`: the palm moved 10 mm along its y axis both ways, then back and forward along its
+  approach axis): their pad contacts as patches, their sweeps among the free-space candidates (one budget of
+  ``max_free`` for all the closings);
+
 and the grasp is carried from the old estimate to the new one along γ(t) = (1 − t)·m_old + t·m_new
 (:func:`~graspmoduli.planning.transfer.transfer_hand`): the Grasp Moduli Space's deformation, driven by a
 sensing update instead of a change of object. The next round touches at the carried grasp, until the fingers
@@ -70,7 +75,7 @@ class VerifyRound:
     quality_after: float | None  # Q on the updated estimate after the carry (None: no carry, the round ended it)
     residual_after: float | None
     seconds: float
-    side_contacts: int = 0  # pad contacts felt by the side closings (their patches are among added_surface)
+    side_contacts: int = 0  # pad contacts felt by the side closings (their patches inside the model cube are added)
     side_closings: int = 0  # side closings made (those whose start put the palm or a finger base inside: not made)
     side_felt: np.ndarray | None = None  # (M, 3) their pad contacts
 
@@ -152,17 +157,20 @@ class FingerTouch:
     #: how far the touch is from the prediction (metres; inf: no pad contact): the predicted contact texel's travel
     #: between the stop and the grasp's joint angles, plus its distance at the stop to the nearest texel that fired
     error: float = float("inf")
+    step: int = -1  # the step of the line it stopped at (0: its first; the number of steps: it never stopped)
 
 
 def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, q_grasp: np.ndarray, *,
                 fingers=("F1", "F2", "F3"), predicted: np.ndarray | None = None, s_max: float = CLOSE_S_MAX,
-                n: int = CLOSE_STEPS, inside=None) -> list[FingerTouch]:
+                n: int = CLOSE_STEPS, inside=None, floor: float | None = None) -> list[FingerTouch]:
     """Close each finger on the line q(s) = q_open + s (q_grasp − q_open), s in (0, ``s_max``] (``n`` steps, s = 1
     among them; the other joints as in ``q_grasp``), until one of its pad texels is inside ``mesh`` (a contact: the
     surface point nearest the penetrating texels' mean; those texels fire) or another part of the finger is (a
     stop, no contact). ``predicted (K, 3)``: the grasp's contacts, one per finger of ``fingers`` — each
     touch's :attr:`FingerTouch.error` is measured from the texel that makes it (what the joint angles and the
-    tactile pads tell; no distance to the object is used). Each finger's steps are evaluated in one batch."""
+    tactile pads tell; no distance to the object is used). Each finger's steps are evaluated in one batch. With
+    ``floor`` (the table's height) a finger also stops where one of its points would go below it: no contact
+    there, the table stopped it."""
     import trimesh
 
     inside = inside or _inside_fn(mesh)
@@ -190,7 +198,8 @@ def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, 
         for a in range(0, n, CLOSE_CHUNK):  # the steps in order, a chunk at a time, up to the first that meets it
             b = min(n, a + CLOSE_CHUNK)
             flags[a:b] = np.asarray(inside(pts[a:b].reshape(-1, 3))).reshape(b - a, -1)
-            met = np.flatnonzero(flags[a:b].any(1))
+            blocked = flags[a:b] if floor is None else flags[a:b] | (pts[a:b, :, 2] < floor)
+            met = np.flatnonzero(blocked.any(1))
             if met.size:
                 stop = a + int(met[0])
                 break
@@ -205,7 +214,7 @@ def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, 
             pad_n = torch.cat([tex[p][1] for p in pads], dim=1).numpy()[stop][fired].mean(axis=0)
             normal = -pad_n / np.linalg.norm(pad_n)
         stall = None
-        if hit.size and point is None:  # stopped by a part without pads: the link's samples that crossed in
+        if hit.size and point is None and body_in[stop].any():  # a part without pads: the samples that crossed in
             stall = trimesh.proximity.closest_point(mesh, body[stop][body_in[stop]].mean(axis=0)[None])[0][0]
         error = float("inf")
         if point is not None and predicted is not None:
@@ -214,20 +223,25 @@ def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, 
             here = pad_pts[stop, j]
             error = float(np.linalg.norm(here - pad_pts[at_grasp, j])
                           + np.linalg.norm(pad_pts[stop][pad_in[stop]] - here, axis=1).min())
-        out.append(FingerTouch(f, point, normal, float(s[min(stop, n - 1)]), swept, stall, error))
+        out.append(FingerTouch(f, point, normal, float(s[min(stop, n - 1)]), swept, stall, error, stop))
     return out
 
 
 def close_beside(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, q_grasp: np.ndarray, count: int,
-                 offset: float, *, fingers=("F1", "F2", "F3"), inside=None) -> tuple[list[FingerTouch], int]:
+                 offset: float, *, fingers=("F1", "F2", "F3"), inside=None,
+                 table_height: float | None = None) -> tuple[list[FingerTouch], int]:
     """The closing of :func:`close_along` made again beside the grasp: the palm moved ``offset`` metres along its
     y axis (+y, −y; across the fingers' closing at the SDH's default knuckle) and then along its approach axis z
     (back, −z, then forward, +z): the first ``count`` of the four, so that the pads meet the object next to the
-    grasp's contacts. A closing whose start has the palm or a finger base inside the object is not
-    made (the hand would collide on the way there), and a finger already inside at its first step is dropped:
+    grasp's contacts. A closing whose start has the palm or a finger base inside the object (or below
+    ``table_height``) is not made (the hand would collide on the way there), a finger stops at the table as at the
+    object (:func:`close_along`'s ``floor``), and a finger already blocked at its first step is dropped:
     ``(the touches that met the object while closing or swept free space, the number of closings made)``."""
+    if int(count) != count or not 0 <= count <= len(SIDE_SHIFTS):
+        raise InvalidArgumentError(f"count must be an integer from 0 to {len(SIDE_SHIFTS)}; received {count!r}")
+    if not (np.isfinite(offset) and offset > 0):
+        raise InvalidArgumentError(f"offset must be a positive distance in metres; received {offset!r}")
     inside = inside or _inside_fn(mesh)
-    first = CLOSE_S_MAX / CLOSE_STEPS
     out, made = [], 0
     for k in range(int(count)):
         axis, sign = SIDE_SHIFTS[k]
@@ -237,11 +251,11 @@ def close_beside(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray,
         frames = hand.frames(torch.from_numpy(np.asarray(q_open, dtype=float))[None], Tt, limits="ignore")
         base = torch.cat([hand.points(None, link, hand.collision_points[link], frames=frames) for link in BASE_LINKS
                           if link in hand.collision_points], dim=1)[0].numpy()
-        if base.shape[0] and inside(base).any():
+        if base.shape[0] and (inside(base).any() or (table_height is not None and (base[:, 2] < table_height).any())):
             continue
         made += 1
-        out += [t for t in close_along(hand, mesh, T, q_open, q_grasp, fingers=fingers, inside=inside)
-                if t.s > first]
+        out += [t for t in close_along(hand, mesh, T, q_open, q_grasp, fingers=fingers, inside=inside,
+                                       floor=table_height) if t.step > 0]
     return out, made
 
 
@@ -313,7 +327,8 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
             polished = True  # the grasp the fingers agreed with is the one kept
             break
         side, n_closings = close_beside(hand, mesh, Tn, q_open, qn, int(side_closings), side_offset,
-                                        fingers=fingers, inside=inside) if side_closings else ([], 0)
+                                        fingers=fingers, inside=inside, table_height=table_height
+                                        ) if side_closings else ([], 0)
         side_felt = np.array([t.point for t in side if t.point is not None]).reshape(-1, 3)
         n_side = side_felt.shape[0]
         # the update: felt contacts on the surface, swept pad positions that the estimate put inside as free
@@ -342,7 +357,8 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
             if surf.shape[0]:
                 new.add_observations(torch.from_numpy(surf))
         if not (surf.shape[0] or n_free):  # nothing felt and nothing contradicted: the same touch would repeat
-            rounds.append(VerifyRound(r, pred, felt, err, False, 0, 0, q_before, None, None, time.perf_counter() - t0))
+            rounds.append(VerifyRound(r, pred, felt, err, False, 0, 0, q_before, None, None, time.perf_counter() - t0,
+                                      n_side, n_closings, side_felt))
             break
         path = ShapePath(gp, new)
         ts = np.linspace(0.0, 1.0, steps + 1)[1:]
