@@ -31,6 +31,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shlex
+import sys
 import time
 from pathlib import Path
 
@@ -225,7 +227,7 @@ def main() -> None:
     print(f"\nGraspLibrary.load(): median {np.median(loads) * 1000:.0f} ms of 5 (target < 1 s)")
     if args.json:
         args.json.write_text(json.dumps({"records": records, "workers": args.workers, "load_s": np.median(loads),
-                                         "command": "python scripts/bench_grasp.py --json " + str(args.json)},
+                                         "command": shlex.join(["python", "scripts/bench_grasp.py", *sys.argv[1:]])},
                                         indent=1) + "\n")
 
 

@@ -53,6 +53,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -223,7 +224,7 @@ def main() -> None:
     print(table(records))
     if args.json:
         args.json.write_text(json.dumps({"records": records, "workers": args.workers,
-                                         "command": "python scripts/bench_hold.py --json " + str(args.json)},
+                                         "command": shlex.join(["python", "scripts/bench_hold.py", *sys.argv[1:]])},
                                         indent=1) + "\n")
 
 

@@ -3,9 +3,9 @@
 ``grasp`` (the library's job) verifies its grasp by touch by default, without the spread term: on the held-out
 benchmark (``scripts/bench_hold.py``, two seeds) with the shipped library the verify touches alone hold on 33 of 36
 held-out grasps, with the spread term 28 (library v1 with it, the earlier default: 26). Each verify round whose
-fingers disagree also closes the hand four times beside the grasp, 10 mm away: the contacts end 1.6-2.6 mm from the
-real surface instead of 4.0-4.2 mm (medians over 36 held-out grasps, seeds 0-1 and 2-3), with as many grasps holding
-or more. ``plan`` and ``transfer`` keep the mean shape's objective and no verify touches unless asked (not
+fingers disagree also closes the hand four times beside the grasp, 10 mm away (the table stopping them as the
+object does): the contacts end 2.4-2.6 mm from the real surface instead of 4.0-4.2 mm (medians over 36 held-out
+grasps, seeds 0-1 and 2-3), and 65 of 72 held-out grasps hold against 64. ``plan`` and ``transfer`` keep the mean shape's objective and no verify touches unless asked (not
 benchmarked with them); asked, their rounds close beside the grasp too.
 """
 
