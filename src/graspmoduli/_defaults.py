@@ -15,6 +15,8 @@ GRASP_VERIFY_TOUCHES = 3
 #: palm moved VERIFY_SIDE_OFFSET metres; their contacts pin the estimate around the grasp's, where its carry moves them
 VERIFY_SIDE_CLOSINGS = 4
 VERIFY_SIDE_OFFSET = 0.01
+#: the most side closings a round makes (one per palm shift of ``verify.SIDE_SHIFTS``)
+VERIFY_SIDE_CLOSINGS_MAX = 4
 #: weight of the GP's positional spread at the contacts in the library grasp's objective (off: on the shipped
 #: library's carried grasps the term pulls contacts toward the seen side until some are no longer force closed)
 GRASP_SPREAD_WEIGHT = 0.0

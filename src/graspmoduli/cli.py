@@ -34,6 +34,7 @@ from graspmoduli._defaults import (
     GRASP_VERIFY_TOUCHES,
     SDH_GRASP_TYPES,
     VERIFY_SIDE_CLOSINGS,
+    VERIFY_SIDE_CLOSINGS_MAX,
     VERIFY_SIDE_OFFSET,
 )
 from graspmoduli.errors import GraspModuliError, InvalidArgumentError
@@ -122,7 +123,7 @@ def _number(kind: type, *, lo: float | None = None, hi: float | None = None, lo_
 
 _POS_INT = _number(int, lo=1)
 _NONNEG_INT = _number(int, lo=0)
-_SIDE_CLOSINGS = _number(int, lo=0, hi=4)
+_SIDE_CLOSINGS = _number(int, lo=0, hi=VERIFY_SIDE_CLOSINGS_MAX)
 _POS_FLOAT = _number(float, lo=0.0, lo_open=True)
 _NONNEG_FLOAT = _number(float, lo=0.0)
 
@@ -341,8 +342,8 @@ def _risk_options(verify_touches: int, spread_weight: float, risk_samples: int, 
                            "whose touch is more than 2 mm from the prediction updates the estimate and the grasp is "
                            f"carried onto it (default {verify_touches}; 0: none)")
     risk.add_argument("--side-closings", type=_SIDE_CLOSINGS, default=side_closings, metavar="N",
-                      help="in each verify round whose fingers disagree, also close the hand N times (0-4) beside the "
-                           f"grasp: the palm moved {VERIFY_SIDE_OFFSET * 1e3:g} mm along its y axis, both ways, then "
+                      help="in each verify round whose fingers disagree, also close the hand N times "
+                           f"(0-{VERIFY_SIDE_CLOSINGS_MAX}) beside the grasp: the palm moved {VERIFY_SIDE_OFFSET * 1e3:g} mm along its y axis, both ways, then "
                            "back and forward along the approach; what those closings feel joins the update "
                            f"(default {side_closings})")
     risk.add_argument("--spread-weight", type=_NONNEG_FLOAT, default=spread_weight, metavar="W",

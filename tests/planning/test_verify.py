@@ -7,12 +7,13 @@ import pytest
 import torch
 import trimesh
 
+from graspmoduli._defaults import VERIFY_SIDE_CLOSINGS_MAX
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.hands import load_hand
 from graspmoduli.objects.model import ObjectModel
 from graspmoduli.planning import VERIFY_TOLERANCE, close_along, verify_grasp
 from graspmoduli.planning.criteria import true_mesh_score
-from graspmoduli.planning.verify import _opened, close_beside
+from graspmoduli.planning.verify import SIDE_SHIFTS, _opened, close_beside
 
 
 @pytest.fixture(scope="module")
@@ -70,6 +71,7 @@ def test_close_beside_touch_beside_the_grasp(hand, small_box, three_finger_grasp
     # the table blocks as the object does: a closing whose palm would start below it is not made
     assert close_beside(hand, small_box.mesh, T, q_open, q, 2, 0.03)[1] == 2
     assert close_beside(hand, small_box.mesh, T, q_open, q, 2, 0.03, table_height=-0.02)[1] == 1  # only -y
+    assert len(SIDE_SHIFTS) == VERIFY_SIDE_CLOSINGS_MAX  # what the command line accepts is what is made
     with pytest.raises(InvalidArgumentError, match="count"):
         close_beside(hand, small_box.mesh, T, q_open, q, 5, d)
     with pytest.raises(InvalidArgumentError, match="offset"):

@@ -34,7 +34,7 @@ from graspmoduli.planning.objective import COM_RESOLUTION, objective_on
 from graspmoduli.planning.planner import plan_grasp, resolve_grasp_types
 from graspmoduli.planning.posterior import posterior_quality
 from graspmoduli.planning.transfer import HandStep, check_tracking, nearest_texels, transfer_hand
-from graspmoduli.planning.verify import VERIFY_TOLERANCE, verify_grasp
+from graspmoduli.planning.verify import VERIFY_TOLERANCE, check_side_closings, verify_grasp
 from graspmoduli.surfaces.geometry import path_grid_values, surface_functions, surface_grid_values, volume_centroid
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
 
@@ -145,8 +145,7 @@ def _posterior(surface, bounds: np.ndarray, contacts: torch.Tensor, samples: int
 def _risk(verify_touches: int, spread_weight: float, kappa: float, risk_samples: int = 0,
           rank_by_posterior: bool = False, side_closings: int = 0) -> dict:
     """Check the uncertainty options; the objective's keywords for them."""
-    if int(side_closings) != side_closings or not 0 <= side_closings <= 4:
-        raise InvalidArgumentError(f"side_closings must be an integer from 0 to 4; received {side_closings!r}")
+    check_side_closings(side_closings)
     if rank_by_posterior and not risk_samples:
         raise InvalidArgumentError("rank_by_posterior needs risk_samples > 0 (the posterior samples it ranks by)")
     for name, v in (("verify_touches", verify_touches), ("risk_samples", risk_samples)):
@@ -368,7 +367,8 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
                            texels=start_texels, fingers=fingers, keep_start_texels=keep, **risk)
     settings = {"steps": steps, "method": method, "iters": iters, "final_iters": final_iters, "track": track,
                 "warm_start": warm_start, "seed": seed, "verify_touches": int(verify_touches),
-                "side_closings": int(side_closings), "spread_weight": float(spread_weight), "kappa": float(kappa), "risk_samples": int(risk_samples),
+                "side_closings": int(side_closings), "spread_weight": float(spread_weight), "kappa": float(kappa),
+                "risk_samples": int(risk_samples),
                 "rank_by_posterior": bool(rank_by_posterior)}
     return transfer_result(hand, path, trace, x0, src.object, target.object, table, settings, t0, t_plan,
                            planned=planned, failed_plans=failed_plans, physics=physics,

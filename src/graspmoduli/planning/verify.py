@@ -45,8 +45,8 @@ from graspmoduli.planning.criteria import succeeded
 from graspmoduli.planning.transfer import HandStep, transfer_hand
 from graspmoduli.surfaces.paths import ShapePath
 
-__all__ = ["VERIFY_TOLERANCE", "FingerTouch", "Verified", "VerifyRound", "close_along", "close_beside",
-           "verify_grasp"]
+__all__ = ["VERIFY_TOLERANCE", "FingerTouch", "Verified", "VerifyRound", "check_side_closings", "close_along",
+           "close_beside", "verify_grasp"]
 
 #: metres: a finger whose touch (:attr:`FingerTouch.error`) is within this of the prediction agrees
 VERIFY_TOLERANCE = 0.002
@@ -58,6 +58,16 @@ CLOSE_CHUNK = 12
 BASE_LINKS = ("sdh_palm_link", "sdh_finger_11_link", "sdh_finger_21_link", "sdh_thumb_1_link")
 #: the side closings' palm moves: (palm axis, sign), in the order :func:`close_beside` makes them
 SIDE_SHIFTS = ((1, 1.0), (1, -1.0), (2, -1.0), (2, 1.0))
+
+
+def check_side_closings(count, offset: float | None = None, *, names=("side_closings", "side_offset")) -> None:
+    """Raise :class:`InvalidArgumentError` unless ``count`` is a number of side closings :func:`close_beside` makes
+    (an integer from 0 to ``len(SIDE_SHIFTS)``) and ``offset`` (where given) a positive distance; ``names``: the
+    two arguments' names in the message."""
+    if int(count) != count or not 0 <= count <= len(SIDE_SHIFTS):
+        raise InvalidArgumentError(f"{names[0]} must be an integer from 0 to {len(SIDE_SHIFTS)}; received {count!r}")
+    if offset is not None and not (np.isfinite(offset) and offset > 0):
+        raise InvalidArgumentError(f"{names[1]} must be a positive distance in metres; received {offset!r}")
 
 
 @dataclass(frozen=True)
@@ -75,9 +85,13 @@ class VerifyRound:
     quality_after: float | None  # Q on the updated estimate after the carry (None: no carry, the round ended it)
     residual_after: float | None
     seconds: float
-    side_contacts: int = 0  # pad contacts felt by the side closings (their patches inside the model cube are added)
     side_closings: int = 0  # side closings made (those whose start put the palm or a finger base inside: not made)
-    side_felt: np.ndarray | None = None  # (M, 3) their pad contacts
+    side_felt: np.ndarray | None = None  # (M, 3) their pad contacts (the patches inside the model cube are added)
+
+    @property
+    def side_contacts(self) -> int:
+        """Pad contacts felt by the side closings."""
+        return 0 if self.side_felt is None else int(self.side_felt.shape[0])
 
     def to_json(self) -> dict:
         fin = np.isfinite(self.error)
@@ -198,23 +212,22 @@ def close_along(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray, 
         for a in range(0, n, CLOSE_CHUNK):  # the steps in order, a chunk at a time, up to the first that meets it
             b = min(n, a + CLOSE_CHUNK)
             flags[a:b] = np.asarray(inside(pts[a:b].reshape(-1, 3))).reshape(b - a, -1)
-            blocked = flags[a:b] if floor is None else flags[a:b] | (pts[a:b, :, 2] < floor)
-            met = np.flatnonzero(blocked.any(1))
+            stops = flags[a:b] if floor is None else flags[a:b] | (pts[a:b, :, 2] < floor)
+            met = np.flatnonzero(stops.any(1))
             if met.size:
                 stop = a + int(met[0])
                 break
         pad_in, body_in = flags[:, :P], flags[:, P:]
-        hit = np.arange(stop, stop + 1) if stop < n else np.zeros(0, dtype=int)
         swept = np.concatenate([pad_pts[:stop], body[:stop]], axis=1).reshape(-1, 3)
         point = normal = None
-        if hit.size and pad_in[stop].any():
+        if stop < n and pad_in[stop].any():
             fired = pad_in[stop]
             c = pad_pts[stop][fired].mean(axis=0)
             point = trimesh.proximity.closest_point(mesh, c[None])[0][0]
             pad_n = torch.cat([tex[p][1] for p in pads], dim=1).numpy()[stop][fired].mean(axis=0)
             normal = -pad_n / np.linalg.norm(pad_n)
         stall = None
-        if hit.size and point is None and body_in[stop].any():  # a part without pads: the samples that crossed in
+        if stop < n and point is None and body_in[stop].any():  # a part without pads: the samples that crossed in
             stall = trimesh.proximity.closest_point(mesh, body[stop][body_in[stop]].mean(axis=0)[None])[0][0]
         error = float("inf")
         if point is not None and predicted is not None:
@@ -235,12 +248,9 @@ def close_beside(hand: Hand, mesh, T_world_palm: np.ndarray, q_open: np.ndarray,
     (back, −z, then forward, +z): the first ``count`` of the four, so that the pads meet the object next to the
     grasp's contacts. A closing whose start has the palm or a finger base inside the object (or below
     ``table_height``) is not made (the hand would collide on the way there), a finger stops at the table as at the
-    object (:func:`close_along`'s ``floor``), and a finger already blocked at its first step is dropped:
+    object (:func:`close_along`'s ``floor``), and a finger that stops at its first step is dropped:
     ``(the touches that met the object while closing or swept free space, the number of closings made)``."""
-    if int(count) != count or not 0 <= count <= len(SIDE_SHIFTS):
-        raise InvalidArgumentError(f"count must be an integer from 0 to {len(SIDE_SHIFTS)}; received {count!r}")
-    if not (np.isfinite(offset) and offset > 0):
-        raise InvalidArgumentError(f"offset must be a positive distance in metres; received {offset!r}")
+    check_side_closings(count, offset, names=("count", "offset"))
     inside = inside or _inside_fn(mesh)
     out, made = [], 0
     for k in range(int(count)):
@@ -295,10 +305,7 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
         raise InvalidArgumentError(f"verify touches must be a non-negative integer; received {touches!r}")
     if step.x.shape[0] != 1:
         raise InvalidArgumentError(f"verify_grasp takes one grasp; received a batch of {step.x.shape[0]}")
-    if int(side_closings) != side_closings or not 0 <= side_closings <= 4:
-        raise InvalidArgumentError(f"side_closings must be an integer from 0 to 4; received {side_closings!r}")
-    if not (np.isfinite(side_offset) and side_offset > 0):
-        raise InvalidArgumentError(f"side_offset must be a positive distance in metres; received {side_offset!r}")
+    check_side_closings(side_closings, side_offset)
     inside = _inside_fn(mesh)
     fingers = in_hand_order(hand, fingers)
     if step.terms.contacts.shape[1] != len(fingers):
@@ -327,10 +334,8 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
             polished = True  # the grasp the fingers agreed with is the one kept
             break
         side, n_closings = close_beside(hand, mesh, Tn, q_open, qn, int(side_closings), side_offset,
-                                        fingers=fingers, inside=inside, table_height=table_height
-                                        ) if side_closings else ([], 0)
+                                        fingers=fingers, inside=inside, table_height=table_height)
         side_felt = np.array([t.point for t in side if t.point is not None]).reshape(-1, 3)
-        n_side = side_felt.shape[0]
         # the update: felt contacts on the surface, swept pad positions that the estimate put inside as free
         surf = _patches([t for t in felt_fingers + side if t.point is not None], patch_radius)
         stalls = [t.stall for t in felt_fingers + side if t.stall is not None]
@@ -358,7 +363,7 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
                 new.add_observations(torch.from_numpy(surf))
         if not (surf.shape[0] or n_free):  # nothing felt and nothing contradicted: the same touch would repeat
             rounds.append(VerifyRound(r, pred, felt, err, False, 0, 0, q_before, None, None, time.perf_counter() - t0,
-                                      n_side, n_closings, side_felt))
+                                      n_closings, side_felt))
             break
         path = ShapePath(gp, new)
         ts = np.linspace(0.0, 1.0, steps + 1)[1:]
@@ -386,7 +391,7 @@ def verify_grasp(hand: Hand, surface, step: HandStep, mesh, *, touches: int = 3,
             texels = current.texels
         rounds.append(VerifyRound(r, pred, felt, err, False, int(surf.shape[0]), n_free, q_before,
                                   float(current.quality[0]), float(current.residual[0]), time.perf_counter() - t0,
-                                  n_side, n_closings, side_felt))
+                                  n_closings, side_felt))
     if not polished:  # nothing to update with before the last round's polish: polish the grasp on the final estimate
         kw = dict(objective_kw)
         if texels is not None:
