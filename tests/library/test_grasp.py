@@ -155,7 +155,7 @@ def test_grasp_verifies_by_touch_and_records_every_round(bottle_grasp, tmp_path)
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert metrics["verification"]["touches"] == v["touches"] and metrics["posterior"] == r.transfer.posterior
     _figure(tmp_path / "out" / files["verify_figure"])
-    assert "verified by" in r.summary()
+    assert "checked by" in r.summary() or "confirmed by touch" in r.summary()
     from graspmoduli.hands import load_hand
     from graspmoduli.pipeline.grasping import grasp_texels
     from graspmoduli.planning import objective_on

@@ -92,7 +92,7 @@ def test_plan_and_transfer_verify_by_touch_and_report_the_posterior(tmp_path):
     assert grew == any(r["added_surface_points"] + r["added_free_points"] for r in v["rounds"])
     assert v["agreed"] == (v["rounds"][-1]["max_error_mm"] is not None and v["rounds"][-1]["max_error_mm"] <= 2.0)
     assert p.posterior["samples"] == 8 and p.to_json()["verification"] == v
-    assert p.true_mesh is not None and "verified by" in p.summary()
+    assert p.true_mesh is not None and ("checked by" in p.summary() or "confirmed by touch" in p.summary())
     p.save(tmp_path / "plan")
     t = jobs.transfer(make_object("box"), make_object("bottle"), steps=2, physics=False, verify_touches=1,
                       risk_samples=4)

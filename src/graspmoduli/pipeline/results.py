@@ -686,16 +686,25 @@ class ExplorationReport:
 
 
 def _verify_line(v: dict | None) -> str:
-    """The verify touches in one line of a summary ("" without them)."""
+    """The verify touches in one line of a summary ("" without them): "confirmed" only where a touch agreed with the
+    prediction; otherwise the grasp kept is the one carried onto the last update, which no touch has felt."""
     if v is None:
         return ""
-    errs = v["rounds"][-1]["error_mm"] if v["rounds"] else []
-    per = ", ".join(f"{f} {'no pad contact' if e is None else f'{e:.1f} mm'}" for f, e in zip(v["fingers"], errs))
-    how = "the last touch agreed with the prediction" if v["agreed"] else f"last touch off by {per}"
+    n = v["touches"]
     side = sum(r.get("side_closings", 0) for r in v["rounds"])
     beside = f", and {side} closing{'s' if side != 1 else ''} beside it" if side else ""
-    return (f"\n  verified by {v['touches']} touch{'es' if v['touches'] != 1 else ''} on the object{beside} "
-            f"({how})")
+    if v["agreed"]:
+        tol = v.get("tolerance_mm", 2.0)
+        return (f"\n  confirmed by touch {n} of {v['budget']} on the object{beside} "
+                f"(every finger within {tol:g} mm of the prediction)")
+    errs = v["rounds"][-1]["error_mm"] if v["rounds"] else []
+    per = ", ".join(f"{f} {'no pad contact' if e is None else f'{e:.1f} mm'}" for f, e in zip(v["fingers"], errs))
+    last = v["rounds"][-1] if v["rounds"] else {}
+    moved = last.get("quality_after") is not None  # the last round updated the estimate and carried the grasp
+    after = ("carried onto what they felt; not confirmed by touch" if moved
+             else "the last touch felt nothing to update the estimate with; not confirmed by touch")
+    return (f"\n  checked by {n} touch{'es' if n != 1 else ''} on the object{beside}, {after} "
+            f"(last touch off by {per})")
 
 
 # ---------------------------------------------------------------------------------------------- library grasps
