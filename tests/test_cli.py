@@ -23,6 +23,16 @@ def _run(args, capsys):
     return code, cap.out, cap.err
 
 
+def test_help_version_and_a_bad_argument_answer_without_importing_the_pipeline():
+    code = ("import sys\nfrom graspmoduli.cli import main\n"
+            "codes = [main(['--help']), main(['grasp', '--help']), main(['--version']), main(['grasp', '--seed', 'x'])]\n"
+            "print(codes, [m for m in ('torch', 'graspmoduli.pipeline', 'mujoco') if m in sys.modules])")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "[0, 0, 0, 2] []"
+    assert "--seed: invalid int value" in r.stderr
+
+
 def test_objects_lists_the_builtins(capsys):
     code, out, _ = _run(["objects"], capsys)
     assert code == 0

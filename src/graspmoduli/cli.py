@@ -559,9 +559,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (:data:`EXIT_OK` 0 the verdict holds, :data:`EXIT_FAILED`
-    1 it failed, :data:`EXIT_BAD_INPUT` 2 bad input)."""
-    from graspmoduli.pipeline.outputs import check_out, run_command
-
+    1 it failed, :data:`EXIT_BAD_INPUT` 2 bad input). The pipeline (torch and the rest) is imported only once the
+    arguments parse: ``--help``, ``--version`` and a bad argument answer at once."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     try:
@@ -572,6 +571,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if isinstance(value, list) and not value:  # argparse's reading of `--option=--`
             print(f"graspmoduli: error: argument --{key.replace('_', '-')}: expected a value", file=sys.stderr)
             return EXIT_BAD_INPUT
+    from graspmoduli.pipeline.outputs import check_out, run_command
+
     token = run_command.set(shlex.join(["graspmoduli", *argv]))
     with warnings.catch_warnings():
         warnings.simplefilter("always")
