@@ -79,6 +79,29 @@ def test_deform_writes_each_t_and_the_figure(tmp_path, capsys):
     _figure(out / "deformation.png")
 
 
+def test_shape_models_on_the_command_line(tmp_path, capsys):
+    from graspmoduli.cli import SHAPE_MODEL_CHOICES
+    from graspmoduli.surfaces import SHAPE_MODELS
+
+    assert SHAPE_MODEL_CHOICES == SHAPE_MODELS  # the parser's copy (it imports nothing heavy) is the package's list
+    code, stdout, err = _run(["reconstruct", "--object", "bottle", "--shape-model", "cyl", "--resolution", "33",
+                              "--out", str(tmp_path / "rec")], capsys)
+    assert code == 0 and "(cylindrical): Chamfer" in stdout, err
+    m = json.loads((tmp_path / "rec" / "metrics.json").read_text())
+    assert m["shape_model"] == "cyl" and m["kernel"] is None and m["shape"]["orders"] == 4
+    code, _, err = _run(["deform", "--source", "box", "--target", "bottle", "--shape-model", "gp", "sph", "rev",
+                         "--kernel", "thin_plate", "--t", "0,1", "--resolution", "25", "--out", str(tmp_path / "d")],
+                        capsys)
+    assert code == 0, err
+    m = json.loads((tmp_path / "d" / "metrics.json").read_text())
+    assert m["kernels"] == ["thin_plate", "sph", "rev"] and m["shape_models"] == ["gp", "sph", "rev"]
+    assert (tmp_path / "d" / "sph_t1.00.ply").exists()
+    code, _, err = _run(["plan", "--object", "bottle", "--shape-model", "sph", "--verify-touches", "1",
+                         "--out", str(tmp_path / "p")], capsys)
+    assert code == 2 and err.count("\n") == 1 and "need the GP's posterior" in err
+    assert not (tmp_path / "p").exists()
+
+
 @pytest.mark.parametrize(
     "args,needle",
     [

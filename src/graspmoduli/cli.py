@@ -41,6 +41,13 @@ from graspmoduli.errors import GraspModuliError, InvalidArgumentError
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_OK", "build_parser", "main"]
 
+#: the shape models a shape can be fitted with (graspmoduli.surfaces.shape_spaces.SHAPE_MODELS; kept here so that
+#: parsing imports nothing heavy)
+SHAPE_MODEL_CHOICES = ("gp", "sph", "cyl", "rev")
+SHAPE_MODEL_HELP = ("the shape fitted to the view and the touches: gp (the GP implicit surface, default), sph "
+                    "(spherical harmonics), cyl (cylindrical coordinates), rev (a surface of revolution); the "
+                    "parametrised ones are mean shapes, without the GP's uncertainty options")
+
 EXIT_OK = 0  #: the verdict holds (or the command has none)
 EXIT_FAILED = 1  #: the command ran; its verdict failed
 EXIT_BAD_INPUT = 2  #: bad input: one ``graspmoduli: error:`` line
@@ -179,7 +186,7 @@ def _cmd_reconstruct(args: argparse.Namespace) -> int:
     rec = gm.reconstruct(_object(args), touches=args.touches, seed=args.seed, kernel=args.kernel,
                          strategy=args.strategy, hand=None if args.hand == "none" else args.hand,
                          n_visual=args.n_visual, resolution=args.resolution,
-                         fit_hyperparameters=args.fit_hyperparameters)
+                         fit_hyperparameters=args.fit_hyperparameters, shape_model=args.shape_model)
     rec.save(args.out)
     print(f"{rec.summary()} -> {args.out}")
     return 0
@@ -193,7 +200,8 @@ def _cmd_deform(args: argparse.Namespace) -> int:
     kernels = ["matern32", "thin_plate"] if args.kernel == "both" else [args.kernel]
     d = _run("deform", gm.deform, source=as_object(args.source, **_placed(args)),
              target=as_object(args.target, **_placed(args)), ts=ts, kernels=kernels,
-             touches=args.touches, n_visual=args.n_visual, resolution=args.resolution, seed=args.seed)
+             touches=args.touches, n_visual=args.n_visual, resolution=args.resolution, seed=args.seed,
+             shape_models=list(dict.fromkeys(args.shape_model)))
     d.save(args.out)
     print(f"{d.summary()} -> {args.out}")
     return 0
@@ -212,7 +220,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     hand = gm.load_hand(args.hand)
     r = _run("plan", gm.plan, reconstruction=_object(args), hand=hand, chains=args.chains, iters=args.iters,
              seed=args.seed, touches=args.touches, physics=not args.no_physics, grasp_types=args.grasp_type,
-             **_risk(args))
+             shape_model=args.shape_model, **_risk(args))
     files = r.save(args.out)
     print(f"{r.summary()} -> {Path(args.out) / files['grasp']}")
     return _verdict(r.success)
@@ -229,7 +237,7 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
              method=args.method, iters=args.iters, final_iters=args.final_iters,
              track=False if args.no_track else None, warm_start=not args.no_warm_start, seed=args.seed,
              touches=args.touches, candidates=args.candidates, physics=not args.no_physics,
-             grasp_types=args.grasp_type, **_risk(args))
+             grasp_types=args.grasp_type, shape_model=args.shape_model, **_risk(args))
     files = r.save(args.out)
     print(f"{r.summary()} -> {Path(args.out) / files['grasp']}")
     return _verdict(r.success)
@@ -407,9 +415,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print as JSON")
     s.set_defaults(func=_cmd_objects)
 
-    s = sub.add_parser("reconstruct", help="GP implicit surface of one object from a depth view and touches",
-                       parents=[P["object"], P["scale"], P["touches"], P["seed"], P["out"]])
-    s.add_argument("--kernel", choices=["thin_plate", "matern32"], default="thin_plate")
+    s = sub.add_parser("reconstruct", help="GP implicit surface (or a parametrised shape) of one object from a depth "
+                       "view and touches", parents=[P["object"], P["scale"], P["touches"], P["seed"], P["out"]])
+    s.add_argument("--shape-model", choices=SHAPE_MODEL_CHOICES, default="gp", help=SHAPE_MODEL_HELP)
+    s.add_argument("--kernel", choices=["thin_plate", "matern32"], default="thin_plate", help="the GP's kernel")
     s.add_argument("--strategy", default="random",
                    help="touch selection: random (random approach rays), max_variance, oracle or a policy .zip")
     s.add_argument("--hand", default="none", help="touch with a hand ('sdh': close the fingers) or 'none' (probe)")
@@ -421,6 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("plan", help="plan a grasp from scratch (simulated annealing; the baseline)",
                        parents=[P["object"], P["scale"], P["hand"], P["touches"], P["seed"], P["out"], P["risk_plan"]])
+    s.add_argument("--shape-model", choices=SHAPE_MODEL_CHOICES, default="gp", help=SHAPE_MODEL_HELP)
     s.add_argument("--chains", type=_POS_INT, default=16, help="annealing chains (default 16)")
     s.add_argument("--iters", type=_NONNEG_INT, default=100, help="annealing iterations (default 100)")
     s.add_argument("--grasp-type", nargs="+", choices=SDH_GRASP_TYPES, metavar="TYPE",
@@ -431,6 +441,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("transfer", help="carry a grasp from one shape to another along γ(t)",
                        parents=[P["pair"], P["scale"], P["hand"], P["touches"], P["seed"], P["out"], P["risk"]])
+    s.add_argument("--shape-model", choices=SHAPE_MODEL_CHOICES, default="gp",
+                   help=SHAPE_MODEL_HELP + "; both shapes share it, fitted with one centre or axis")
     s.add_argument("--steps", type=_POS_INT, default=20, help="steps in t (default 20)")
     s.add_argument("--grasp", help="source grasp.json (default: plan one on the source)")
     s.add_argument("--method", choices=["lbfgs", "adam", "gd", "lm"], default="lbfgs", help="optimiser per step")
@@ -523,7 +535,11 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("deform", help="deform one GP shape into another: γ(t) = (1-t) m1 + t m2 (Fig. 2)",
                        parents=[P["pair"], P["scale"], P["touches"], P["seed"], P["out"]])
     s.add_argument("--t", default="0,0.06,0.12,0.5,1", help="comma-separated t values (default the seed's)")
-    s.add_argument("--kernel", choices=["both", "thin_plate", "matern32"], default="both")
+    s.add_argument("--kernel", choices=["both", "thin_plate", "matern32"], default="both",
+                   help="the GP rows' kernels (default both)")
+    s.add_argument("--shape-model", nargs="+", choices=SHAPE_MODEL_CHOICES, default=["gp"], metavar="MODEL",
+                   help="one row of γ(t) per model: gp (one per --kernel), sph, cyl, rev (the two shapes fitted with "
+                        "one centre or axis: γ(t) is the convex combination of their coefficients; default gp)")
     s.add_argument("--n-visual", type=_POS_INT, default=200)
     s.add_argument("--resolution", type=_number(int, lo=8), default=64)
     s.set_defaults(func=_cmd_deform)

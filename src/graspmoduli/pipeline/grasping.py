@@ -28,7 +28,7 @@ from graspmoduli.hands.hand import Hand, in_hand_order
 from graspmoduli.hands.registry import load_hand
 from graspmoduli.objects.model import ObjectModel
 from graspmoduli.pipeline.results import PlanResult, Reconstruction, TransferResult, texels_json
-from graspmoduli.pipeline.sensing import as_object, reconstruct
+from graspmoduli.pipeline.sensing import as_object, check_shape_model, fit_pair, reconstruct
 from graspmoduli.planning.criteria import best_candidate, check_graspable, succeeded, true_mesh_score
 from graspmoduli.planning.objective import COM_RESOLUTION, objective_on
 from graspmoduli.planning.planner import plan_grasp, resolve_grasp_types
@@ -36,7 +36,7 @@ from graspmoduli.planning.posterior import posterior_quality
 from graspmoduli.planning.transfer import HandStep, check_tracking, nearest_texels, transfer_hand
 from graspmoduli.planning.verify import VERIFY_TOLERANCE, check_side_closings, verify_grasp
 from graspmoduli.surfaces.geometry import path_grid_values, surface_functions, surface_grid_values, volume_centroid
-from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
+from graspmoduli.surfaces.paths import ShapePath
 
 __all__ = ["GIVEN_GRASP_TOLERANCE", "grasp_fingers", "grasp_texels", "plan", "transfer"]
 
@@ -157,6 +157,17 @@ def _risk(verify_touches: int, spread_weight: float, kappa: float, risk_samples:
     return {k: float(v) for k, v in (("w_spread", spread_weight), ("kappa", kappa)) if v}
 
 
+def _refuse_uncertainty(shape_model: str, verify_touches: int, spread_weight: float, kappa: float,
+                        risk_samples: int) -> None:
+    """The uncertainty options need the GP's posterior (its variance, samples, rank-k update): refuse them on a
+    parametrised shape, which is a mean shape only."""
+    used = [n for n, v in (("verify touches", verify_touches), ("a spread weight", spread_weight), ("kappa", kappa),
+                           ("risk samples", risk_samples)) if v]
+    if shape_model != "gp" and used:
+        raise InvalidArgumentError(f"{', '.join(used)} need the GP's posterior; the {shape_model} shape model is a "
+                                   "mean shape only (use the gp shape model, or leave them off)")
+
+
 def _table(*objs: ObjectModel) -> float | None:
     """The table plane the hand must stay above: None if any object has none."""
     heights = [o.table_height for o in objs]
@@ -166,12 +177,14 @@ def _table(*objs: ObjectModel) -> float | None:
 def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str | Hand | None = None,
          chains: int = 16, iters: int = 100, seed: int | None = None, touches: int = 5, physics: bool = True,
          verify_touches: int = 0, spread_weight: float = 0.0, kappa: float = 0.0, risk_samples: int = 0,
-         grasp_types=None, side_closings: int = VERIFY_SIDE_CLOSINGS, progress: Progress | None = None) -> PlanResult:
+         grasp_types=None, side_closings: int = VERIFY_SIDE_CLOSINGS, shape_model: str = "gp",
+         progress: Progress | None = None) -> PlanResult:
     """Plan a grasp from scratch on a reconstructed surface (simulated annealing + L-BFGS refinement).
 
     Args:
         reconstruction: from :func:`~graspmoduli.reconstruct` (an object or name is reconstructed with
-            ``touches`` random touches and ``seed``, after the graspability check).
+            ``touches`` random touches and ``seed``, after the graspability check, fitted with ``shape_model``:
+            ``"gp"``, or a parametrised shape ``"sph"``, ``"cyl"``, ``"rev"``; a reconstruction keeps its own).
         hand: the hand (default the SDH).
         chains, iters: annealing chains and steps.
         seed: seeds the planner (default the reconstruction's seed).
@@ -193,6 +206,10 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
         InvalidArgumentError: ``chains`` or ``iters`` < 1, an unknown hand or grasp type.
     """
     risk = _risk(verify_touches, spread_weight, kappa, risk_samples, side_closings=side_closings)
+    check_shape_model(shape_model)
+    if isinstance(reconstruction, Reconstruction):
+        shape_model = reconstruction.shape_model
+    _refuse_uncertainty(shape_model, verify_touches, spread_weight, kappa, risk_samples)
     if int(chains) != chains or chains < 1 or int(iters) != iters or iters < 0:
         raise InvalidArgumentError(f"chains must be >= 1 and iters >= 0; received chains={chains!r}, iters={iters!r}")
     hand = load_hand(hand)
@@ -200,7 +217,7 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
     obj = reconstruction.object if isinstance(reconstruction, Reconstruction) else as_object(reconstruction)
     check_graspable(obj)  # before any work: a mesh in other units is named now, not after the planning
     if not isinstance(reconstruction, Reconstruction):
-        reconstruction = reconstruct(obj, touches=touches, seed=0 if seed is None else seed)
+        reconstruction = reconstruct(obj, touches=touches, seed=0 if seed is None else seed, shape_model=shape_model)
     seed = reconstruction.seed if seed is None else seed
     obj = reconstruction.object
     t0 = time.perf_counter()
@@ -247,7 +264,7 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
              touches: int = 5, plan_attempts: int = 3, candidates: int = 1, physics: bool = True,
              verify_touches: int = 0, spread_weight: float = 0.0, kappa: float = 0.0, risk_samples: int = 0,
              rank_by_posterior: bool = False, grasp_types=None, side_closings: int = VERIFY_SIDE_CLOSINGS,
-             progress: Progress | None = None) -> TransferResult:
+             shape_model: str = "gp", progress: Progress | None = None) -> TransferResult:
     """Carry a grasp from the source shape to the target shape along γ(t) = (1 − t)·m_source + t·m_target.
 
     Both reconstructions' observations are fitted again as one GP pair in a shared model frame; the grasp is
@@ -266,7 +283,9 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     grasp types the source plan searches (as in :func:`plan`; default all of the hand's); a given grasp has its own.
 
     Objects or names given as ``source`` / ``target`` are reconstructed with ``touches`` random touches, seeds
-    ``seed`` and ``seed + 1``. ``physics`` checks the final grasp in MuJoCo on the real target (the primary
+    ``seed`` and ``seed + 1``, and ``shape_model`` (a reconstruction given keeps its own; the two must share one).
+    With a parametrised shape (``"sph"``, ``"cyl"``, ``"rev"``) both are fitted with one centre (axis and heights),
+    so that γ(t) is the convex combination of their coefficients: the seed's deformation in M^sph, M^cyl, M^rev. ``physics`` checks the final grasp in MuJoCo on the real target (the primary
     verdict). ``verify_touches``, ``side_closings``, ``spread_weight``, ``kappa`` and ``risk_samples`` as in
     :func:`plan` (the uncertainty terms act on the transfer and on the verify rounds' carries); ``rank_by_posterior`` ranks the
     candidates at t = 1 by their probability of force closure over the ``risk_samples`` after the success rule.
@@ -276,6 +295,12 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
             one) that is not force closed on the source.
     """
     risk = _risk(verify_touches, spread_weight, kappa, risk_samples, rank_by_posterior, side_closings)
+    check_shape_model(shape_model)
+    given = source.reconstruction if isinstance(source, PlanResult) else source
+    for r in (given, target):
+        if isinstance(r, Reconstruction):
+            shape_model = r.shape_model
+    _refuse_uncertainty(shape_model, verify_touches, spread_weight, kappa, risk_samples)
     if steps < 1:
         raise InvalidArgumentError(f"steps must be >= 1; received {steps}")
     track = method == "lbfgs" if track is None else track
@@ -306,14 +331,15 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     for o in (src_obj, tgt_obj):
         check_graspable(o)
     if not isinstance(src, Reconstruction):
-        src = reconstruct(src_obj, touches=touches, seed=seed)
+        kernel = target.kernel if isinstance(target, Reconstruction) and target.shape_model == "gp" else "thin_plate"
+        src = reconstruct(src_obj, touches=touches, seed=seed, shape_model=shape_model,
+                          **({"kernel": kernel} if shape_model == "gp" else {}))
     if not isinstance(target, Reconstruction):
-        target = reconstruct(tgt_obj, touches=touches, seed=seed + 1, kernel=src.kernel)
-    if src.kernel != target.kernel:
-        raise InvalidArgumentError(f"source and target must share a kernel; received {src.kernel!r} and {target.kernel!r}")
+        target = reconstruct(tgt_obj, touches=touches, seed=seed + 1, shape_model=src.shape_model,
+                             **({"kernel": src.kernel} if src.shape_model == "gp" else {}))
     table = _table(src.object, target.object)
     t0 = time.perf_counter()
-    path = fit_shape_pair(src.observation, target.observation, kernel=src.kernel)
+    path = fit_pair(src, target)
     bounds = path.frame.bounds_world()
     if x_given is not None:
         with torch.no_grad():

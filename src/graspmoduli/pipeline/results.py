@@ -75,9 +75,15 @@ def _export_hand_scene(path: Path, hand: Hand, grasp: HandGrasp, surface_mesh) -
 
 
 # ---------------------------------------------------------------------------------------------- shapes
+#: the parametrised shape models' names in summaries and figures
+SHAPE_MODEL_NAMES = {"sph": "spherical harmonics", "cyl": "cylindrical", "rev": "revolution"}
+
+
 @dataclass(frozen=True, eq=False)
 class Reconstruction:
-    """One object seen once and touched: its observation and GP implicit surface.
+    """One object seen once and touched: its observation and the surface fitted to it — a GP implicit surface
+    (``shape_model`` ``"gp"``, with ``kernel``), or a parametrised shape (``"sph"``, ``"cyl"``, ``"rev"``:
+    :mod:`graspmoduli.surfaces.shape_spaces`; ``kernel`` is then the model's name too).
 
     The zero level set (``level_set``, marching cubes at ``resolution``) and its scores against the true
     mesh (``metrics``) are computed on first use.
@@ -93,6 +99,7 @@ class Reconstruction:
     hand: str | None = None
     resolution: int = 65
     timings: dict[str, float] = field(default_factory=dict)
+    shape_model: str = "gp"
 
     @cached_property
     def level_set(self) -> LevelSet:
@@ -111,10 +118,12 @@ class Reconstruction:
 
     def to_json(self) -> dict[str, Any]:
         m, ls = self.metrics, self.level_set
-        ell = getattr(self.surface.kernel, "lengthscale", None)
+        ell = getattr(getattr(self.surface, "kernel", None), "lengthscale", None)
+        model = {} if self.shape_model == "gp" else {"shape": self.surface.to_json()}
         return {
             "object": self.object.name, "source": self.object.source, "placement": self.object.placement_json(),
-            "kernel": self.kernel, "touches": self.touches,
+            "shape_model": self.shape_model, "kernel": self.kernel if self.shape_model == "gp" else None, **model,
+            "touches": self.touches,
             "strategy": self.strategy, "hand": self.hand or "none", "seed": self.seed,
             "n_visual": self.observation.n_visual, "n_haptic": self.observation.n_haptic,
             "chamfer": m.chamfer, "chamfer_mm": m.chamfer * 1000, "accuracy_mm": m.accuracy * 1000,
@@ -128,7 +137,8 @@ class Reconstruction:
 
     def summary(self) -> str:
         m = self.metrics
-        return (f"{self.object.name}: Chamfer {m.chamfer * 1000:.2f} mm, F@5mm {m.fscore[0.005]:.3f} "
+        how = "" if self.shape_model == "gp" else f" ({SHAPE_MODEL_NAMES[self.shape_model]})"
+        return (f"{self.object.name}{how}: Chamfer {m.chamfer * 1000:.2f} mm, F@5mm {m.fscore[0.005]:.3f} "
                 f"({self.observation.n_visual} visual + {self.observation.n_haptic} haptic points)")
 
     def save(self, out: str | Path) -> dict[str, str]:
@@ -144,7 +154,8 @@ class Reconstruction:
         mesh.export(out / "surface.glb")
         fig = save_reconstruction_figure(
             out / "reconstruction.png", visual=self.observation.visual.numpy(), haptic=self.observation.haptic.numpy(),
-            surface=mesh, truth=self.object.mesh, title=f"{self.object.name}: {self.kernel}, "
+            surface=mesh, truth=self.object.mesh,
+            title=f"{self.object.name}: {self.kernel if self.shape_model == 'gp' else SHAPE_MODEL_NAMES[self.kernel]}, "
             f"{self.observation.n_haptic} touches, Chamfer {self.metrics.chamfer * 1000:.2f} mm")
         files = {"surface": "surface.ply", "surface_glb": "surface.glb", "figure": fig.name}
         write_json(out / "metrics.json", {**self.to_json(), "files": files})
@@ -153,7 +164,8 @@ class Reconstruction:
 
 @dataclass(frozen=True, eq=False)
 class Deformation:
-    """Level sets of γ(t) for several t, per kernel, between two observed objects."""
+    """Level sets of γ(t) for several t, one row per GP kernel or parametrised shape model, between two observed
+    objects."""
 
     source: ObjectModel
     target: ObjectModel
@@ -172,7 +184,9 @@ class Deformation:
                      for t, ls in zip(self.ts, v)] for k, v in self.level_sets.items()}
         return {"source": self.source.name, "target": self.target.name, "t": list(self.ts),
                 "placement": {"source": self.source.placement_json(), "target": self.target.placement_json()},
-                "kernels": list(self.level_sets), "touches": self.touches, "seed": self.seed,
+                "kernels": list(self.level_sets),
+                "shape_models": ["gp" if k not in SHAPE_MODEL_NAMES else k for k in self.level_sets],
+                "touches": self.touches, "seed": self.seed,
                 "n_visual": [o.n_visual for o in self.observations], "n_haptic": [o.n_haptic for o in self.observations],
                 "levels": per_t, "end_metrics": self._ends(), "total_s": self.time_s,
                 "units": {"chamfer": "m", "area_m2": "m^2", "volume_m3": "m^3", "fscore": "F-score at 5 mm"}}
@@ -184,7 +198,7 @@ class Deformation:
     def summary(self) -> str:
         ends = ", ".join(f"{k}: t=0 {v['source']['chamfer_mm']:.1f} mm / t=1 {v['target']['chamfer_mm']:.1f} mm"
                          for k, v in self._ends().items() if "source" in v and "target" in v)
-        return f"{self.source.name} -> {self.target.name}: {len(self.ts)} shapes per kernel ({ends})"
+        return f"{self.source.name} -> {self.target.name}: {len(self.ts)} shapes per row ({ends})"
 
     def save(self, out: str | Path) -> dict[str, str]:
         """Write ``{kernel}_t{t}.ply`` per t, ``deformation.png`` and ``metrics.json``."""
@@ -203,7 +217,7 @@ class Deformation:
         fig = save_deformation_figure(
             out / "deformation.png", observations=[(o.visual.numpy(), o.haptic.numpy()) for o in self.observations],
             rows={k: [ls.mesh for ls in v] for k, v in self.level_sets.items()}, ts=list(self.ts),
-            row_labels={"matern32": "Matérn 3/2", "thin_plate": "thin plate"},
+            row_labels={"matern32": "Matérn 3/2", "thin_plate": "thin plate", **SHAPE_MODEL_NAMES},
             title=f"γ(t) = (1-t) m_{self.source.name} + t m_{self.target.name}")
         files["figure"] = fig.name
         write_json(out / "metrics.json", {**self.to_json(), "files": files})

@@ -1,4 +1,5 @@
-"""Implicit surfaces: GP implicit surfaces and kernels, shape paths, level sets and shape metrics."""
+"""Implicit surfaces: GP implicit surfaces and kernels, the parametrised shape spaces (spherical harmonics,
+cylindrical, revolution), shape paths, level sets and shape metrics."""
 
 from graspmoduli.surfaces.analytic import EllipsoidSurface, SphereSurface
 from graspmoduli.surfaces.base import (
@@ -13,23 +14,37 @@ from graspmoduli.surfaces.kernels import ThinPlateKernel, dprofile_over_r, mater
 from graspmoduli.surfaces.level_sets import LevelSet, extract_level_set, grid_points
 from graspmoduli.surfaces.metrics import ShapeMetrics, chamfer_distance, fscore, shape_metrics
 from graspmoduli.surfaces.paths import PathSurface, ShapePath, fit_shape_pair
+from graspmoduli.surfaces.shape_spaces import (
+    SHAPE_MODELS,
+    CylindricalSurface,
+    RevolutionSurface,
+    SphericalHarmonicSurface,
+    fit_shape_model,
+    fit_shape_model_pair,
+)
 
 __all__ = [
+    "SHAPE_MODELS",
+    "CylindricalSurface",
     "EllipsoidSurface",
     "GPImplicitSurface",
     "HyperparameterFit",
     "ImplicitSurface",
     "LevelSet",
     "PathSurface",
+    "RevolutionSurface",
     "ShapeMetrics",
     "ShapePath",
     "SphereSurface",
+    "SphericalHarmonicSurface",
     "ThinPlateKernel",
     "chamfer_distance",
     "dprofile_over_r",
     "extract_level_set",
     "fibonacci_sphere",
     "fit_exact_mll",
+    "fit_shape_model",
+    "fit_shape_model_pair",
     "fit_shape_pair",
     "fscore",
     "grid_points",

@@ -1,0 +1,189 @@
+"""The parametrised shape spaces: closed-form bases and shapes, exact gradients, fits, convex combinations."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import graspmoduli as gm
+from graspmoduli.errors import InvalidArgumentError
+from graspmoduli.surfaces import ShapePath, extract_level_set
+from graspmoduli.surfaces.shape_spaces import (
+    CylindricalSurface,
+    RevolutionSurface,
+    SphericalHarmonicSurface,
+    fit_shape_model,
+    fit_shape_model_pair,
+    legendre,
+    real_spherical_harmonics,
+)
+from graspmoduli.surfaces.shape_spaces import _fibonacci as fibonacci
+
+
+def _points(n=40, seed=0, lo=-0.08, hi=0.08):
+    g = torch.Generator().manual_seed(seed)
+    return lo + (hi - lo) * torch.rand(n, 3, generator=g, dtype=torch.float64)
+
+
+# ------------------------------------------------------------------------------------------------- bases
+def test_real_spherical_harmonics_equal_scipy_without_the_condon_shortley_phase():
+    from scipy.special import sph_harm_y
+
+    u = fibonacci(300)
+    Y = real_spherical_harmonics(u, 7).numpy()
+    theta, phi = torch.arccos(u[:, 2]).numpy(), torch.atan2(u[:, 1], u[:, 0]).numpy()
+    for l in range(8):  # noqa: E741
+        for m in range(-l, l + 1):
+            ref = sph_harm_y(l, abs(m), theta, phi)
+            want = ref.real if m == 0 else math.sqrt(2) * (-1) ** m * (ref.real if m > 0 else ref.imag)
+            np.testing.assert_allclose(Y[:, l * l + l + m], want, atol=1e-12)
+
+
+def test_real_spherical_harmonics_are_orthonormal_and_smooth_at_the_poles():
+    u = fibonacci(20000)
+    Y = real_spherical_harmonics(u, 5)
+    G = Y.T @ Y * (4 * math.pi / u.shape[0])  # quadrature on a near-uniform sphere of directions
+    assert torch.allclose(G, torch.eye(36, dtype=torch.float64), atol=2e-3)
+    pole = torch.tensor([[0.0, 0.0, 1.0]], dtype=torch.float64, requires_grad=True)
+    (g,) = torch.autograd.grad(real_spherical_harmonics(pole, 5).sum(), pole)
+    assert bool(torch.isfinite(g).all())
+
+
+def test_legendre_polynomials_closed_form():
+    s = torch.linspace(-1, 1, 11, dtype=torch.float64)
+    P = legendre(s, 3)
+    assert torch.allclose(P[:, 2], (3 * s**2 - 1) / 2) and torch.allclose(P[:, 3], (5 * s**3 - 3 * s) / 2)
+
+
+# ------------------------------------------------------------------------------------------------- shapes
+def test_a_degree_zero_harmonic_surface_is_the_sphere():
+    c, r = torch.tensor([0.01, -0.02, 0.05], dtype=torch.float64), 0.04
+    s = SphericalHarmonicSurface([r * math.sqrt(4 * math.pi)], c)
+    x = _points(50) + c
+    assert torch.allclose(s.value(x), torch.linalg.norm(x - c, dim=-1) - r, atol=1e-14)
+    mesh = extract_level_set(s, resolution=65).mesh
+    assert abs(mesh.volume - 4 / 3 * math.pi * r**3) / (4 / 3 * math.pi * r**3) < 0.01
+
+
+def test_a_constant_cylindrical_surface_is_the_capped_cylinder():
+    r, z0, z1 = 0.03, 0.0, 0.12
+    coef = torch.zeros(5, 3, dtype=torch.float64)
+    coef[0, 0] = r
+    s = CylindricalSurface(coef, [0.01, 0.02], z0, z1)
+    x = torch.tensor([[0.01 + 0.05, 0.02, 0.06], [0.01, 0.02, 0.06], [0.01, 0.02, 0.2]], dtype=torch.float64)
+    assert torch.allclose(s.value(x), torch.tensor([0.05 - r, -r, 0.2 - z1], dtype=torch.float64), atol=1e-14)
+    mesh = extract_level_set(s, resolution=65).mesh
+    assert abs(mesh.volume - math.pi * r * r * (z1 - z0)) / (math.pi * r * r * (z1 - z0)) < 0.02
+    rev = RevolutionSurface([r, 0.0, 0.0], [0.01, 0.02], z0, z1)
+    assert torch.allclose(rev.value(_points()), s.value(_points()), atol=1e-14)
+
+
+@pytest.mark.parametrize("make", [
+    lambda: SphericalHarmonicSurface(0.01 * torch.randn(16, generator=torch.Generator().manual_seed(1),
+                                                        dtype=torch.float64) + torch.tensor([0.15] + [0.0] * 15,
+                                                                                            dtype=torch.float64),
+                                     [0.0, 0.0, 0.0]),
+    lambda: CylindricalSurface(0.004 * torch.randn(5, 4, generator=torch.Generator().manual_seed(2),
+                                                   dtype=torch.float64) + 0.03 * torch.eye(5, 4, dtype=torch.float64),
+                               [0.0, 0.0], -0.05, 0.06),
+], ids=["sph", "cyl"])
+def test_gradients_equal_central_differences_and_gradcheck(make):
+    s = make()
+    x = _points(30, seed=3)
+    f, g = s.value_and_gradient(x)
+    assert torch.equal(f, s.value(x)) and torch.equal(g, s.gradient(x))
+    eps = 1e-6
+    fd = torch.stack([(s.value(x + eps * e) - s.value(x - eps * e)) / (2 * eps) for e in torch.eye(3, dtype=x.dtype)],
+                     -1)
+    assert torch.allclose(g, fd, atol=1e-6)
+    assert torch.autograd.gradcheck(lambda p: s._value(p), (x[:5].clone().requires_grad_(True),))
+
+
+def test_batched_points_equal_one_at_a_time():
+    s = fit_shape_model(gm.observe("bottle"), "cyl")
+    x = _points(12).reshape(3, 4, 3)
+    f, g = s.value_and_gradient(x)
+    for i in range(3):
+        for j in range(4):
+            fi, gi = s.value_and_gradient(x[i, j])
+            assert torch.allclose(f[i, j], fi, atol=1e-15) and torch.allclose(g[i, j], gi, atol=1e-15)
+
+
+# ------------------------------------------------------------------------------------------------- fits
+def test_a_fit_to_points_of_a_harmonic_shape_recovers_it():
+    true = SphericalHarmonicSurface(torch.tensor([0.2, 0.0, 0.01, 0.0, 0.004, 0, 0, 0, 0.003], dtype=torch.float64),
+                                    [0.0, 0.0, 0.1])
+    pts = true.sample_surface(3000)
+    fit = fit_shape_model(pts, "sph", degree=2, smoothing=0.0, centre=true.centre)
+    assert torch.allclose(fit.coefficients, true.coefficients, atol=1e-9)
+
+
+def test_a_fit_to_points_of_a_cylindrical_shape_recovers_it():
+    coef = torch.zeros(5, 3, dtype=torch.float64)
+    coef[0, 0], coef[1, 1], coef[4, 2] = 0.04, 0.005, -0.003
+    true = CylindricalSurface(coef, [0.02, -0.01], 0.0, 0.15)
+    pts = true.sample_surface(4000)
+    fit = fit_shape_model(pts, "cyl", orders=2, degree=2, smoothing=0.0, centre=[0.02, -0.01],
+                          heights=(0.0, 0.15))
+    assert torch.allclose(fit.coefficients, coef, atol=1e-9)
+    rev = fit_shape_model(pts, "rev", degree=2, smoothing=0.0, centre=[0.02, -0.01], heights=(0.0, 0.15))
+    assert torch.allclose(rev.coefficients[0], coef[0], atol=1e-3)  # the angular terms average out
+
+
+def test_fits_of_a_real_view_come_within_millimetres_of_the_object():
+    bottle = gm.make_object("bottle")
+    obs = gm.observe(bottle, touches=5, seed=0)
+    from graspmoduli.surfaces.metrics import shape_metrics
+
+    chamfer = {m: shape_metrics(extract_level_set(fit_shape_model(obs, m), resolution=49).mesh, bottle.mesh,
+                                seed=0).chamfer for m in ("sph", "cyl", "rev")}
+    assert chamfer["cyl"] < 0.005 and chamfer["rev"] < 0.01 and chamfer["sph"] < 0.01, chamfer
+
+
+def test_bad_fits_and_shapes_are_refused_with_clear_errors():
+    with pytest.raises(InvalidArgumentError, match="unknown shape model"):
+        fit_shape_model(_points(), "box")
+    with pytest.raises(InvalidArgumentError, match="at least 10"):
+        fit_shape_model(_points(5), "sph")
+    with pytest.raises(InvalidArgumentError, match="smoothing"):
+        fit_shape_model(_points(), "sph", smoothing=-1.0)
+    with pytest.raises(InvalidArgumentError, match=r"\(L \+ 1\)"):
+        SphericalHarmonicSurface(torch.zeros(5), [0, 0, 0])
+    with pytest.raises(InvalidArgumentError, match="z0 < z1"):
+        CylindricalSurface(torch.zeros(3, 2), [0, 0], 0.1, 0.1)
+    flat = torch.cat([_points(50)[:, :2], torch.zeros(50, 1, dtype=torch.float64)], -1)
+    with pytest.raises(InvalidArgumentError, match="span no height"):
+        fit_shape_model(flat, "cyl")
+    slab = flat + torch.tensor([0.0, 0.0, 0.008], dtype=torch.float64) * (torch.arange(50) % 2)[:, None]
+    with pytest.raises(InvalidArgumentError, match="between the closing planes"):
+        fit_shape_model(slab, "rev")
+
+
+# ------------------------------------------------------------------------------------------------- deformation
+@pytest.mark.parametrize("model", ["sph", "cyl", "rev"])
+def test_the_straight_path_between_two_fits_is_the_convex_combination_of_their_coefficients(model):
+    a, b = fit_shape_model_pair(gm.observe("box", seed=0), gm.observe("bottle", seed=1), model)
+    path = ShapePath(a, b)
+    x = _points(40, lo=-0.1, hi=0.2)
+    for t in (0.0, 0.3, 0.75, 1.0):
+        mid = a.blend(b, t)
+        assert torch.allclose(path.value(x, t), mid.value(x), atol=1e-12)
+        assert torch.allclose(mid.coefficients, (1 - t) * a.coefficients + t * b.coefficients)
+    with pytest.raises(InvalidArgumentError, match="one basis|one centre|one axis"):
+        a.blend(fit_shape_model(gm.observe("box"), model, degree=2), 0.5)
+
+
+def test_the_pipeline_reconstructs_plans_and_transfers_with_a_shape_model(tmp_path):
+    r = gm.reconstruct("bottle", shape_model="cyl")
+    assert isinstance(r.surface, CylindricalSurface) and r.to_json()["shape"]["model"] == "cyl"
+    assert r.to_json()["kernel"] is None and "cylindrical" in r.summary()
+    r.save(tmp_path / "rec")
+    p = gm.plan(r, chains=4, iters=20, physics=False)
+    assert p.reconstruction.shape_model == "cyl" and np.isfinite(p.quality)
+    with pytest.raises(InvalidArgumentError, match="need the GP's posterior"):
+        gm.plan("bottle", shape_model="sph", verify_touches=1)
+    with pytest.raises(InvalidArgumentError, match="unknown shape model"):
+        gm.reconstruct("bottle", shape_model="nurbs")
+    d = gm.deform("box", "bottle", shape_models=["sph", "rev"], ts=(0.0, 1.0), resolution=33)
+    assert list(d.level_sets) == ["sph", "rev"] and d.to_json()["shape_models"] == ["sph", "rev"]
