@@ -10,6 +10,7 @@ import graspmoduli as gm
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.surfaces import ShapePath, extract_level_set
 from graspmoduli.surfaces.shape_spaces import (
+    CoefficientPath,
     CylindricalSurface,
     RevolutionSurface,
     SphericalHarmonicSurface,
@@ -98,6 +99,12 @@ def test_gradients_equal_central_differences_and_gradcheck(make):
                      -1)
     assert torch.allclose(g, fd, atol=1e-6)
     assert torch.autograd.gradcheck(lambda p: s._value(p), (x[:5].clone().requires_grad_(True),))
+    f2, g2, H = s.value_gradient_hessian(x)
+    assert torch.allclose(f2, f) and torch.allclose(g2, g, atol=1e-15) and torch.allclose(H, H.transpose(-1, -2))
+    from graspmoduli.surfaces.base import hessian_by_differences
+
+    Hfd = hessian_by_differences(s.gradient, x, 1e-5)
+    assert torch.allclose(H, Hfd, atol=1e-5 * float(Hfd.abs().max()))
 
 
 def test_batched_points_equal_one_at_a_time():
@@ -164,14 +171,37 @@ def test_bad_fits_and_shapes_are_refused_with_clear_errors():
 @pytest.mark.parametrize("model", ["sph", "cyl", "rev"])
 def test_the_straight_path_between_two_fits_is_the_convex_combination_of_their_coefficients(model):
     a, b = fit_shape_model_pair(gm.observe("box", seed=0), gm.observe("bottle", seed=1), model)
-    path = ShapePath(a, b)
+    path = CoefficientPath(a, b)
+    assert path.at(0.0) is a and path.at(1.0) is b and not path.linear
     x = _points(40, lo=-0.1, hi=0.2)
-    for t in (0.0, 0.3, 0.75, 1.0):
-        mid = a.blend(b, t)
-        assert torch.allclose(path.value(x, t), mid.value(x), atol=1e-12)
-        assert torch.allclose(mid.coefficients, (1 - t) * a.coefficients + t * b.coefficients)
+    for t in (0.3, 0.75):
+        mid = path.at(t)
+        assert torch.allclose(mid.coefficients, (1 - t) * a.coefficients + t * b.coefficients, atol=1e-15)
+        if model == "sph":  # one centre: the coefficients enter linearly, the path is also the values' blend
+            assert torch.allclose(path.value(x, t), ShapePath(a, b).value(x, t), atol=1e-12)
+        else:  # the closing planes move with t; the radius at each normalised height is the ends' blend
+            assert mid.z1 == pytest.approx((1 - t) * a.z1 + t * b.z1) and a.z1 != pytest.approx(b.z1)
+            th = torch.linspace(0, 6, 7, dtype=torch.float64)
+            for s in (-0.9, 0.0, 0.8):
+                z = lambda surf: surf.z0 + (s + 1) / 2 * (surf.z1 - surf.z0)  # noqa: E731
+                want = (1 - t) * a.radius(th, torch.full_like(th, z(a))) + t * b.radius(th, torch.full_like(th, z(b)))
+                assert torch.allclose(mid.radius(th, torch.full_like(th, z(mid))), want, atol=1e-14)
     with pytest.raises(InvalidArgumentError, match="one basis|one centre|one axis"):
         a.blend(fit_shape_model(gm.observe("box"), model, degree=2), 0.5)
+
+
+def test_with_equal_heights_the_cylindrical_path_is_the_values_blend():
+    obs1, obs2 = gm.observe("box", seed=0), gm.observe("bottle", seed=1)
+    a = fit_shape_model(obs1, "cyl", centre=[0.0, 0.0], heights=(0.0, 0.2))
+    b = fit_shape_model(obs2, "cyl", centre=[0.0, 0.0], heights=(0.0, 0.2), frame=a.frame)
+    x = _points(200, lo=-0.08, hi=0.2)
+    cap = torch.maximum(0.0 - x[:, 2], x[:, 2] - 0.2)
+    for t in (0.25, 0.6):  # where the side wall's term is the maximum, beyond the rounding, for both ends and the blend
+        path = CoefficientPath(a, b)
+        side = [(s.value(x) > cap + s.rounding) for s in (a, b, path.at(t))]
+        wall = side[0] & side[1] & side[2]
+        assert int(wall.sum()) > 50
+        assert torch.allclose(path.value(x, t)[wall], ShapePath(a, b).value(x, t)[wall], atol=1e-12)
 
 
 def test_the_pipeline_reconstructs_plans_and_transfers_with_a_shape_model(tmp_path):
@@ -185,5 +215,7 @@ def test_the_pipeline_reconstructs_plans_and_transfers_with_a_shape_model(tmp_pa
         gm.plan("bottle", shape_model="sph", verify_touches=1)
     with pytest.raises(InvalidArgumentError, match="unknown shape model"):
         gm.reconstruct("bottle", shape_model="nurbs")
+    with pytest.raises(InvalidArgumentError, match="the grasp library compares and carries GP estimates"):
+        gm.grasp(r)
     d = gm.deform("box", "bottle", shape_models=["sph", "rev"], ts=(0.0, 1.0), resolution=33)
     assert list(d.level_sets) == ["sph", "rev"] and d.to_json()["shape_models"] == ["sph", "rev"]

@@ -284,9 +284,10 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
 
     Objects or names given as ``source`` / ``target`` are reconstructed with ``touches`` random touches, seeds
     ``seed`` and ``seed + 1``, and ``shape_model`` (a reconstruction given keeps its own; the two must share one).
-    With a parametrised shape (``"sph"``, ``"cyl"``, ``"rev"``) both are fitted with one centre (axis and heights),
-    so that γ(t) is the convex combination of their coefficients: the seed's deformation in M^sph, M^cyl, M^rev. ``physics`` checks the final grasp in MuJoCo on the real target (the primary
-    verdict). ``verify_touches``, ``side_closings``, ``spread_weight``, ``kappa`` and ``risk_samples`` as in
+    With a parametrised shape (``"sph"``, ``"cyl"``, ``"rev"``) both are fitted with one centre (or axis) and the
+    path is the straight line of their coefficients (:class:`~graspmoduli.surfaces.shape_spaces.CoefficientPath`):
+    the seed's deformation in M^sph, M^cyl, M^rev. ``physics`` checks the final grasp in MuJoCo on the real target
+    (the primary verdict). ``verify_touches``, ``side_closings``, ``spread_weight``, ``kappa`` and ``risk_samples`` as in
     :func:`plan` (the uncertainty terms act on the transfer and on the verify rounds' carries); ``rank_by_posterior`` ranks the
     candidates at t = 1 by their probability of force closure over the ``risk_samples`` after the success rule.
 

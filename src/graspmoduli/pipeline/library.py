@@ -143,6 +143,9 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
                                    f"grasp task; received {touch_rule!r}")
     if isinstance(obj, Reconstruction) and touch_rule != "random":
         raise InvalidArgumentError("a given reconstruction has its touches already; touch_rule needs an object")
+    if isinstance(obj, Reconstruction) and obj.shape_model != "gp":
+        raise InvalidArgumentError(f"the grasp library compares and carries GP estimates; received a reconstruction "
+                                   f"with the {obj.shape_model} shape model (reconstruct with the gp shape model)")
     strategy = None
     if touch_rule not in ("random", "max_variance"):  # touches for the grasp: the rule or policy, before any sensing
         from graspmoduli.exploration import make_strategy

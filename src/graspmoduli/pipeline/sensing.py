@@ -17,7 +17,7 @@ from graspmoduli.surfaces.gp import GPImplicitSurface, KernelName
 from graspmoduli.surfaces.level_sets import extract_level_set
 from graspmoduli.surfaces.metrics import shape_metrics
 from graspmoduli.surfaces.paths import ShapePath, fit_shape_pair
-from graspmoduli.surfaces.shape_spaces import SHAPE_MODELS, fit_shape_model, fit_shape_model_pair
+from graspmoduli.surfaces.shape_spaces import SHAPE_MODELS, CoefficientPath, fit_shape_model, fit_shape_model_pair
 
 __all__ = ["as_object", "check_shape_model", "deform", "fit_pair", "observe", "reconstruct"]
 
@@ -39,17 +39,17 @@ def check_shape_model(shape_model: str) -> str:
     return shape_model
 
 
-def fit_pair(source: Reconstruction, target: Reconstruction) -> ShapePath:
+def fit_pair(source: Reconstruction, target: Reconstruction) -> ShapePath | CoefficientPath:
     """The path γ(t) between two reconstructions' shapes, both fitted again in one shared frame with the source's
-    shape model: a GP pair with its kernel, or two parametrised shapes with one centre (axis and heights), whose
-    path is the convex combination of their coefficients."""
+    shape model: a GP pair with its kernel (γ(t) = (1 − t) m₁ + t m₂), or two parametrised shapes with one centre or
+    axis, joined by the straight line of their coefficients (:class:`CoefficientPath`)."""
     if (source.shape_model, source.kernel) != (target.shape_model, target.kernel):
         raise InvalidArgumentError(
             f"source and target must share a shape model and kernel; received {source.shape_model}/{source.kernel} "
             f"and {target.shape_model}/{target.kernel}")
     if source.shape_model == "gp":
         return fit_shape_pair(source.observation, target.observation, kernel=source.kernel)
-    return ShapePath(*fit_shape_model_pair(source.observation, target.observation, source.shape_model))
+    return CoefficientPath(*fit_shape_model_pair(source.observation, target.observation, source.shape_model))
 
 
 def observe(obj: ObjectModel | str | Path, *, touches: int = 5, seed: int = 0, n_visual: int = 200,
@@ -122,7 +122,7 @@ def deform(source: ObjectModel | str | Path, target: ObjectModel | str | Path, *
     """The seed's Fig. 2: observe both objects (the target with ``seed + 1``), fit GPs in one shared model frame
     per kernel, and extract the zero level sets of γ(t) = (1 − t)·m₁ + t·m₂ at each t. ``shape_models``: the rows,
     ``"gp"`` (one per kernel) and any of the parametrised shapes ``"sph"``, ``"cyl"``, ``"rev"`` (one each: the two
-    shapes fitted with one centre, so that γ(t) is the convex combination of their coefficients)."""
+    shapes fitted with one centre or axis, γ(t) the convex combination of their coefficients and heights)."""
     shape_models = [check_shape_model(m) for m in shape_models]
     if not shape_models:
         raise InvalidArgumentError("deform needs at least one shape model")
@@ -138,8 +138,8 @@ def deform(source: ObjectModel | str | Path, target: ObjectModel | str | Path, *
     rows = [*(kernels if "gp" in shape_models else []), *(m for m in shape_models if m != "gp")]
     total, done = len(rows) * len(ts), 0
     for k in rows:
-        path = ShapePath(*fit_shape_model_pair(obs1, obs2, k)) if k in SHAPE_MODELS else fit_shape_pair(obs1, obs2,
-                                                                                                        kernel=k)
+        path = (CoefficientPath(*fit_shape_model_pair(obs1, obs2, k)) if k in SHAPE_MODELS
+                else fit_shape_pair(obs1, obs2, kernel=k))
         paths[k], sets[k] = path, []
         for t in ts:
             sets[k].append(extract_level_set(path.start, resolution=res, value_fn=lambda x, t=t, p=path: p.value(x, t)))

@@ -162,7 +162,7 @@ def path_grid_values(path, bounds: np.ndarray, resolution: int) -> Callable[[flo
     A GP end's grid is kept on the surface (:func:`surface_grid_values`), so a second call — the transfer after
     the source grasp's settle, or another path that shares the end — evaluates nothing while that surface is
     unchanged; any other end's grid is kept on the path (keyed by the end, the bounds and the resolution)."""
-    if not (hasattr(path, "start") and hasattr(path, "end")):
+    if not (hasattr(path, "start") and hasattr(path, "end")) or not getattr(path, "linear", True):
         return lambda t: None
     cache = path.__dict__.setdefault("_grid_values_cache", {})
 

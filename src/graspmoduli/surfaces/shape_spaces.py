@@ -12,14 +12,15 @@ fixed basis, and is an :class:`~graspmoduli.surfaces.ImplicitSurface` (negative 
   ``rounding`` from the rims).
 * :class:`RevolutionSurface` (``"rev"``, M^rev ⊂ M^cyl): the cylindrical surface with K = 0, ``r(s)``.
 
-Every coefficient enters the value linearly, so two surfaces of one space that share their centre (axis and
-heights) and basis deform into each other exactly as the seed does it, by a convex combination of their
-coefficients: γ(t) = (1 − t)·m₁ + t·m₂ of their implicit values (a :class:`~graspmoduli.surfaces.ShapePath`) is
-the surface whose coefficients are (1 − t)·a₁ + t·a₂ (:meth:`blend`), and the spaces are convex.
-:func:`fit_shape_model` fits one to an observation (the depth view's points and the touches) by regularised
-linear least squares of the radius; :func:`fit_shape_model_pair` fits two in one frame with one centre, for
-deformation and transfer. Gradients are exact (autograd through the basis); the Hessian, where the planner needs
-it, comes from central differences of the gradient.
+Each space is convex: two surfaces of one space and basis that share their centre (or axis) deform into each other
+as the seed does it, along the straight line in the space, γ(t) with coefficients (1 − t)·a₁ + t·a₂ (and, for the
+cylindrical spaces, closing planes at (1 − t)·z₁ + t·z₂: the height is normalised per surface) —
+:class:`CoefficientPath`, :meth:`blend`. Where the heights agree (always for ``sph``) every coefficient enters the
+value linearly, and that path is also γ(t) = (1 − t)·m₁ + t·m₂ of the implicit values (a
+:class:`~graspmoduli.surfaces.ShapePath`). :func:`fit_shape_model` fits one surface to an observation (the depth
+view's points and the touches) by regularised linear least squares of the radius; :func:`fit_shape_model_pair` fits
+two in one frame with one centre (axis), for deformation and transfer. Gradients are exact (autograd through the
+basis, and double backward for the Hessian the planner asks for).
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ import torch
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.objects.frame import ModelFrame
 
-__all__ = ["CYL_DEGREE", "CYL_ORDERS", "REV_DEGREE", "SHAPE_MODELS", "SPH_DEGREE", "CylindricalSurface",
+__all__ = ["CYL_DEGREE", "CYL_ORDERS", "REV_DEGREE", "SHAPE_MODELS", "SPH_DEGREE", "CoefficientPath",
+           "CylindricalSurface",
            "RevolutionSurface", "SphericalHarmonicSurface", "fit_shape_model", "fit_shape_model_pair", "legendre",
            "real_spherical_harmonics"]
 
@@ -147,6 +149,17 @@ class _RadiusSurface:
     def gradient(self, x) -> torch.Tensor:
         """``(*B, 3)`` world gradient of :meth:`value`."""
         return self.value_and_gradient(x)[1]
+
+    def value_gradient_hessian(self, x) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``((*B,), (*B, 3), (*B, 3, 3))`` value, gradient and Hessian, exact (double backward through the basis;
+        the points are independent, so one backward per gradient component gives every point's row)."""
+        x = _check_points(_as_tensor(x)).detach().requires_grad_(True)
+        with torch.enable_grad():
+            f = self._value(x)
+            (g,) = torch.autograd.grad(f.sum(), x, create_graph=True)
+            rows = [torch.autograd.grad(g[..., i].sum(), x, retain_graph=i < 2)[0] for i in range(3)]
+        H = torch.stack(rows, dim=-2)
+        return f.detach(), g.detach(), 0.5 * (H + H.transpose(-1, -2))
 
     def normals(self, x) -> torch.Tensor:
         """``(*B, 3)`` outward unit normals."""
@@ -269,13 +282,15 @@ class CylindricalSurface(_RadiusSurface):
         return torch.stack([self.axis[0] + r * torch.cos(th), self.axis[1] + r * torch.sin(th), z], -1).reshape(-1, 3)
 
     def blend(self, other: CylindricalSurface, t: float) -> CylindricalSurface:
-        """The surface with coefficients ``(1 − t) a_self + t a_other`` (same axis, heights and basis)."""
+        """The surface with coefficients ``(1 − t) a_self + t a_other`` and closing planes at ``(1 − t) z_self +
+        t z_other`` (same axis and basis; the radius is a function of the normalised height, so the blend is the
+        straight line in the space)."""
         self._same_space(other)
-        if not (torch.allclose(self.axis, other.axis, atol=1e-12, rtol=0) and abs(self.z0 - other.z0) < 1e-12
-                and abs(self.z1 - other.z1) < 1e-12):
-            raise InvalidArgumentError("blend needs one axis and one pair of heights for both surfaces "
-                                       "(fit_shape_model_pair shares them)")
-        return type(self)((1 - t) * self.coefficients + t * other.coefficients, self.axis, self.z0, self.z1,
+        if not torch.allclose(self.axis, other.axis, atol=1e-12, rtol=0):
+            raise InvalidArgumentError("blend needs one axis for both surfaces (fit_shape_model_pair shares it)")
+        a = (1 - t) * self.coefficients + t * other.coefficients
+        return type(self)(a if type(self) is CylindricalSurface else a[0], self.axis,
+                          (1 - t) * self.z0 + t * other.z0, (1 - t) * self.z1 + t * other.z1,
                           rounding=self.rounding, frame=self.frame)
 
     def to_json(self) -> dict[str, Any]:
@@ -294,6 +309,52 @@ class RevolutionSurface(CylindricalSurface):
                  frame: ModelFrame | None = None) -> None:
         a = _as_tensor(coefficients)
         super().__init__(a.reshape(1, -1), axis, z0, z1, rounding=rounding, frame=frame)
+
+
+# ------------------------------------------------------------------------------------------------- paths
+class CoefficientPath:
+    """The straight path between two surfaces of one parametrised space, γ(t) = ``start.blend(end, t)``: the seed's
+    deformation in M^sph, M^cyl, M^rev, the shape path that :func:`~graspmoduli.transfer` carries a grasp along.
+
+    It offers what the transfer asks of a path — ``value(x, t)``, ``value_and_gradient(x, t)``, ``at(t)`` (the
+    blended surface, an :class:`~graspmoduli.surfaces.ImplicitSurface`), ``frame``, ``start`` and ``end`` — and no
+    variance (the parametrised shapes are mean shapes). Unlike a :class:`~graspmoduli.surfaces.ShapePath` it is not
+    linear in the implicit values where the two surfaces' heights differ (``linear`` is False), so nothing mixes
+    its ends' values.
+
+    Raises:
+        InvalidArgumentError: the two are not of one space, basis and centre (axis), or their frames differ.
+    """
+
+    linear = False
+
+    def __init__(self, start, end) -> None:
+        if not isinstance(start, _RadiusSurface):
+            raise InvalidArgumentError(f"a coefficient path joins two parametrised shapes; received "
+                                       f"{type(start).__name__}")
+        start.blend(end, 0.5)  # the same space, basis and centre, or a clear error now
+        if not start.frame.same_as(end.frame):
+            raise InvalidArgumentError("the two shapes live in different model frames; fit them with "
+                                       "fit_shape_model_pair")
+        self.start, self.end, self.frame = start, end, start.frame
+        self._last: tuple[float, _RadiusSurface] | None = None
+
+    def at(self, t: float):
+        t = float(t)
+        if not 0.0 <= t <= 1.0:
+            raise InvalidArgumentError(f"t must lie in [0, 1]; received {t}")
+        if self._last is None or self._last[0] != t:
+            self._last = (t, self.start if t == 0.0 else self.end if t == 1.0 else self.start.blend(self.end, t))
+        return self._last[1]
+
+    def value(self, x, t: float) -> torch.Tensor:
+        return self.at(t).value(x)
+
+    def gradient(self, x, t: float) -> torch.Tensor:
+        return self.at(t).gradient(x)
+
+    def value_and_gradient(self, x, t: float) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.at(t).value_and_gradient(x)
 
 
 # ------------------------------------------------------------------------------------------------- fitting
@@ -399,16 +460,13 @@ def fit_shape_model(observation, model: str, *, centre=None, heights: tuple[floa
 
 
 def fit_shape_model_pair(obs1, obs2, model: str, **kw):
-    """Fit two observations with one model in one shared frame and with one centre (sph) or one axis and one pair
-    of heights (cyl, rev: the lower of the two bottoms, the higher of the two tops), so that the straight path
-    between them is the convex combination of their coefficients (:meth:`blend`). Returns the two surfaces."""
+    """Fit two observations with one model in one shared frame and with one centre (sph) or one vertical axis (cyl,
+    rev; each keeps its own closing planes), so that :class:`CoefficientPath` joins them. Returns the two
+    surfaces."""
     p1, p2 = _points_of(obs1), _points_of(obs2)
-    both = torch.cat([p1, p2])
     c = kw.pop("centre", None)
     if c is None:  # the mean of the two bounding-box centres
         c = ((p1.min(0).values + p1.max(0).values) / 2 + (p2.min(0).values + p2.max(0).values) / 2) / 2
-    if model in ("cyl", "rev") and kw.get("heights") is None:
-        kw["heights"] = (float(both[:, 2].min()), float(both[:, 2].max()))
     s1 = fit_shape_model(p1, model, centre=c, **kw)
     s2 = fit_shape_model(p2, model, centre=c, **kw)
     frame = ModelFrame.fit(torch.cat([s1.sample_surface(4000), s2.sample_surface(4000)]).detach())
