@@ -532,7 +532,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="joint angles in rad, the hand's axis order (default: spherical preshape, fingers half closed)")
     s.set_defaults(func=_cmd_hand)
 
-    s = sub.add_parser("deform", help="deform one GP shape into another: γ(t) = (1-t) m1 + t m2 (Fig. 2)",
+    s = sub.add_parser("deform", help="deform one shape into another along γ(t) (Fig. 2): GP or parametrised shapes",
                        parents=[P["pair"], P["scale"], P["touches"], P["seed"], P["out"]])
     s.add_argument("--t", default="0,0.06,0.12,0.5,1", help="comma-separated t values (default the seed's)")
     s.add_argument("--kernel", choices=["both", "thin_plate", "matern32"], default="both",
