@@ -151,6 +151,12 @@ def test_fits_of_a_real_view_come_within_millimetres_of_the_object():
 def test_bad_fits_and_shapes_are_refused_with_clear_errors():
     with pytest.raises(InvalidArgumentError, match="unknown shape model"):
         fit_shape_model(_points(), "box")
+    with pytest.raises(InvalidArgumentError, match="GPImplicitSurface"):
+        fit_shape_model(_points(), "gp")
+    with pytest.raises(InvalidArgumentError, match="orders .* cylindrical model's"):
+        fit_shape_model(_points(), "rev", orders=2)
+    with pytest.raises(InvalidArgumentError, match="degree must be a non-negative integer"):
+        fit_shape_model(_points(), "sph", degree=2.5)
     with pytest.raises(InvalidArgumentError, match="at least 10"):
         fit_shape_model(_points(5), "sph")
     with pytest.raises(InvalidArgumentError, match="smoothing"):
@@ -170,38 +176,39 @@ def test_bad_fits_and_shapes_are_refused_with_clear_errors():
 # ------------------------------------------------------------------------------------------------- deformation
 @pytest.mark.parametrize("model", ["sph", "cyl", "rev"])
 def test_the_straight_path_between_two_fits_is_the_convex_combination_of_their_coefficients(model):
-    a, b = fit_shape_model_pair(gm.observe("box", seed=0), gm.observe("bottle", seed=1), model)
+    obs1, obs2 = gm.observe("box", seed=0), gm.observe("bottle", seed=1)
+    a, b = fit_shape_model_pair(obs1, obs2, model)
+    alone = fit_shape_model(obs1, model)  # the first is fitted about its own centre, as it is alone
+    assert torch.allclose(a.coefficients, alone.coefficients, atol=1e-12)
     path = CoefficientPath(a, b)
-    assert path.at(0.0) is a and path.at(1.0) is b and not path.linear
+    assert path.at(0.0) is a and path.at(1.0) is b and path.linear == (model == "sph")
     x = _points(40, lo=-0.1, hi=0.2)
     for t in (0.3, 0.75):
         mid = path.at(t)
         assert torch.allclose(mid.coefficients, (1 - t) * a.coefficients + t * b.coefficients, atol=1e-15)
+        assert torch.equal(path.value(x, t), mid.value(x))
         if model == "sph":  # one centre: the coefficients enter linearly, the path is also the values' blend
             assert torch.allclose(path.value(x, t), ShapePath(a, b).value(x, t), atol=1e-12)
-        else:  # the closing planes move with t; the radius at each normalised height is the ends' blend
-            assert mid.z1 == pytest.approx((1 - t) * a.z1 + t * b.z1) and a.z1 != pytest.approx(b.z1)
-            th = torch.linspace(0, 6, 7, dtype=torch.float64)
-            for s in (-0.9, 0.0, 0.8):
-                z = lambda surf: surf.z0 + (s + 1) / 2 * (surf.z1 - surf.z0)  # noqa: E731
-                want = (1 - t) * a.radius(th, torch.full_like(th, z(a))) + t * b.radius(th, torch.full_like(th, z(b)))
-                assert torch.allclose(mid.radius(th, torch.full_like(th, z(mid))), want, atol=1e-14)
+        else:  # each keeps its own height; the closing planes move with t
+            assert a.z1 != pytest.approx(b.z1) and mid.z1 == pytest.approx((1 - t) * a.z1 + t * b.z1)
     with pytest.raises(InvalidArgumentError, match="one basis|one centre|one axis"):
         a.blend(fit_shape_model(gm.observe("box"), model, degree=2), 0.5)
+    with pytest.raises(InvalidArgumentError, match=r"t must lie in \[0, 1\]"):
+        a.blend(b, 1.5)
 
 
-def test_with_equal_heights_the_cylindrical_path_is_the_values_blend():
+def test_the_cylindrical_path_is_the_values_blend_only_away_from_the_closing_planes():
     obs1, obs2 = gm.observe("box", seed=0), gm.observe("bottle", seed=1)
     a = fit_shape_model(obs1, "cyl", centre=[0.0, 0.0], heights=(0.0, 0.2))
     b = fit_shape_model(obs2, "cyl", centre=[0.0, 0.0], heights=(0.0, 0.2), frame=a.frame)
-    x = _points(200, lo=-0.08, hi=0.2)
-    cap = torch.maximum(0.0 - x[:, 2], x[:, 2] - 0.2)
-    for t in (0.25, 0.6):  # where the side wall's term is the maximum, beyond the rounding, for both ends and the blend
-        path = CoefficientPath(a, b)
-        side = [(s.value(x) > cap + s.rounding) for s in (a, b, path.at(t))]
-        wall = side[0] & side[1] & side[2]
-        assert int(wall.sum()) > 50
-        assert torch.allclose(path.value(x, t)[wall], ShapePath(a, b).value(x, t)[wall], atol=1e-12)
+    path, blend = CoefficientPath(a, b), ShapePath(a, b)
+    g = torch.Generator().manual_seed(5)
+    x = torch.cat([0.08 * (torch.rand(400, 2, generator=g, dtype=torch.float64) - 0.5),
+                   0.24 * torch.rand(400, 1, generator=g, dtype=torch.float64) - 0.02], -1)
+    diff = (path.value(x, 0.5) - blend.value(x, 0.5)).abs()
+    mid = (x[:, 2] > 0.03) & (x[:, 2] < 0.17)  # > 2 cm from both planes: the side wall's term decides
+    assert float(diff[mid].max()) < 1e-12
+    assert float(diff[~mid].max()) > 1e-4  # near the planes the smooth maximum is not linear: the two differ
 
 
 def test_the_pipeline_reconstructs_plans_and_transfers_with_a_shape_model(tmp_path):
@@ -210,12 +217,22 @@ def test_the_pipeline_reconstructs_plans_and_transfers_with_a_shape_model(tmp_pa
     assert r.to_json()["kernel"] is None and "cylindrical" in r.summary()
     r.save(tmp_path / "rec")
     p = gm.plan(r, chains=4, iters=20, physics=False)
-    assert p.reconstruction.shape_model == "cyl" and np.isfinite(p.quality)
+    assert p.reconstruction.shape_model == "cyl" and np.isfinite(p.quality) and p.to_json()["shape_model"] == "cyl"
     with pytest.raises(InvalidArgumentError, match="need the GP's posterior"):
         gm.plan("bottle", shape_model="sph", verify_touches=1)
     with pytest.raises(InvalidArgumentError, match="unknown shape model"):
         gm.reconstruct("bottle", shape_model="nurbs")
     with pytest.raises(InvalidArgumentError, match="the grasp library compares and carries GP estimates"):
         gm.grasp(r)
+    with pytest.raises(InvalidArgumentError, match="the shape models disagree"):
+        gm.plan(r, shape_model="sph")
+    with pytest.raises(InvalidArgumentError, match="the kernel and its hyperparameters are the GP's"):
+        gm.reconstruct("bottle", shape_model="rev", kernel="matern32")
+    t = gm.transfer("box", "bottle", shape_model="cyl", steps=2, iters=5, physics=False)
+    assert isinstance(t.path, CoefficientPath) and t.to_json()["shape_model"] == "cyl"
+    assert len(t.trace) == 3 and t.trace[-1].t == 1.0 and np.isfinite(t.quality)
+    t.save(tmp_path / "transfer")
+    with pytest.raises(InvalidArgumentError, match="the shape models disagree"):
+        gm.transfer(r, gm.reconstruct("box"), steps=1, physics=False)
     d = gm.deform("box", "bottle", shape_models=["sph", "rev"], ts=(0.0, 1.0), resolution=33)
     assert list(d.level_sets) == ["sph", "rev"] and d.to_json()["shape_models"] == ["sph", "rev"]

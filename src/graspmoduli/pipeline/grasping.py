@@ -168,6 +168,18 @@ def _refuse_uncertainty(shape_model: str, verify_touches: int, spread_weight: fl
                                    "mean shape only (use the gp shape model, or leave them off)")
 
 
+def _shape_model_of(shape_model: str | None, *given) -> str:
+    """The shape model of a job: ``shape_model`` (default ``"gp"``), or the given reconstructions' own, which must agree
+    with it and with each other."""
+    if shape_model is not None:
+        check_shape_model(shape_model)
+    own = {g.shape_model for g in given if isinstance(g, Reconstruction)}
+    if len(own) > 1 or (own and shape_model is not None and shape_model not in own):
+        raise InvalidArgumentError(f"the shape models disagree: {', '.join(sorted(own | {shape_model} - {None}))} "
+                                   "(a reconstruction keeps the model it was fitted with)")
+    return next(iter(own)) if own else (shape_model or "gp")
+
+
 def _table(*objs: ObjectModel) -> float | None:
     """The table plane the hand must stay above: None if any object has none."""
     heights = [o.table_height for o in objs]
@@ -177,14 +189,15 @@ def _table(*objs: ObjectModel) -> float | None:
 def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str | Hand | None = None,
          chains: int = 16, iters: int = 100, seed: int | None = None, touches: int = 5, physics: bool = True,
          verify_touches: int = 0, spread_weight: float = 0.0, kappa: float = 0.0, risk_samples: int = 0,
-         grasp_types=None, side_closings: int = VERIFY_SIDE_CLOSINGS, shape_model: str = "gp",
+         grasp_types=None, side_closings: int = VERIFY_SIDE_CLOSINGS, shape_model: str | None = None,
          progress: Progress | None = None) -> PlanResult:
     """Plan a grasp from scratch on a reconstructed surface (simulated annealing + L-BFGS refinement).
 
     Args:
         reconstruction: from :func:`~graspmoduli.reconstruct` (an object or name is reconstructed with
             ``touches`` random touches and ``seed``, after the graspability check, fitted with ``shape_model``:
-            ``"gp"``, or a parametrised shape ``"sph"``, ``"cyl"``, ``"rev"``; a reconstruction keeps its own).
+            ``"gp"`` (default), or a parametrised shape ``"sph"``, ``"cyl"``, ``"rev"``; a reconstruction has its
+            own, and a ``shape_model`` that differs from it is refused).
         hand: the hand (default the SDH).
         chains, iters: annealing chains and steps.
         seed: seeds the planner (default the reconstruction's seed).
@@ -206,9 +219,7 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
         InvalidArgumentError: ``chains`` or ``iters`` < 1, an unknown hand or grasp type.
     """
     risk = _risk(verify_touches, spread_weight, kappa, risk_samples, side_closings=side_closings)
-    check_shape_model(shape_model)
-    if isinstance(reconstruction, Reconstruction):
-        shape_model = reconstruction.shape_model
+    shape_model = _shape_model_of(shape_model, reconstruction)
     _refuse_uncertainty(shape_model, verify_touches, spread_weight, kappa, risk_samples)
     if int(chains) != chains or chains < 1 or int(iters) != iters or iters < 0:
         raise InvalidArgumentError(f"chains must be >= 1 and iters >= 0; received chains={chains!r}, iters={iters!r}")
@@ -264,10 +275,11 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
              touches: int = 5, plan_attempts: int = 3, candidates: int = 1, physics: bool = True,
              verify_touches: int = 0, spread_weight: float = 0.0, kappa: float = 0.0, risk_samples: int = 0,
              rank_by_posterior: bool = False, grasp_types=None, side_closings: int = VERIFY_SIDE_CLOSINGS,
-             shape_model: str = "gp", progress: Progress | None = None) -> TransferResult:
+             shape_model: str | None = None, progress: Progress | None = None) -> TransferResult:
     """Carry a grasp from the source shape to the target shape along γ(t) = (1 − t)·m_source + t·m_target.
 
-    Both reconstructions' observations are fitted again as one GP pair in a shared model frame; the grasp is
+    Both reconstructions' observations are fitted again as one pair in a shared model frame (a GP pair, or with a
+    parametrised shape model two shapes about one centre or axis); the grasp is
     settled on S_0 and then transferred by :func:`~graspmoduli.planning.transfer_hand` over ``steps`` equal steps
     in t, ``iters`` optimiser iterations per step and ``final_iters`` (default ``3 * iters``) at t = 1; ``track``
     (default: on for L-BFGS) stops each intermediate step once the grasp is back in the tracking region;
@@ -283,7 +295,8 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     grasp types the source plan searches (as in :func:`plan`; default all of the hand's); a given grasp has its own.
 
     Objects or names given as ``source`` / ``target`` are reconstructed with ``touches`` random touches, seeds
-    ``seed`` and ``seed + 1``, and ``shape_model`` (a reconstruction given keeps its own; the two must share one).
+    ``seed`` and ``seed + 1``, and ``shape_model`` (default ``"gp"``; a reconstruction given keeps its own, and the
+    two must share one).
     With a parametrised shape (``"sph"``, ``"cyl"``, ``"rev"``) both are fitted with one centre (or axis) and the
     path is the straight line of their coefficients (:class:`~graspmoduli.surfaces.shape_spaces.CoefficientPath`):
     the seed's deformation in M^sph, M^cyl, M^rev. ``physics`` checks the final grasp in MuJoCo on the real target
@@ -296,11 +309,8 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
             one) that is not force closed on the source.
     """
     risk = _risk(verify_touches, spread_weight, kappa, risk_samples, rank_by_posterior, side_closings)
-    check_shape_model(shape_model)
-    given = source.reconstruction if isinstance(source, PlanResult) else source
-    for r in (given, target):
-        if isinstance(r, Reconstruction):
-            shape_model = r.shape_model
+    shape_model = _shape_model_of(shape_model, source.reconstruction if isinstance(source, PlanResult) else source,
+                                  target)
     _refuse_uncertainty(shape_model, verify_touches, spread_weight, kappa, risk_samples)
     if steps < 1:
         raise InvalidArgumentError(f"steps must be >= 1; received {steps}")
@@ -392,7 +402,8 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, final_iters=final_iters, track=track,
                            warm_start=warm_start, hand=hand, progress=progress, table_height=table,
                            texels=start_texels, fingers=fingers, keep_start_texels=keep, **risk)
-    settings = {"steps": steps, "method": method, "iters": iters, "final_iters": final_iters, "track": track,
+    settings = {"shape_model": src.shape_model, "kernel": src.kernel if src.shape_model == "gp" else None,
+                "steps": steps, "method": method, "iters": iters, "final_iters": final_iters, "track": track,
                 "warm_start": warm_start, "seed": seed, "verify_touches": int(verify_touches),
                 "side_closings": int(side_closings), "spread_weight": float(spread_weight), "kappa": float(kappa),
                 "risk_samples": int(risk_samples),

@@ -33,6 +33,7 @@ from graspmoduli.pipeline.outputs import current_command, run_folder
 from graspmoduli.planning.criteria import SUCCESS_RULE, TrueMeshScore
 from graspmoduli.planning.transfer import HandStep
 from graspmoduli.sensing.observation import Observation
+from graspmoduli.surfaces.base import ImplicitSurface
 from graspmoduli.surfaces.gp import GPImplicitSurface
 from graspmoduli.surfaces.level_sets import LevelSet, extract_level_set
 from graspmoduli.surfaces.metrics import ShapeMetrics, shape_metrics
@@ -91,7 +92,7 @@ class Reconstruction:
 
     object: ObjectModel
     observation: Observation
-    surface: GPImplicitSurface
+    surface: GPImplicitSurface | ImplicitSurface
     kernel: str
     touches: int
     seed: int
@@ -386,7 +387,10 @@ class PlanResult(_Verdicts):
     def to_json(self) -> dict[str, Any]:
         obj = self.reconstruction.object
         return {"object": obj.name, "object_source": obj.source, "placement": obj.placement_json(),
-                "hand": self.hand.name, "seed": self.seed, **self.verdicts.to_json(),
+                "hand": self.hand.name, "seed": self.seed,
+                "shape_model": self.reconstruction.shape_model,
+                "kernel": self.reconstruction.kernel if self.reconstruction.shape_model == "gp" else None,
+                **self.verdicts.to_json(),
                 "quality": self.quality, "residual_m": self.residual_m, "penetration_m": self.penetration_m,
                 "time_s": self.time_s, "planner": self.planner, "verification": self.verification,
                 "posterior": self.posterior,

@@ -86,8 +86,8 @@ def reconstruct(obj: ObjectModel | str | Path, *, touches: int = 5, seed: int = 
             are the GP's).
     """
     check_shape_model(shape_model)
-    if shape_model != "gp" and fit_hyperparameters:
-        raise InvalidArgumentError("fit_hyperparameters fits the GP's kernel; the parametrised shapes have none")
+    if shape_model != "gp" and (fit_hyperparameters or kernel != "thin_plate"):
+        raise InvalidArgumentError("the kernel and its hyperparameters are the GP's; the parametrised shapes have none")
     obj = as_object(obj)
     res = odd_resolution(resolution)
     t0 = time.perf_counter()

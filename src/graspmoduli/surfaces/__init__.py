@@ -16,6 +16,7 @@ from graspmoduli.surfaces.metrics import ShapeMetrics, chamfer_distance, fscore,
 from graspmoduli.surfaces.paths import PathSurface, ShapePath, fit_shape_pair
 from graspmoduli.surfaces.shape_spaces import (
     SHAPE_MODELS,
+    CoefficientPath,
     CylindricalSurface,
     RevolutionSurface,
     SphericalHarmonicSurface,
@@ -25,6 +26,7 @@ from graspmoduli.surfaces.shape_spaces import (
 
 __all__ = [
     "SHAPE_MODELS",
+    "CoefficientPath",
     "CylindricalSurface",
     "EllipsoidSurface",
     "GPImplicitSurface",

@@ -9,15 +9,16 @@ fixed basis, and is an :class:`~graspmoduli.surfaces.ImplicitSurface` (negative 
   ``r(θ, s) = Σ_k Σ_d (a_kd cos kθ + b_kd sin kθ) P_d(s)`` (Fourier orders k ≤ K in the angle, Legendre
   polynomials P_d, d ≤ D, of the normalised height s ∈ [−1, 1] over [z0, z1]), closed by the planes z = z0 and
   z = z1; value the smooth maximum of ``ρ − r(θ, s)``, ``z0 − z`` and ``z − z1`` (exact farther than
-  ``rounding`` from the rims).
+  ``rounding`` from the rims; the radius beyond the closing planes is held at theirs).
 * :class:`RevolutionSurface` (``"rev"``, M^rev ⊂ M^cyl): the cylindrical surface with K = 0, ``r(s)``.
 
 Each space is convex: two surfaces of one space and basis that share their centre (or axis) deform into each other
 as the seed does it, along the straight line in the space, γ(t) with coefficients (1 − t)·a₁ + t·a₂ (and, for the
 cylindrical spaces, closing planes at (1 − t)·z₁ + t·z₂: the height is normalised per surface) —
-:class:`CoefficientPath`, :meth:`blend`. Where the heights agree (always for ``sph``) every coefficient enters the
-value linearly, and that path is also γ(t) = (1 − t)·m₁ + t·m₂ of the implicit values (a
-:class:`~graspmoduli.surfaces.ShapePath`). :func:`fit_shape_model` fits one surface to an observation (the depth
+:class:`CoefficientPath`, :meth:`blend`. For ``sph`` every coefficient enters the value linearly, so that path is
+also γ(t) = (1 − t)·m₁ + t·m₂ of the implicit values (a :class:`~graspmoduli.surfaces.ShapePath`); for ``cyl`` and
+``rev`` only where the heights agree and the side wall's term is the maximum at both ends (away from the closing
+planes: the smooth maximum with them is not linear). :func:`fit_shape_model` fits one surface to an observation (the depth
 view's points and the touches) by regularised linear least squares of the radius; :func:`fit_shape_model_pair` fits
 two in one frame with one centre (axis), for deformation and transfer. Gradients are exact (autograd through the
 basis, and double backward for the Hessian the planner asks for).
@@ -166,7 +167,9 @@ class _RadiusSurface:
         g = self.gradient(x)
         return g / torch.linalg.norm(g, dim=-1, keepdim=True).clamp_min(1e-12)
 
-    def _same_space(self, other) -> None:
+    def _same_space(self, other, t: float) -> None:
+        if not (isinstance(t, (int, float)) and 0.0 <= t <= 1.0):
+            raise InvalidArgumentError(f"t must lie in [0, 1]; received {t!r}")
         if type(other) is not type(self) or other.coefficients.shape != self.coefficients.shape:
             raise InvalidArgumentError(
                 f"blend needs two {type(self).__name__}s of one basis; received {type(other).__name__} with "
@@ -216,7 +219,7 @@ class SphericalHarmonicSurface(_RadiusSurface):
 
     def blend(self, other: SphericalHarmonicSurface, t: float) -> SphericalHarmonicSurface:
         """The surface with coefficients ``(1 − t) a_self + t a_other`` (same centre, same degree)."""
-        self._same_space(other)
+        self._same_space(other, t)
         if not torch.allclose(self.centre, other.centre, atol=1e-12, rtol=0):
             raise InvalidArgumentError("blend needs one centre for both surfaces (fit_shape_model_pair shares it)")
         return SphericalHarmonicSurface((1 - t) * self.coefficients + t * other.coefficients, self.centre,
@@ -285,9 +288,10 @@ class CylindricalSurface(_RadiusSurface):
         """The surface with coefficients ``(1 − t) a_self + t a_other`` and closing planes at ``(1 − t) z_self +
         t z_other`` (same axis and basis; the radius is a function of the normalised height, so the blend is the
         straight line in the space)."""
-        self._same_space(other)
-        if not torch.allclose(self.axis, other.axis, atol=1e-12, rtol=0):
-            raise InvalidArgumentError("blend needs one axis for both surfaces (fit_shape_model_pair shares it)")
+        self._same_space(other, t)
+        if not torch.allclose(self.axis, other.axis, atol=1e-12, rtol=0) or self.rounding != other.rounding:
+            raise InvalidArgumentError("blend needs one axis and one rounding for both surfaces "
+                                       "(fit_shape_model_pair shares them)")
         a = (1 - t) * self.coefficients + t * other.coefficients
         return type(self)(a if type(self) is CylindricalSurface else a[0], self.axis,
                           (1 - t) * self.z0 + t * other.z0, (1 - t) * self.z1 + t * other.z1,
@@ -318,15 +322,13 @@ class CoefficientPath:
 
     It offers what the transfer asks of a path — ``value(x, t)``, ``value_and_gradient(x, t)``, ``at(t)`` (the
     blended surface, an :class:`~graspmoduli.surfaces.ImplicitSurface`), ``frame``, ``start`` and ``end`` — and no
-    variance (the parametrised shapes are mean shapes). Unlike a :class:`~graspmoduli.surfaces.ShapePath` it is not
-    linear in the implicit values where the two surfaces' heights differ (``linear`` is False), so nothing mixes
-    its ends' values.
+    variance (the parametrised shapes are mean shapes). ``linear`` says whether it is also the blend of its ends'
+    implicit values (true for ``sph``; not for ``cyl`` and ``rev``, whose closing planes meet the side wall in a smooth
+    maximum): only then may their grid values be mixed.
 
     Raises:
         InvalidArgumentError: the two are not of one space, basis and centre (axis), or their frames differ.
     """
-
-    linear = False
 
     def __init__(self, start, end) -> None:
         if not isinstance(start, _RadiusSurface):
@@ -337,6 +339,7 @@ class CoefficientPath:
             raise InvalidArgumentError("the two shapes live in different model frames; fit them with "
                                        "fit_shape_model_pair")
         self.start, self.end, self.frame = start, end, start.frame
+        self.linear = isinstance(start, SphericalHarmonicSurface)
         self._last: tuple[float, _RadiusSurface] | None = None
 
     def at(self, t: float):
@@ -411,9 +414,19 @@ def fit_shape_model(observation, model: str, *, centre=None, heights: tuple[floa
         smoothing: the roughness penalty's weight (default per model, :data:`SMOOTHING`).
         frame: the model frame for level sets (default: one fitted around the surface).
     """
+    if model == "gp":
+        raise InvalidArgumentError("fit_shape_model fits the parametrised shapes (sph, cyl, rev); the GP is "
+                                   "GPImplicitSurface(observation)")
     if model not in SMOOTHING:
-        raise InvalidArgumentError(f"unknown shape model {model!r}; choose one of {', '.join(SHAPE_MODELS[1:])} "
-                                   "(or 'gp' for the GP implicit surface)")
+        raise InvalidArgumentError(f"unknown shape model {model!r}; choose one of {', '.join(SHAPE_MODELS)}")
+    for name, v in (("degree", degree), ("orders", orders)):
+        if v is not None and (int(v) != v or v < 0):
+            raise InvalidArgumentError(f"{name} must be a non-negative integer; received {v!r}")
+    if orders is not None and model != "cyl":
+        raise InvalidArgumentError(f"orders (the Fourier orders in the angle) are the cylindrical model's; {model} "
+                                   "has none")
+    if heights is not None and model == "sph":
+        raise InvalidArgumentError("heights (the closing planes) are the cylindrical models'; sph has none")
     smoothing = SMOOTHING[model] if smoothing is None else float(smoothing)
     if not (np.isfinite(smoothing) and smoothing >= 0):
         raise InvalidArgumentError(f"smoothing must be a non-negative number; received {smoothing!r}")
@@ -461,12 +474,14 @@ def fit_shape_model(observation, model: str, *, centre=None, heights: tuple[floa
 
 def fit_shape_model_pair(obs1, obs2, model: str, **kw):
     """Fit two observations with one model in one shared frame and with one centre (sph) or one vertical axis (cyl,
-    rev; each keeps its own closing planes), so that :class:`CoefficientPath` joins them. Returns the two
+    rev; each keeps its own closing planes), so that :class:`CoefficientPath` joins them. The centre (axis) is the
+    first's own (its bounding-box centre, unless ``centre`` is given), so the first is fitted exactly as
+    :func:`fit_shape_model` fits it alone: a grasp planned on it starts on the same surface. Returns the two
     surfaces."""
     p1, p2 = _points_of(obs1), _points_of(obs2)
     c = kw.pop("centre", None)
-    if c is None:  # the mean of the two bounding-box centres
-        c = ((p1.min(0).values + p1.max(0).values) / 2 + (p2.min(0).values + p2.max(0).values) / 2) / 2
+    if c is None:
+        c = (p1.min(0).values + p1.max(0).values) / 2
     s1 = fit_shape_model(p1, model, centre=c, **kw)
     s2 = fit_shape_model(p2, model, centre=c, **kw)
     frame = ModelFrame.fit(torch.cat([s1.sample_surface(4000), s2.sample_surface(4000)]).detach())
