@@ -101,10 +101,31 @@ def test_gradients_equal_central_differences_and_gradcheck(make):
     assert torch.autograd.gradcheck(lambda p: s._value(p), (x[:5].clone().requires_grad_(True),))
     f2, g2, H = s.value_gradient_hessian(x)
     assert torch.allclose(f2, f) and torch.allclose(g2, g, atol=1e-15) and torch.allclose(H, H.transpose(-1, -2))
-    from graspmoduli.surfaces.base import hessian_by_differences
+    xa = x.clone().requires_grad_(True)  # the exact Hessian, by double backward through the value
+    (ga,) = torch.autograd.grad(s._value(xa).sum(), xa, create_graph=True)
+    H_exact = torch.stack([torch.autograd.grad(ga[:, i].sum(), xa, retain_graph=True)[0] for i in range(3)], -2)
+    assert torch.allclose(H, H_exact, atol=1e-6 * float(H_exact.abs().max()))
 
-    Hfd = hessian_by_differences(s.gradient, x, 1e-5)
-    assert torch.allclose(H, Hfd, atol=1e-5 * float(Hfd.abs().max()))
+
+@pytest.mark.parametrize("model", ["sph", "cyl", "rev"])
+def test_closed_form_gradients_equal_autograd_through_the_value_everywhere(model):
+    s = fit_shape_model(gm.observe("bottle"), model)
+    g = torch.Generator().manual_seed(0)  # inside, outside, beyond the closing planes and within their rounding
+    x = (torch.rand(3000, 3, generator=g, dtype=torch.float64) * torch.tensor([0.16, 0.16, 0.34], dtype=torch.float64)
+         - torch.tensor([0.08, 0.08, 0.04], dtype=torch.float64))
+    f, grad = s.value_and_gradient(x)
+    xa = x.clone().requires_grad_(True)
+    fa = s._value(xa)
+    (ga,) = torch.autograd.grad(fa.sum(), xa)
+    assert torch.allclose(f, fa.detach(), atol=1e-15) and torch.allclose(grad, ga, atol=1e-12)
+
+
+def test_the_cylindrical_value_is_smooth_across_the_closing_planes():
+    s = fit_shape_model(gm.observe("bottle"), "cyl")
+    z = torch.linspace(s.z1 - 0.002, s.z1 + 0.002, 401, dtype=torch.float64)  # through the top plane, inside its rounding
+    x = torch.stack([torch.full_like(z, float(s.axis[0]) + 0.02), torch.full_like(z, float(s.axis[1])), z], -1)
+    dz = s.gradient(x)[:, 2]
+    assert float((dz[1:] - dz[:-1]).abs().max()) < 0.05  # no jump in the height derivative (C¹)
 
 
 def test_batched_points_equal_one_at_a_time():

@@ -9,7 +9,7 @@ fixed basis, and is an :class:`~graspmoduli.surfaces.ImplicitSurface` (negative 
   ``r(θ, s) = Σ_k Σ_d (a_kd cos kθ + b_kd sin kθ) P_d(s)`` (Fourier orders k ≤ K in the angle, Legendre
   polynomials P_d, d ≤ D, of the normalised height s ∈ [−1, 1] over [z0, z1]), closed by the planes z = z0 and
   z = z1; value the smooth maximum of ``ρ − r(θ, s)``, ``z0 − z`` and ``z − z1`` (exact farther than
-  ``rounding`` from the rims; the radius beyond the closing planes is held at theirs).
+  ``rounding`` from the rims; the side wall's radius continued linearly beyond the planes, so the value is C¹).
 * :class:`RevolutionSurface` (``"rev"``, M^rev ⊂ M^cyl): the cylindrical surface with K = 0, ``r(s)``.
 
 Each space is convex: two surfaces of one space and basis that share their centre (or axis) deform into each other
@@ -20,8 +20,9 @@ also γ(t) = (1 − t)·m₁ + t·m₂ of the implicit values (a :class:`~graspm
 ``rev`` only where the heights agree and the side wall's term is the maximum at both ends (away from the closing
 planes: the smooth maximum with them is not linear). :func:`fit_shape_model` fits one surface to an observation (the depth
 view's points and the touches) by regularised linear least squares of the radius; :func:`fit_shape_model_pair` fits
-two in one frame with one centre (axis), for deformation and transfer. Gradients are exact (autograd through the
-basis, and double backward for the Hessian the planner asks for).
+two in one frame with one centre (axis), for deformation and transfer. Gradients are exact and in closed form (the
+bases' derivatives); the Hessian the planner asks for is exact for ``sph`` (double backward through the value) and
+central differences of the closed-form gradient for ``cyl`` and ``rev`` (faster there; ~1e-7 relative).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ import torch
 
 from graspmoduli.errors import InvalidArgumentError
 from graspmoduli.objects.frame import ModelFrame
+from graspmoduli.surfaces.base import hessian_by_differences
 
 __all__ = ["CYL_DEGREE", "CYL_ORDERS", "REV_DEGREE", "SHAPE_MODELS", "SPH_DEGREE", "CoefficientPath",
            "CylindricalSurface",
@@ -66,12 +68,16 @@ def _check_points(x: torch.Tensor) -> torch.Tensor:
 
 
 # ------------------------------------------------------------------------------------------------- bases
-def real_spherical_harmonics(u: torch.Tensor, degree: int) -> torch.Tensor:
+def real_spherical_harmonics(u: torch.Tensor, degree: int, *, gradient: bool = False):
     """``(*B, (degree + 1)²)`` orthonormal real spherical harmonics at ``(*B, 3)`` unit vectors, index
     ``l² + l + m`` for m = −l..l: ``Y_l0 = N_l0 P_l(z)``, ``Y_lm = √2 N_lm Q_lm(z) Re (x + iy)^m`` and
     ``Y_l,−m = √2 N_lm Q_lm(z) Im (x + iy)^m`` (m > 0), with ``Q_lm = d^m P_l / dz^m`` and
     ``N_lm = √((2l + 1)/(4π) (l − m)!/(l + m)!)`` — polynomials in (x, y, z), smooth at the poles (no angles), equal
-    to ``√2 (−1)^m Re`` / ``Im`` of SciPy's complex ``sph_harm_y`` (its Condon–Shortley phase removed)."""
+    to ``√2 (−1)^m Re`` / ``Im`` of SciPy's complex ``sph_harm_y`` (its Condon–Shortley phase removed).
+
+    With ``gradient`` also ``(*B, (degree + 1)², 3)``: the gradient of each polynomial in (x, y, z) (∂/∂x (x + iy)^m =
+    m (x + iy)^(m−1), ∂/∂y = i m (x + iy)^(m−1), ∂Q_lm/∂z = Q_l,m+1); its tangential part at u is the gradient on
+    the sphere."""
     if int(degree) != degree or degree < 0:
         raise InvalidArgumentError(f"degree must be a non-negative integer; received {degree!r}")
     L = int(degree)
@@ -81,7 +87,7 @@ def real_spherical_harmonics(u: torch.Tensor, degree: int) -> torch.Tensor:
         c, s = C[-1], S[-1]
         C.append(x * c - y * s)
         S.append(x * s + y * c)
-    out: list[torch.Tensor | None] = [None] * (L + 1) ** 2
+    Q: dict[tuple[int, int], torch.Tensor] = {}
     for m in range(L + 1):
         q_prev, q = None, torch.full_like(z, float(np.prod(np.arange(1, 2 * m, 2)) if m else 1.0))  # (2m − 1)!!
         for l in range(m, L + 1):  # noqa: E741 - the degree's usual name
@@ -89,23 +95,59 @@ def real_spherical_harmonics(u: torch.Tensor, degree: int) -> torch.Tensor:
                 q_prev, q = q, (2 * m + 1) * z * q
             elif l > m + 1:
                 q_prev, q = q, ((2 * l - 1) * z * q - (l + m - 1) * q_prev) / (l - m)
+            Q[l, m] = q
+    zero = torch.zeros_like(z)
+    M = (L + 1) ** 2
+    out: list = [None] * M
+    gx: list = [zero] * M
+    gy: list = [zero] * M
+    gz: list = [zero] * M
+    for l in range(L + 1):  # noqa: E741
+        for m in range(l + 1):
             n = math.sqrt((2 * l + 1) / (4 * math.pi) * math.factorial(l - m) / math.factorial(l + m))
+            q = Q[l, m]
             if m == 0:
                 out[l * l + l] = n * q
-            else:
-                out[l * l + l + m] = math.sqrt(2.0) * n * q * C[m]
-                out[l * l + l - m] = math.sqrt(2.0) * n * q * S[m]
-    return torch.stack(out, dim=-1)
+                if gradient and l > 0:
+                    gz[l * l + l] = n * Q[l, 1]  # dQ_l0/dz = Q_l1
+                continue
+            w = math.sqrt(2.0) * n
+            i, j = l * l + l + m, l * l + l - m
+            out[i], out[j] = w * q * C[m], w * q * S[m]
+            if gradient:
+                wq = w * m * q
+                gx[i], gy[i] = wq * C[m - 1], -wq * S[m - 1]
+                gx[j], gy[j] = wq * S[m - 1], wq * C[m - 1]
+                if m < l:  # dQ_lm/dz = Q_l,m+1 (0 for m = l)
+                    gz[i], gz[j] = w * Q[l, m + 1] * C[m], w * Q[l, m + 1] * S[m]
+    Y = torch.stack(out, dim=-1)
+    if not gradient:
+        return Y
+    return Y, torch.stack([torch.stack(gx, -1), torch.stack(gy, -1), torch.stack(gz, -1)], -1)
 
 
-def legendre(s: torch.Tensor, degree: int) -> torch.Tensor:
-    """``(*B, degree + 1)`` Legendre polynomials P_0 … P_degree at ``s`` (Bonnet's recurrence)."""
+def legendre(s: torch.Tensor, degree: int, *, derivative: bool = False):
+    """``(*B, degree + 1)`` Legendre polynomials P_0 … P_degree at ``s`` (Bonnet's recurrence); with ``derivative``
+    also their derivatives (P'_d = P'_(d−2) + (2d − 1) P_(d−1))."""
     P = [torch.ones_like(s)]
     if degree >= 1:
         P.append(s)
     for d in range(2, int(degree) + 1):
         P.append(((2 * d - 1) * s * P[-1] - (d - 1) * P[-2]) / d)
-    return torch.stack(P, dim=-1)
+    if not derivative:
+        return torch.stack(P, dim=-1)
+    D = [torch.zeros_like(s)] + ([torch.ones_like(s)] if degree >= 1 else [])
+    for d in range(2, int(degree) + 1):
+        D.append(D[-2] + (2 * d - 1) * P[d - 1])
+    return torch.stack(P, dim=-1), torch.stack(D, dim=-1)
+
+
+def _legendre_extended(h: torch.Tensor, degree: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Legendre polynomials of ``h`` on [−1, 1], continued linearly beyond (``P(±1) + P'(±1) (h ∓ 1)``: C¹ in h, and
+    tame far outside, where the closing planes decide the value anyway); ``(values, derivatives)``."""
+    hc = h.clamp(-1.0, 1.0)
+    P, D = legendre(hc, degree, derivative=True)
+    return P + D * (h - hc).unsqueeze(-1), D
 
 
 def _fourier(c: torch.Tensor, s: torch.Tensor, orders: int) -> torch.Tensor:
@@ -119,9 +161,15 @@ def _fourier(c: torch.Tensor, s: torch.Tensor, orders: int) -> torch.Tensor:
 
 
 def _smooth_max(a: torch.Tensor, b: torch.Tensor, k: float) -> torch.Tensor:
-    """max(a, b) rounded where they are within ``k`` (the quadratic polynomial smooth maximum; C¹, exact beyond)."""
+    """max(a, b) rounded where they are within ``k`` (the quadratic polynomial smooth maximum; C¹, exact beyond:
+    within k it is (a + b)/2 + k/4 + (a − b)²/(4k))."""
     h = (k - (a - b).abs()).clamp_min(0.0) / k
     return torch.maximum(a, b) + 0.25 * k * h * h
+
+
+def _smooth_max_weight(a: torch.Tensor, b: torch.Tensor, k: float) -> torch.Tensor:
+    """∂ smooth_max(a, b) / ∂a (and 1 − it is ∂/∂b): 1 beyond k above, 0 beyond k below, 1/2 + (a − b)/(2k) within."""
+    return (0.5 + (a - b) / (2 * k)).clamp(0.0, 1.0)
 
 
 class _RadiusSurface:
@@ -140,12 +188,14 @@ class _RadiusSurface:
         return self._value(x)
 
     def value_and_gradient(self, x) -> tuple[torch.Tensor, torch.Tensor]:
-        """``((*B,), (*B, 3))`` value and its exact world gradient (autograd through the basis)."""
-        x = _check_points(_as_tensor(x)).detach().requires_grad_(True)
-        with torch.enable_grad():
-            f = self._value(x)
-            (g,) = torch.autograd.grad(f.sum(), x)
-        return f.detach(), g
+        """``((*B,), (*B, 3))`` value and its exact world gradient (closed form: the basis's derivatives and the chain
+        rule; tested equal to autograd through :meth:`value`)."""
+        x = _check_points(_as_tensor(x)).detach()
+        with torch.no_grad():
+            return self._value_and_gradient(x)
+
+    def _value_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # pragma: no cover
+        raise NotImplementedError
 
     def gradient(self, x) -> torch.Tensor:
         """``(*B, 3)`` world gradient of :meth:`value`."""
@@ -212,6 +262,16 @@ class SphericalHarmonicSurface(_RadiusSurface):
         rho = torch.sqrt((d * d).sum(-1).clamp_min(1e-24))
         return rho - self.radius(d / rho.unsqueeze(-1))
 
+    def _value_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        d = x - self.centre
+        rho = torch.sqrt((d * d).sum(-1).clamp_min(1e-24))
+        u = d / rho.unsqueeze(-1)
+        Y, dY = real_spherical_harmonics(u, self.degree, gradient=True)
+        r = Y @ self.coefficients
+        gu = torch.einsum("...mi,m->...i", dY, self.coefficients)  # (*B, 3) ∇ of Σ a Y in (x, y, z), at u
+        gr = (gu - u * (u * gu).sum(-1, keepdim=True)) / rho.unsqueeze(-1)  # ∇_x r(u(x)): (I − u uᵀ) ∇ / ρ
+        return rho - r, u - gr
+
     def sample_surface(self, n: int = 2000) -> torch.Tensor:
         """``(n, 3)`` surface points on a Fibonacci sphere of directions."""
         u = _fibonacci(n)
@@ -259,10 +319,14 @@ class CylindricalSurface(_RadiusSurface):
         self.z0, self.z1, self.rounding = float(z0), float(z1), float(rounding)
         self.frame = frame if frame is not None else _frame_around(self)
 
+    def _height(self, z: torch.Tensor) -> torch.Tensor:
+        return 2 * (z - self.z0) / (self.z1 - self.z0) - 1
+
     def _basis(self, c: torch.Tensor, s: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        """``(*B, 2K + 1, D + 1)`` the products of the angle's and the height's basis."""
-        h = (2 * (z - self.z0) / (self.z1 - self.z0) - 1).clamp(-1.0, 1.0)
-        return _fourier(c, s, self.orders).unsqueeze(-1) * legendre(h, self.degree).unsqueeze(-2)
+        """``(*B, 2K + 1, D + 1)`` the products of the angle's and the height's basis (the Legendre polynomials
+        continued linearly beyond the closing planes: the side wall's term is C¹ across them)."""
+        P, _ = _legendre_extended(self._height(z), self.degree)
+        return _fourier(c, s, self.orders).unsqueeze(-1) * P.unsqueeze(-2)
 
     def radius(self, theta, z) -> torch.Tensor:
         """``(*B,)`` r at angles ``theta`` (rad) and heights ``z`` (metres, clamped to [z0, z1])."""
@@ -272,9 +336,45 @@ class CylindricalSurface(_RadiusSurface):
     def _value(self, x: torch.Tensor) -> torch.Tensor:
         dx, dy, z = x[..., 0] - self.axis[0], x[..., 1] - self.axis[1], x[..., 2]
         rho = torch.sqrt((dx * dx + dy * dy).clamp_min(1e-24))
-        side = rho - (self._basis(dx / rho, dy / rho, z) * self.coefficients).sum((-1, -2))
+        P, _ = _legendre_extended(self._height(z), self.degree)
+        side = rho - torch.einsum("...k,kd,...d->...", _fourier(dx / rho, dy / rho, self.orders), self.coefficients, P)
         k = self.rounding
         return _smooth_max(_smooth_max(side, self.z0 - z, k), z - self.z1, k)
+
+    def _value_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        dx, dy, z = x[..., 0] - self.axis[0], x[..., 1] - self.axis[1], x[..., 2]
+        rho = torch.sqrt((dx * dx + dy * dy).clamp_min(1e-24))
+        c, s = dx / rho, dy / rho
+        F = _fourier(c, s, self.orders)  # (*B, 2K + 1)
+        kk = torch.arange(1, self.orders + 1, dtype=F.dtype)
+        dF = torch.zeros_like(F)  # d/dθ: cos kθ -> −k sin kθ, sin kθ -> k cos kθ
+        dF[..., 1::2], dF[..., 2::2] = -kk * F[..., 2::2], kk * F[..., 1::2]
+        P, dP = _legendre_extended(self._height(z), self.degree)
+        A = self.coefficients
+        r = torch.einsum("...k,kd,...d->...", F, A, P)
+        r_theta = torch.einsum("...k,kd,...d->...", dF, A, P)
+        r_h = torch.einsum("...k,kd,...d->...", F, A, dP) * (2.0 / (self.z1 - self.z0))
+        side = rho - r
+        # ∇ρ = (c, s, 0), ∇θ = (−s, c, 0)/ρ, ∇z = (0, 0, 1)
+        g_side = torch.stack([c + r_theta * s / rho, s - r_theta * c / rho, -r_h], -1)
+        k = self.rounding
+        lo, hi = self.z0 - z, z - self.z1
+        f1 = _smooth_max(side, lo, k)
+        w1 = _smooth_max_weight(side, lo, k)
+        w2 = _smooth_max_weight(f1, hi, k)
+        e_z = torch.zeros_like(g_side)
+        e_z[..., 2] = 1.0
+        g1 = w1.unsqueeze(-1) * g_side - (1 - w1).unsqueeze(-1) * e_z
+        g = w2.unsqueeze(-1) * g1 + (1 - w2).unsqueeze(-1) * e_z
+        return _smooth_max(f1, hi, k), g
+
+    def value_gradient_hessian(self, x) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``((*B,), (*B, 3), (*B, 3, 3))`` value, gradient and Hessian; the Hessian by symmetrised central differences
+        (1 µm) of the closed-form gradient — here three times faster than double backward through the basis and the
+        smooth maxima, and within ~1e-7 of it relative to its largest entry (tested)."""
+        x = _check_points(_as_tensor(x)).detach()
+        f, g = self.value_and_gradient(x)
+        return f, g, hessian_by_differences(self.gradient, x, 1e-6)
 
     def sample_surface(self, n: int = 2000) -> torch.Tensor:
         """``(≈ n, 3)`` points on the side wall, a grid of angles and heights."""
