@@ -196,6 +196,14 @@ class Deformation:
         return {k: {which: {"chamfer": m.chamfer, "chamfer_mm": m.chamfer * 1000, "fscore": m.fscore[0.005]}
                     for which, m in v.items()} for k, v in self.end_metrics.items()}
 
+    def _title(self) -> str:
+        a, b = self.source.name, self.target.name
+        models = [k in SHAPE_MODEL_NAMES for k in self.level_sets]
+        if not any(models):
+            return f"γ(t) = (1-t) m_{a} + t m_{b}"
+        coef = f"(1-t) a_{a} + t a_{b} of the shape models' coefficients"
+        return f"γ(t) = {coef}" if all(models) else f"γ(t): (1-t) m_{a} + t m_{b} of the GP means, {coef}"
+
     def summary(self) -> str:
         ends = ", ".join(f"{k}: t=0 {v['source']['chamfer_mm']:.1f} mm / t=1 {v['target']['chamfer_mm']:.1f} mm"
                          for k, v in self._ends().items() if "source" in v and "target" in v)
@@ -219,7 +227,7 @@ class Deformation:
             out / "deformation.png", observations=[(o.visual.numpy(), o.haptic.numpy()) for o in self.observations],
             rows={k: [ls.mesh for ls in v] for k, v in self.level_sets.items()}, ts=list(self.ts),
             row_labels={"matern32": "Matérn 3/2", "thin_plate": "thin plate", **SHAPE_MODEL_NAMES},
-            title=f"γ(t) = (1-t) m_{self.source.name} + t m_{self.target.name}")
+            title=self._title())
         files["figure"] = fig.name
         write_json(out / "metrics.json", {**self.to_json(), "files": files})
         return files
