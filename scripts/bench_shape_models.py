@@ -1,7 +1,8 @@
 """The parametrised shape spaces against the GP implicit surface: shape error, fit time, and grasps planned on them.
 
-Every object — the built-in objects at their default sizes and the YCB scans shipped in ``models/meshes/ycb`` — is
-seen once and touched 5 times with the probe (``--seeds``), and the same observation is fitted with each shape
+Every object — the built-in objects at their default sizes, draws of ``envs/heldout.toml`` (mugs, spray bottles, flat
+wide boxes, the frustum) and the YCB scans shipped in ``models/meshes/ycb`` — is seen once and touched 5 times with
+the probe (``--seeds``), and the same observation is fitted with each shape
 model: ``gp`` (the thin-plate GP, the reference), ``sph`` (spherical harmonics to degree 6), ``cyl`` (cylindrical
 coordinates, Fourier orders 4 × Legendre degree 4), ``rev`` (a surface of revolution, Legendre degree 6). For each:
 
@@ -15,7 +16,7 @@ Prints the table (medians, rates with Wilson 95 % intervals, each model's fit ti
 ratios) and writes every record with ``--json``. One object and model per task on a local Ray cluster
 (``--workers``, default 2).
 
-Run:  python scripts/bench_shape_models.py --json docs/shape_models_benchmark.json     (~15 min on 2 cores)
+Run:  python scripts/bench_shape_models.py --json docs/shape_models_benchmark.json     (~25 min on 2 cores)
       python scripts/bench_shape_models.py --replot docs/shape_models_benchmark.json
 """
 
@@ -31,25 +32,24 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_grasp import YCB, run_on_ray, wilson  # noqa: E402
+from bench_grasp import YCB, _label, _object, run_on_ray, wilson  # noqa: E402
 
 MODELS = ("gp", "sph", "cyl", "rev")
 BUILTIN = ("bottle", "box", "cylinder", "sphere", "spray_bottle", "mug")
 
 
-def run_one(spec: tuple[str, str], model: str, seed: int = 0, plan: bool = True) -> dict:
+def run_one(spec: tuple[str, object], model: str, seed: int = 0, plan: bool = True, index: int = 0) -> dict:
     """One object and shape model: the fit's time and shape error, and a grasp planned on it."""
     import warnings
 
     import graspmoduli as gm
-    from graspmoduli._resources import data_path
     from graspmoduli.pipeline.results import physics_line
     from graspmoduli.surfaces import GPImplicitSurface, fit_shape_model
 
     warnings.simplefilter("ignore")
-    kind, name = spec
-    obj = gm.load_mesh(data_path(f"models/meshes/ycb/{name}.obj")) if kind == "ycb" else gm.make_object(name)
-    rec = {"object": f"{kind}:{name}", "model": model, "seed": seed, "extent_m": float(obj.extent.max())}
+    obj = _object(spec)
+    rec = {"object": _label(spec, obj), "model": model, "seed": seed, "index": index,
+           "extent_m": float(obj.extent.max())}
     try:
         r = gm.reconstruct(obj, touches=5, seed=seed, shape_model=model)
         fits = []
@@ -115,6 +115,7 @@ def table(records: list[dict]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--builtin", nargs="*", default=list(BUILTIN), help="built-in objects at their default sizes")
+    ap.add_argument("--heldout-draws", type=int, default=8, help="objects drawn from envs/heldout.toml")
     ap.add_argument("--ycb", nargs="*", default=YCB, help="YCB scans (models/meshes/ycb)")
     ap.add_argument("--models", nargs="+", default=list(MODELS), choices=MODELS)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="sensing seeds (default 0)")
@@ -126,11 +127,11 @@ def main() -> None:
     if args.replot:
         print(table(json.loads(args.replot.read_text())["records"]))
         return
-    specs = [("builtin", n) for n in args.builtin] + [("ycb", n) for n in args.ycb]
-    jobs = [(s, m, seed, not args.no_plan) for seed in args.seeds for s in specs for m in args.models]
+    specs = ([("builtin", n) for n in args.builtin] + [("heldout", i) for i in range(args.heldout_draws)]
+             + [("ycb", n) for n in args.ycb])
+    jobs = [(s, m, seed, not args.no_plan, i) for seed in args.seeds for i, s in enumerate(specs) for m in args.models]
     records = run_on_ray(run_one, jobs, args.workers, "bench_shape_models")
-    order = {s: i for i, s in enumerate(f"{k}:{n}" for k, n in specs)}
-    records.sort(key=lambda r: (r["seed"], order[r["object"]], MODELS.index(r["model"])))
+    records.sort(key=lambda r: (r["seed"], r["index"], MODELS.index(r["model"])))
     print(table(records))
     if args.json:
         args.json.write_text(json.dumps({"records": records, "workers": args.workers,
