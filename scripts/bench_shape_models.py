@@ -16,7 +16,7 @@ Prints the table (medians, rates with Wilson 95 % intervals, each model's fit ti
 ratios) and writes every record with ``--json``. One object and model per task on a local Ray cluster
 (``--workers``, default 2).
 
-Run:  python scripts/bench_shape_models.py --json docs/shape_models_benchmark.json     (~25 min on 2 cores)
+Run:  python scripts/bench_shape_models.py --json docs/shape_models_benchmark.json     (~15 min on 2 cores)
       python scripts/bench_shape_models.py --replot docs/shape_models_benchmark.json
 """
 
