@@ -143,8 +143,9 @@ def _posterior(surface, bounds: np.ndarray, contacts: torch.Tensor, samples: int
 
 
 def _risk(verify_touches: int, spread_weight: float, kappa: float, risk_samples: int = 0,
-          rank_by_posterior: bool = False, side_closings: int = 0) -> dict:
-    """Check the uncertainty options; the objective's keywords for them."""
+          rank_by_posterior: bool = False, side_closings: int = 0, shape_model: str = "gp") -> dict:
+    """Check the uncertainty options; the objective's keywords for them. They need the GP's posterior (its variance,
+    samples, rank-k update): on a parametrised ``shape_model``, a mean shape only, any of them is refused."""
     check_side_closings(side_closings)
     if rank_by_posterior and not risk_samples:
         raise InvalidArgumentError("rank_by_posterior needs risk_samples > 0 (the posterior samples it ranks by)")
@@ -154,18 +155,12 @@ def _risk(verify_touches: int, spread_weight: float, kappa: float, risk_samples:
     for name, v in (("spread_weight", spread_weight), ("kappa", kappa)):
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
             raise InvalidArgumentError(f"{name} must be a finite number >= 0; received {v!r}")
-    return {k: float(v) for k, v in (("w_spread", spread_weight), ("kappa", kappa)) if v}
-
-
-def _refuse_uncertainty(shape_model: str, verify_touches: int, spread_weight: float, kappa: float,
-                        risk_samples: int) -> None:
-    """The uncertainty options need the GP's posterior (its variance, samples, rank-k update): refuse them on a
-    parametrised shape, which is a mean shape only."""
     used = [n for n, v in (("verify touches", verify_touches), ("a spread weight", spread_weight), ("kappa", kappa),
                            ("risk samples", risk_samples)) if v]
     if shape_model != "gp" and used:
         raise InvalidArgumentError(f"{', '.join(used)} need the GP's posterior; the {shape_model} shape model is a "
                                    "mean shape only (use the gp shape model, or leave them off)")
+    return {k: float(v) for k, v in (("w_spread", spread_weight), ("kappa", kappa)) if v}
 
 
 def _shape_model_of(shape_model: str | None, *given) -> str:
@@ -218,9 +213,9 @@ def plan(reconstruction: Reconstruction | ObjectModel | str | Path, *, hand: str
     Raises:
         InvalidArgumentError: ``chains`` or ``iters`` < 1, an unknown hand or grasp type.
     """
-    risk = _risk(verify_touches, spread_weight, kappa, risk_samples, side_closings=side_closings)
     shape_model = _shape_model_of(shape_model, reconstruction)
-    _refuse_uncertainty(shape_model, verify_touches, spread_weight, kappa, risk_samples)
+    risk = _risk(verify_touches, spread_weight, kappa, risk_samples, side_closings=side_closings,
+                 shape_model=shape_model)
     if int(chains) != chains or chains < 1 or int(iters) != iters or iters < 0:
         raise InvalidArgumentError(f"chains must be >= 1 and iters >= 0; received chains={chains!r}, iters={iters!r}")
     hand = load_hand(hand)
@@ -308,10 +303,9 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
         InvalidArgumentError: bad settings, a grasp for another hand, or a source grasp (given, or every planned
             one) that is not force closed on the source.
     """
-    risk = _risk(verify_touches, spread_weight, kappa, risk_samples, rank_by_posterior, side_closings)
     shape_model = _shape_model_of(shape_model, source.reconstruction if isinstance(source, PlanResult) else source,
                                   target)
-    _refuse_uncertainty(shape_model, verify_touches, spread_weight, kappa, risk_samples)
+    risk = _risk(verify_touches, spread_weight, kappa, risk_samples, rank_by_posterior, side_closings, shape_model)
     if steps < 1:
         raise InvalidArgumentError(f"steps must be >= 1; received {steps}")
     track = method == "lbfgs" if track is None else track
@@ -342,12 +336,11 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     for o in (src_obj, tgt_obj):
         check_graspable(o)
     if not isinstance(src, Reconstruction):
-        kernel = target.kernel if isinstance(target, Reconstruction) and target.shape_model == "gp" else "thin_plate"
-        src = reconstruct(src_obj, touches=touches, seed=seed, shape_model=shape_model,
-                          **({"kernel": kernel} if shape_model == "gp" else {}))
+        kernel = target.gp_kernel if isinstance(target, Reconstruction) else None
+        src = reconstruct(src_obj, touches=touches, seed=seed, shape_model=shape_model, kernel=kernel or "thin_plate")
     if not isinstance(target, Reconstruction):
         target = reconstruct(tgt_obj, touches=touches, seed=seed + 1, shape_model=src.shape_model,
-                             **({"kernel": src.kernel} if src.shape_model == "gp" else {}))
+                             kernel=src.gp_kernel or "thin_plate")
     table = _table(src.object, target.object)
     t0 = time.perf_counter()
     path = fit_pair(src, target)
@@ -402,7 +395,7 @@ def transfer(source: PlanResult | Reconstruction | ObjectModel | str | Path,
     trace += transfer_hand(path, first.x, ts[1:], method=method, iters=iters, final_iters=final_iters, track=track,
                            warm_start=warm_start, hand=hand, progress=progress, table_height=table,
                            texels=start_texels, fingers=fingers, keep_start_texels=keep, **risk)
-    settings = {"shape_model": src.shape_model, "kernel": src.kernel if src.shape_model == "gp" else None,
+    settings = {"shape_model": src.shape_model, "kernel": src.gp_kernel,
                 "steps": steps, "method": method, "iters": iters, "final_iters": final_iters, "track": track,
                 "warm_start": warm_start, "seed": seed, "verify_touches": int(verify_touches),
                 "side_closings": int(side_closings), "spread_weight": float(spread_weight), "kappa": float(kappa),

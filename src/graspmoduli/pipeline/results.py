@@ -102,6 +102,16 @@ class Reconstruction:
     timings: dict[str, float] = field(default_factory=dict)
     shape_model: str = "gp"
 
+    @property
+    def gp_kernel(self) -> str | None:
+        """The GP's kernel, or None for a parametrised shape."""
+        return self.kernel if self.shape_model == "gp" else None
+
+    @property
+    def label(self) -> str:
+        """The surface's name in summaries and figures: the GP's kernel, or the shape model's name."""
+        return self.kernel if self.shape_model == "gp" else SHAPE_MODEL_NAMES[self.shape_model]
+
     @cached_property
     def level_set(self) -> LevelSet:
         t0 = time.perf_counter()
@@ -123,7 +133,7 @@ class Reconstruction:
         model = {} if self.shape_model == "gp" else {"shape": self.surface.to_json()}
         return {
             "object": self.object.name, "source": self.object.source, "placement": self.object.placement_json(),
-            "shape_model": self.shape_model, "kernel": self.kernel if self.shape_model == "gp" else None, **model,
+            "shape_model": self.shape_model, "kernel": self.gp_kernel, **model,
             "touches": self.touches,
             "strategy": self.strategy, "hand": self.hand or "none", "seed": self.seed,
             "n_visual": self.observation.n_visual, "n_haptic": self.observation.n_haptic,
@@ -138,7 +148,7 @@ class Reconstruction:
 
     def summary(self) -> str:
         m = self.metrics
-        how = "" if self.shape_model == "gp" else f" ({SHAPE_MODEL_NAMES[self.shape_model]})"
+        how = "" if self.shape_model == "gp" else f" ({self.label})"
         return (f"{self.object.name}{how}: Chamfer {m.chamfer * 1000:.2f} mm, F@5mm {m.fscore[0.005]:.3f} "
                 f"({self.observation.n_visual} visual + {self.observation.n_haptic} haptic points)")
 
@@ -156,7 +166,7 @@ class Reconstruction:
         fig = save_reconstruction_figure(
             out / "reconstruction.png", visual=self.observation.visual.numpy(), haptic=self.observation.haptic.numpy(),
             surface=mesh, truth=self.object.mesh,
-            title=f"{self.object.name}: {self.kernel if self.shape_model == 'gp' else SHAPE_MODEL_NAMES[self.kernel]}, "
+            title=f"{self.object.name}: {self.label}, "
             f"{self.observation.n_haptic} touches, Chamfer {self.metrics.chamfer * 1000:.2f} mm")
         files = {"surface": "surface.ply", "surface_glb": "surface.glb", "figure": fig.name}
         write_json(out / "metrics.json", {**self.to_json(), "files": files})
@@ -396,8 +406,7 @@ class PlanResult(_Verdicts):
         obj = self.reconstruction.object
         return {"object": obj.name, "object_source": obj.source, "placement": obj.placement_json(),
                 "hand": self.hand.name, "seed": self.seed,
-                "shape_model": self.reconstruction.shape_model,
-                "kernel": self.reconstruction.kernel if self.reconstruction.shape_model == "gp" else None,
+                "shape_model": self.reconstruction.shape_model, "kernel": self.reconstruction.gp_kernel,
                 **self.verdicts.to_json(),
                 "quality": self.quality, "residual_m": self.residual_m, "penetration_m": self.penetration_m,
                 "time_s": self.time_s, "planner": self.planner, "verification": self.verification,

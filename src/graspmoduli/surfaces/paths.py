@@ -46,6 +46,10 @@ class ShapePath:
         FrameMismatchError: the two surfaces have different model frames.
     """
 
+    #: the values at t are the blend of the ends' values (what :func:`~graspmoduli.surfaces.geometry.path_grid_values`
+    #: mixes the ends' grids by)
+    linear = True
+
     def __init__(self, start, end) -> None:
         if not start.frame.same_as(end.frame):
             raise FrameMismatchError(

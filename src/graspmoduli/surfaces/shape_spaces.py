@@ -28,6 +28,7 @@ central differences of the closed-form gradient for ``cyl`` and ``rev`` (faster 
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from typing import Any
 
 import numpy as np
@@ -172,15 +173,18 @@ def _smooth_max_weight(a: torch.Tensor, b: torch.Tensor, k: float) -> torch.Tens
     return (0.5 + (a - b) / (2 * k)).clamp(0.0, 1.0)
 
 
-class _RadiusSurface:
-    """What the three spaces share: a linear radius model, its implicit value, autograd gradient, blending."""
+class _RadiusSurface(ABC):
+    """What the three spaces share: a linear radius model and its implicit value, the checks of points and blends.
+    Each space gives its value (differentiable by autograd: the Hessians and the tests go through it) and the value
+    with its closed-form gradient."""
 
     name = ""
     frame: ModelFrame
     coefficients: torch.Tensor
 
-    def _value(self, x: torch.Tensor) -> torch.Tensor:  # pragma: no cover - each space's own
-        raise NotImplementedError
+    @abstractmethod
+    def _value(self, x: torch.Tensor) -> torch.Tensor:
+        """``(*B,)`` the implicit value at checked ``(*B, 3)`` float64 points."""
 
     def value(self, x) -> torch.Tensor:
         """``(*B,)`` implicit value at ``(*B, 3)`` world points (negative inside, metres near the surface)."""
@@ -194,8 +198,9 @@ class _RadiusSurface:
         with torch.no_grad():
             return self._value_and_gradient(x)
 
-    def _value_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # pragma: no cover
-        raise NotImplementedError
+    @abstractmethod
+    def _value_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``((*B,), (*B, 3))`` the value and its closed-form world gradient at checked points."""
 
     def gradient(self, x) -> torch.Tensor:
         """``(*B, 3)`` world gradient of :meth:`value`."""
@@ -329,27 +334,31 @@ class CylindricalSurface(_RadiusSurface):
         return _fourier(c, s, self.orders).unsqueeze(-1) * P.unsqueeze(-2)
 
     def radius(self, theta, z) -> torch.Tensor:
-        """``(*B,)`` r at angles ``theta`` (rad) and heights ``z`` (metres, clamped to [z0, z1])."""
+        """``(*B,)`` r at angles ``theta`` (rad) and heights ``z`` (metres; continued linearly beyond [z0, z1])."""
         theta, z = _as_tensor(theta), _as_tensor(z)
         return (self._basis(torch.cos(theta), torch.sin(theta), z) * self.coefficients).sum((-1, -2))
 
-    def _value(self, x: torch.Tensor) -> torch.Tensor:
+    def _wall(self, x: torch.Tensor):
+        """What the value and its gradient share at ``(*B, 3)`` points: ``(cos θ, sin θ, ρ, z, F, P, dP)`` — the angle
+        and radius about the axis, the height, the Fourier terms and the (continued) Legendre polynomials with their
+        derivatives in the normalised height."""
         dx, dy, z = x[..., 0] - self.axis[0], x[..., 1] - self.axis[1], x[..., 2]
         rho = torch.sqrt((dx * dx + dy * dy).clamp_min(1e-24))
-        P, _ = _legendre_extended(self._height(z), self.degree)
-        side = rho - torch.einsum("...k,kd,...d->...", _fourier(dx / rho, dy / rho, self.orders), self.coefficients, P)
+        c, s = dx / rho, dy / rho
+        P, dP = _legendre_extended(self._height(z), self.degree)
+        return c, s, rho, z, _fourier(c, s, self.orders), P, dP
+
+    def _value(self, x: torch.Tensor) -> torch.Tensor:
+        _, _, rho, z, F, P, _ = self._wall(x)
+        side = rho - torch.einsum("...k,kd,...d->...", F, self.coefficients, P)
         k = self.rounding
         return _smooth_max(_smooth_max(side, self.z0 - z, k), z - self.z1, k)
 
     def _value_and_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        dx, dy, z = x[..., 0] - self.axis[0], x[..., 1] - self.axis[1], x[..., 2]
-        rho = torch.sqrt((dx * dx + dy * dy).clamp_min(1e-24))
-        c, s = dx / rho, dy / rho
-        F = _fourier(c, s, self.orders)  # (*B, 2K + 1)
+        c, s, rho, z, F, P, dP = self._wall(x)
         kk = torch.arange(1, self.orders + 1, dtype=F.dtype)
         dF = torch.zeros_like(F)  # d/dθ: cos kθ -> −k sin kθ, sin kθ -> k cos kθ
         dF[..., 1::2], dF[..., 2::2] = -kk * F[..., 2::2], kk * F[..., 1::2]
-        P, dP = _legendre_extended(self._height(z), self.degree)
         A = self.coefficients
         r = torch.einsum("...k,kd,...d->...", F, A, P)
         r_theta = torch.einsum("...k,kd,...d->...", dF, A, P)
