@@ -88,6 +88,41 @@ def test_hessian_along_the_path(path):
     assert torch.allclose(He, auto, atol=1e-10) and torch.allclose(Hfd, auto, atol=1e-5 * float(auto.abs().max()))
 
 
+def test_a_path_to_an_updated_copy_shares_its_training_points(path):
+    """A verify round's path: the estimate and its copy updated by add_observations. The blend counts each shared
+    training point once, with both weighted α summed — the same function as the two ends' sum (and the
+    unshared pair's concatenation) to rounding, with the updated copy's points alone."""
+    import copy
+
+    from graspmoduli.surfaces.gp import BlendedExpansion, _shared_expansion, thin_plate_mean_expansion
+
+    gp = path.start
+    new = copy.deepcopy(gp)
+    new.add_observations(_x(path, 36)[30:])  # six points the estimate did not have, on the surface
+    assert torch.equal(new.train_x[: gp.train_x.shape[0]], gp.train_x)
+    x = _x(path, 20)
+    for a, b, w in ((gp, new, (0.3, 0.7)), (new, gp, (0.6, 0.4))):
+        blend = BlendedExpansion([a, b], list(w))
+        assert blend.X.shape[0] == new.train_x.shape[0]  # each shared point once
+        got = blend(x)
+        ref = [w[0] * u + w[1] * v for u, v in zip(a.value_gradient_hessian(x), b.value_gradient_hessian(x))]
+        for g_, r_ in zip(got, ref):
+            assert torch.allclose(g_, r_, rtol=0, atol=1e-11 * float(r_.abs().max()))
+        Xc, ac = _shared_expansion([a, b], list(w))
+        cat = thin_plate_mean_expansion(gp.frame.to_model(x), torch.cat([a.train_x, b.train_x]),
+                                        torch.cat([w[0] * a.alpha, w[1] * b.alpha]), gp.thin_plate_radius)
+        one = thin_plate_mean_expansion(gp.frame.to_model(x), Xc, ac, gp.thin_plate_radius)
+        assert torch.allclose(one[0], cat[0], rtol=0, atol=1e-11 * float(cat[0].abs().max()))
+    # two surfaces fitted to different data share nothing: their points are concatenated
+    assert BlendedExpansion([path.start, path.end], [0.5, 0.5]).X.shape[0] == (path.start.train_x.shape[0]
+                                                                              + path.end.train_x.shape[0])
+    t = 0.4  # and the path's own evaluation takes the shared expansion
+    p2 = ShapePath(gp, new)
+    f, g = p2.value_and_gradient(x, t)
+    assert p2._blend[1].X.shape[0] == new.train_x.shape[0]
+    assert torch.allclose(f, 0.6 * gp.value(x) + 0.4 * new.value(x), rtol=0, atol=1e-11)
+
+
 def test_one_expansion_blend_equals_the_two_surfaces(path, sphere_obs, box_obs):
     from graspmoduli.surfaces.gp import blend_value_gradient_hessian, can_blend
 

@@ -54,14 +54,15 @@ class Carried:
 def carry(hand: Hand, proto: Prototype, query: Embedding, yaw_row: int, target: Observation, *,
           table_height: float | None = 0.0, kernel: str = "thin_plate", steps: int = TRANSFER_SETTINGS["steps"],
           iters: int = TRANSFER_SETTINGS["iters"], final_iters: int = TRANSFER_SETTINGS["final_iters"],
-          own_texels: bool = False, **objective_kw) -> Carried:
+          own_texels: bool = False, retry_until: str = "all", **objective_kw) -> Carried:
     """Rotate ``proto`` onto ``query`` (yaw row ``yaw_row``), fit its observation and ``target`` as one GP pair,
     settle its grasps on the aligned prototype (t = 0) and carry the force-closed ones along γ(t) as one batch
     (``objective_kw``: e.g. the uncertainty terms ``w_spread`` / ``kappa`` of the objective, on the carry).
 
     ``own_texels``: each grasp settles with the pad texels of its grasp type (``grasp_info``'s ``grasp_type``, the
     contact points it was planned with) and rolls from them; otherwise every texel is re-chosen nearest the aligned
-    prototype at the settle (see :data:`CARRY_TEXELS`)."""
+    prototype at the settle (see :data:`CARRY_TEXELS`). ``retry_until``: :func:`transfer_hand`'s, along the path
+    (the settle retries as the build did)."""
     t0 = time.perf_counter()
     T, obs, grasps = proto.aligned(query, yaw_row)
     path = fit_shape_pair(obs, target, kernel=kernel)
@@ -79,7 +80,7 @@ def carry(hand: Hand, proto: Prototype, query: Embedding, yaw_row: int, target: 
         texels = [texels[int(i)] for i in keep]
     trace = [first] + transfer_hand(path, first.x, ts[1:], iters=iters, final_iters=final_iters, track=True,
                                     warm_start=True, hand=hand, table_height=table_height, texels=texels,
-                                    keep_start_texels=own_texels, **objective_kw)
+                                    keep_start_texels=own_texels, retry_until=retry_until, **objective_kw)
     return Carried(T, path, x0, trace, time.perf_counter() - t0, keep.numpy())
 
 

@@ -7,6 +7,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from graspmoduli import _defaults
 from graspmoduli._defaults import (
     GRASP_RISK_SAMPLES,
     GRASP_SPREAD_WEIGHT,
@@ -164,6 +165,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     steps = built_steps(lib)  # carry as the build did: its coverage is measured with these
     if carry_texels is not None:
         steps["own_texels"] = carry_texels == "own"
+    steps["retry_until"] = _defaults.CARRY_RETRY_UNTIL
     t_touch = 0.0
     touch_record = None
     if strategy is not None:  # touches chosen for the grasp: a first grasp on the view alone

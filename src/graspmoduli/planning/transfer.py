@@ -126,7 +126,7 @@ def check_tracking(track: bool, method: str) -> None:
 @reproducible
 def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = "lbfgs", iters: int = 20,
                   final_iters: int | None = None, track: bool = False, retries: int = 2,
-                  polish: bool = True, retry_last_only: bool = False,
+                  polish: bool = True, retry_last_only: bool = False, retry_until: str = "all",
                   texels: dict[str, tuple[str, int]] | None = None, hand: Hand | str | None = None,
                   fingers=None, rolling: bool = True, keep_start_texels: bool = False, hysteresis: float = 0.0,
                   predictor: bool = True, warm_start: bool = True,
@@ -169,7 +169,10 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     is restarted from where it stopped, at most ``retries`` more times, each time with the residual
     scale σ halved (contact and penetration penalties 4× stronger) and the samples re-selected: a penalty
     method trades a violation ∝ σ² against quality, and the restart also drops L-BFGS's stale curvature. With
-    ``retry_last_only`` only the last t retries; every t before it makes one attempt.
+    ``retry_last_only`` only the last t retries; every t before it makes one attempt. ``retry_until``: ``"all"``
+    (default) retries until every element of the batch succeeds (or the retries are spent); ``"one"`` stops
+    retrying at a t once one element succeeds there — for a batch of which only the best grasp is kept (the
+    library's carry), where retrying the others rarely changes which one that is.
 
     Joint limits: a start past a limit is projected onto it (:meth:`~graspmoduli.hands.Hand.project_state`),
     and every step's states are within the limits (the optimisers keep them). The result does not depend on
@@ -184,6 +187,8 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     if not ts or any(not 0 <= t <= 1 for t in ts) or any(b <= a for a, b in zip(ts, ts[1:])):
         raise InvalidArgumentError(f"ts must increase within [0, 1]; received {ts}")
     check_tracking(track, method)
+    if retry_until not in ("all", "one"):
+        raise InvalidArgumentError(f"retry_until must be 'all' or 'one'; received {retry_until!r}")
     t_setup = time.perf_counter()  # the set-up counts in the first step's time
     x = hand.project_state(x0.reshape(-1, hand.state_dim).detach().to(torch.float64)).clone()
     sigma = objective_kw.pop("sigma", 0.002)
@@ -252,7 +257,7 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
                 terms = obj.terms(x)
             q = terms.signed_quality.clamp_min(0.0).numpy()  # = obj.quality(terms): the same hull, unsigned
             ok = succeeded(q, terms.contact_residual.numpy(), terms.penetration.numpy())
-            if bool(ok.all()):
+            if bool(ok.all()) or (retry_until == "one" and bool(ok.any())):
                 break
             todo = torch.from_numpy(np.flatnonzero(~ok))  # a retry re-runs only the elements that failed
         clearance = terms.clearance

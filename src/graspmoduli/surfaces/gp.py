@@ -709,6 +709,22 @@ def can_blend(surfaces) -> bool:
     return True
 
 
+def _shared_expansion(surfaces, weights) -> tuple[torch.Tensor, torch.Tensor]:
+    """The training points and weighted α of ``Σ_j w_j m_j``: concatenated, except that of two surfaces where one's
+    training points begin with all of the other's (a surface and its copy updated by
+    :meth:`GPImplicitSurface.add_observations`, as a verify round's path joins them) each shared point appears once
+    with the sum of its two weighted α — the same function with half the kernel evaluations."""
+    if len(surfaces) == 2:
+        (a, wa), (b, wb) = sorted(zip(surfaces, weights), key=lambda p: p[0].train_x.shape[0])
+        n = a.train_x.shape[0]
+        if b.train_x.shape[0] >= n and torch.equal(b.train_x[:n], a.train_x):
+            alpha = float(wb) * b.alpha
+            alpha[:n] += float(wa) * a.alpha
+            return b.train_x, alpha
+    return (torch.cat([s.train_x for s in surfaces]),
+            torch.cat([float(w) * s.alpha for s, w in zip(surfaces, weights)]))
+
+
 class BlendedExpansion:
     """``Σ_j w_j m_j`` of GP surfaces (see :func:`can_blend`) prepared for repeated evaluation: the training
     points, weighted α and (thin plate) the training-side moments are concatenated once.
@@ -722,8 +738,7 @@ class BlendedExpansion:
                                        f"(see can_blend); received {[type(s).__name__ for s in surfaces]}")
         self.first = surfaces[0]
         self._surfaces, self._states = list(surfaces), [s.mean_state() for s in surfaces]
-        self.X = torch.cat([s.train_x for s in surfaces])
-        self.alpha = torch.cat([float(w) * s.alpha for s, w in zip(surfaces, weights)])
+        self.X, self.alpha = _shared_expansion(surfaces, weights)
         self.prior = sum(float(w) * s.prior_mean for s, w in zip(surfaces, weights))
         self.R = self.first.thin_plate_radius
         self.moments = (None if self.R is None or _compiled(self.X, self.alpha)
