@@ -29,8 +29,9 @@ GRASP_RISK_SAMPLES = 32
 #: library that does not record the choice was built; a grasp's contacts then move 4-32 mm before the carry starts, a
 #: precision grasp's fingertip contacts to the flat of its pads)
 CARRY_TEXELS = ("own", "nearest")
-#: when the library's carry stops retrying at a t of its path: once one of the prototype's grasps succeeds there
-#: (``"one"``; only the best grasp of the batch is kept) or once all do (``"all"``, how the build carries them)
-CARRY_RETRY_UNTIL = "one"
+#: which of the prototype's grasps the library's carry retries at a t of its path where some fail the success rule:
+#: once one succeeds there, only those whose Q is above its (``"better"``; only the best grasp of the batch is kept),
+#: or every one (``"all"``, how the build carries them: each grasp's outcome counts there)
+CARRY_RETRY_UNTIL = "better"
 #: the SDH's grasp types, in the planner's order (:data:`graspmoduli.hands.sdh.GRASP_TYPES` has their contacts)
 SDH_GRASP_TYPES = ("three_finger", "precision", "power", "pinch")

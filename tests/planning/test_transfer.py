@@ -229,34 +229,38 @@ def test_an_unpolished_carry_and_retries_at_the_last_step_only(sphere, planned, 
     assert calls == [(20, True)] + [(30, False)] * 3
 
 
-def test_retries_until_one_element_succeeds(sphere, planned, monkeypatch):
-    """retry_until="one" stops retrying at a t once one element of the batch succeeds there; "all" (the default)
-    retries the elements that failed. Here the second of two elements always fails the success rule."""
+def test_retries_at_the_last_step_only_for_an_element_better_than_a_success(sphere, planned, monkeypatch):
+    """retry_until="better": at t = 1, once an element succeeds, a failed element is retried only if its Q is above
+    the best success's; "all" (the default) retries every failed element, and the steps before t = 1 retry as
+    before. The success rule is patched to pass only the element of lowest (or highest) Q."""
     x, _, _ = planned
     ell = EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=(0.04, 0.035, 0.05), frame=FRAME)
     path = ShapePath(sphere, ell)
     import graspmoduli.planning.transfer as ht
 
     calls = []
-    real_min, real_ok = ht.minimize, ht.succeeded
+    real_min = ht.minimize
 
     def spy(obj, x0, **k):
         calls.append(x0.shape[0])
         return real_min(obj, x0, **k)
 
     monkeypatch.setattr(ht, "minimize", spy)
-    monkeypatch.setattr(ht, "succeeded", lambda q, r, p: real_ok(q, r, p) & (np.arange(len(q)) == 0))
-    xb = x.expand(2, -1).clone()
-    ts = [0.5, 1.0]
-    all_ = transfer_hand(path, xb, ts, track=True, final_iters=30, retries=2)
-    assert calls == [2, 1, 1, 2, 1, 1]  # each t: the batch, then the failing element twice
-    calls.clear()
-    one = transfer_hand(path, xb, ts, track=True, final_iters=30, retries=2, retry_until="one")
-    assert calls == [2, 2]
-    for a, b in zip(all_, one):  # the element that succeeded is carried the same way
-        assert torch.equal(a.x[0], b.x[0])
+    xb = torch.cat([x, x + 0.02 * torch.linspace(-1, 1, x.shape[1], dtype=x.dtype)])  # two different grasps
+    for keep, retried in ((np.argmin, True), (np.argmax, False)):  # the success is the worse / the better one
+        monkeypatch.setattr(ht, "succeeded", lambda q, r, p, keep=keep: np.arange(len(q)) == keep(q))
+        for until in ("all", "better"):
+            calls.clear()
+            transfer_hand(path, xb, [1.0], final_iters=10, retries=2, retry_until=until)
+            assert calls[0] == 2
+            assert (len(calls) > 1) == (until == "all" or retried), (keep.__name__, until, calls)
+            assert all(c == 1 for c in calls[1:])
+    monkeypatch.setattr(ht, "succeeded", lambda q, r, p: np.arange(len(q)) == 0)
+    calls.clear()  # before t = 1 the failed element is retried whatever retry_until says
+    transfer_hand(path, xb, [0.5, 1.0], track=True, final_iters=10, retries=2, retry_until="better")
+    assert calls[:3] == [2, 1, 1]
     with pytest.raises(InvalidArgumentError, match="retry_until"):
-        transfer_hand(path, xb, ts, retry_until="any")
+        transfer_hand(path, xb, [1.0], retry_until="one")
 
 
 def test_restrict_by_clearance_equals_restrict_to_near(planned):

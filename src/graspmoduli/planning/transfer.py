@@ -170,9 +170,10 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     scale σ halved (contact and penetration penalties 4× stronger) and the samples re-selected: a penalty
     method trades a violation ∝ σ² against quality, and the restart also drops L-BFGS's stale curvature. With
     ``retry_last_only`` only the last t retries; every t before it makes one attempt. ``retry_until``: ``"all"``
-    (default) retries until every element of the batch succeeds (or the retries are spent); ``"one"`` stops
-    retrying at a t once one element succeeds there — for a batch of which only the best grasp is kept (the
-    library's carry), where retrying the others rarely changes which one that is.
+    (default) retries every element that failed; ``"better"`` retries, once an element succeeds at that t, only the
+    failed elements whose Q is above the best successful one's — for a batch of which only the best grasp is kept
+    (the library's carry): a retry tightens the contact penalties, which lowers Q, so a failed element already
+    below the best success seldom overtakes it. The steps before t = 1 retry as with ``"all"``.
 
     Joint limits: a start past a limit is projected onto it (:meth:`~graspmoduli.hands.Hand.project_state`),
     and every step's states are within the limits (the optimisers keep them). The result does not depend on
@@ -187,8 +188,8 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     if not ts or any(not 0 <= t <= 1 for t in ts) or any(b <= a for a, b in zip(ts, ts[1:])):
         raise InvalidArgumentError(f"ts must increase within [0, 1]; received {ts}")
     check_tracking(track, method)
-    if retry_until not in ("all", "one"):
-        raise InvalidArgumentError(f"retry_until must be 'all' or 'one'; received {retry_until!r}")
+    if retry_until not in ("all", "better"):
+        raise InvalidArgumentError(f"retry_until must be 'all' or 'better'; received {retry_until!r}")
     t_setup = time.perf_counter()  # the set-up counts in the first step's time
     x = hand.project_state(x0.reshape(-1, hand.state_dim).detach().to(torch.float64)).clone()
     sigma = objective_kw.pop("sigma", 0.002)
@@ -257,9 +258,14 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
                 terms = obj.terms(x)
             q = terms.signed_quality.clamp_min(0.0).numpy()  # = obj.quality(terms): the same hull, unsigned
             ok = succeeded(q, terms.contact_residual.numpy(), terms.penetration.numpy())
-            if bool(ok.all()) or (retry_until == "one" and bool(ok.any())):
+            if bool(ok.all()):
                 break
-            todo = torch.from_numpy(np.flatnonzero(~ok))  # a retry re-runs only the elements that failed
+            again = ~ok  # a retry re-runs only the elements that failed ...
+            if retry_until == "better" and last and bool(ok.any()):  # ... and, with "better", at t = 1 beat every success
+                again &= terms.signed_quality.numpy() > q[ok].max()
+            if not again.any():
+                break
+            todo = torch.from_numpy(np.flatnonzero(again))
         clearance = terms.clearance
         q_floor = torch.clamp(TRACK_KEEP * terms.signed_quality.detach(), min=TRACK_QUALITY)
         trace.append(HandStep(t, x.clone(), q, terms.signed_quality.detach().numpy(), terms.contact_residual.numpy(),
