@@ -1,6 +1,6 @@
 """The verify touches' line in a result's summary: "confirmed" only where a touch agreed with the prediction."""
 
-from graspmoduli.pipeline.results import _verify_line
+from graspmoduli.pipeline.results import _verify_line, quality_text
 
 
 def _round(errors, quality_after, side=0):
@@ -33,3 +33,8 @@ def test_touches_that_disagree_never_read_as_confirmed():
 def test_a_last_touch_that_felt_nothing_says_so():
     line = _verify_line(_record([_round([None, None, None], None)], False, budget=1))
     assert "checked by 1 touch on the object," in line and "felt nothing to update the estimate with" in line
+
+
+def test_a_tiny_positive_quality_is_not_printed_as_zero():
+    assert quality_text(0.0) == "0.000" and quality_text(0.0123) == "0.012" and quality_text(5e-4) == "0.001"
+    assert quality_text(3.17e-5) == "3.2e-05" and float(quality_text(3.17e-5)) > 0

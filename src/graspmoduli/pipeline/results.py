@@ -328,15 +328,21 @@ class GraspVerdicts:
             head = f"{what} {'success' if self.success else 'FAILED'} on the true mesh (physics not run)"
         else:
             head = f"{what} {'success' if self.success else 'FAILED'} on the estimated surface"
-        est = (f"estimate: {'success' if self.estimate_success else 'FAILED'}, Q {self.quality:.3f}, residual "
+        est = (f"estimate: {'success' if self.estimate_success else 'FAILED'}, Q {quality_text(self.quality)}, residual "
                f"{self.residual_m * 1000:.2f} mm, penetration {self.penetration_m * 1000:.2f} mm")
         tm = ""
         if self.true_mesh is not None:
             t = self.true_mesh
             pen_txt = "not measured" if t.penetration_m is None else f"{t.penetration_m * 1000:.1f} mm"
-            tm = (f"; true mesh: {'success' if t.success else 'FAILED'}, Q {t.quality:.3f}, residual "
+            tm = (f"; true mesh: {'success' if t.success else 'FAILED'}, Q {quality_text(t.quality)}, residual "
                   f"{t.residual_m * 1000:.1f} mm, penetration {pen_txt}")
         return f"{head}\n  {est}{tm}"
+
+
+def quality_text(q: float) -> str:
+    """Q for a summary line: three decimals, or two significant digits where a Q above 0 would print as 0.000 (a
+    force-closed grasp whose margin is tiny is not shown as having none)."""
+    return f"{q:.1e}" if 0 < q < 5e-4 else f"{q:.3f}"
 
 
 def _grasp_record(grasp: HandGrasp, obj: ObjectModel, verdicts: GraspVerdicts) -> dict[str, Any]:
