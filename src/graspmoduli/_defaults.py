@@ -5,7 +5,8 @@ benchmark (``scripts/bench_hold.py``, two seeds) with the shipped library the ve
 held-out grasps, with the spread term 28 (library v1 with it, the earlier default: 26). Each verify round whose
 fingers disagree also closes the hand four times beside the grasp, 10 mm away (the table stopping them as the
 object does): the contacts end 2.4-2.6 mm from the real surface instead of 4.0-4.2 mm (medians over 36 held-out
-grasps, seeds 0-1 and 2-3), and 65 of 72 held-out grasps hold against 64. ``plan`` and ``transfer`` keep the mean shape's objective and no verify touches unless asked (not
+grasps, seeds 0-1 and 2-3), and 65 of 72 held-out grasps hold against 64 (those runs before the carry's fewer
+retries, ``CARRY_RETRY_UNTIL``; with them 64 of 72 hold, 2.6 mm). ``plan`` and ``transfer`` keep the mean shape's objective and no verify touches unless asked (not
 benchmarked with them); asked, their rounds close beside the grasp too.
 """
 
@@ -29,9 +30,11 @@ GRASP_RISK_SAMPLES = 32
 #: library that does not record the choice was built; a grasp's contacts then move 4-32 mm before the carry starts, a
 #: precision grasp's fingertip contacts to the flat of its pads)
 CARRY_TEXELS = ("own", "nearest")
-#: which of the prototype's grasps the library's carry retries at a t of its path where some fail the success rule:
-#: once one succeeds there, only those whose Q is above its (``"better"``; only the best grasp of the batch is kept),
-#: or every one (``"all"``, how the build carries them: each grasp's outcome counts there)
+#: which of the prototype's grasps the library's carry retries at the end of its path (t = 1) where some fail the
+#: success rule: once one succeeds there, only those whose Q is above the best successful one's (``"better"``; only
+#: the best grasp of the batch is kept, by Q), or every one (``"all"``: how the build carries them, each grasp's
+#: outcome counting there, and ``grasp(rank_by_posterior=True)``, which keeps another than the highest Q). The steps
+#: before t = 1 retry every failed grasp either way.
 CARRY_RETRY_UNTIL = "better"
 #: the SDH's grasp types, in the planner's order (:data:`graspmoduli.hands.sdh.GRASP_TYPES` has their contacts)
 SDH_GRASP_TYPES = ("three_finger", "precision", "power", "pinch")

@@ -176,6 +176,29 @@ def test_grasp_without_verify_touches_is_the_mean_shapes(serial_library):
     assert r.transfer.verification is None and r.transfer.posterior is None and r.transfer.before_verify is None
 
 
+def test_grasp_carries_retrying_only_grasps_that_could_be_kept(serial_library, monkeypatch):
+    """The library's carry retries at t = 1 only failed grasps above the best success's Q ("better"); ranked by the
+    posterior, where another than the highest-Q success may be kept, it retries them all. The choice is recorded."""
+    from graspmoduli._defaults import CARRY_RETRY_UNTIL
+    from graspmoduli.pipeline import library as lib_mod
+
+    seen = []
+    real = lib_mod.carry_nearest
+
+    def spy(*args, **kw):
+        seen.append(dict(args[6]))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(lib_mod, "carry_nearest", spy)
+    r = gm.grasp(make_object("bottle"), library=serial_library, seed=3, physics=False, verify_touches=0,
+                 risk_samples=0)
+    assert CARRY_RETRY_UNTIL == "better" and seen[-1]["retry_until"] == "better"
+    assert r.transfer.settings["retry_until"] == "better"
+    gm.grasp(make_object("bottle"), library=serial_library, seed=3, physics=False, verify_touches=0,
+             rank_by_posterior=True)
+    assert seen[-1]["retry_until"] == "all"
+
+
 def test_grasp_is_deterministic(bottle_grasp, serial_library):
     again = gm.grasp(make_object("bottle"), library=serial_library, seed=3, physics=False)
     assert again.prototype == bottle_grasp.prototype

@@ -38,3 +38,12 @@ def test_a_last_touch_that_felt_nothing_says_so():
 def test_a_tiny_positive_quality_is_not_printed_as_zero():
     assert quality_text(0.0) == "0.000" and quality_text(0.0123) == "0.012" and quality_text(5e-4) == "0.001"
     assert quality_text(3.17e-5) == "3.2e-05" and float(quality_text(3.17e-5)) > 0
+
+
+def test_the_summary_prints_a_tiny_positive_quality(monkeypatch):
+    from graspmoduli.pipeline.results import GraspVerdicts
+
+    fields = {f: None for f in GraspVerdicts.__dataclass_fields__}
+    fields.update(estimate_success=True, quality=3.17e-5, residual_m=1e-4, penetration_m=0.0)
+    v = GraspVerdicts(**fields)
+    assert "Q 3.2e-05" in v.lines("bottle:") and "Q 0.000" not in v.lines("bottle:")

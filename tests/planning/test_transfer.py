@@ -255,10 +255,22 @@ def test_retries_at_the_last_step_only_for_an_element_better_than_a_success(sphe
             assert calls[0] == 2
             assert (len(calls) > 1) == (until == "all" or retried), (keep.__name__, until, calls)
             assert all(c == 1 for c in calls[1:])
-    monkeypatch.setattr(ht, "succeeded", lambda q, r, p: np.arange(len(q)) == 0)
-    calls.clear()  # before t = 1 the failed element is retried whatever retry_until says
+    monkeypatch.setattr(ht, "succeeded", lambda q, r, p: np.arange(len(q)) == np.argmax(q))
+    calls.clear()  # before the last t a failed element is retried whatever retry_until says, even below the success
     transfer_hand(path, xb, [0.5, 1.0], track=True, final_iters=10, retries=2, retry_until="better")
-    assert calls[:3] == [2, 1, 1]
+    assert calls == [2, 1, 1, 2]
+    # three elements, two of them successes: a failed one is compared with the better of the two
+    x3 = torch.cat([xb, x + 0.01 * torch.linspace(1, -1, x.shape[1], dtype=x.dtype)])
+    order = []
+
+    def middle_fails(q, r, p):
+        order[:] = list(np.argsort(q))
+        return np.arange(len(q)) != order[1]  # the middle Q fails: above one success, below the other
+
+    monkeypatch.setattr(ht, "succeeded", middle_fails)
+    calls.clear()
+    transfer_hand(path, x3, [1.0], final_iters=10, retries=2, retry_until="better")
+    assert calls == [3]
     with pytest.raises(InvalidArgumentError, match="retry_until"):
         transfer_hand(path, xb, [1.0], retry_until="one")
 

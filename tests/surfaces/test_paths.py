@@ -98,7 +98,8 @@ def test_a_path_to_an_updated_copy_shares_its_training_points(path):
 
     gp = path.start
     new = copy.deepcopy(gp)
-    new.add_observations(_x(path, 36)[30:])  # six points the estimate did not have, on the surface
+    new.add_observations(_x(path, 36)[30:])  # six points the estimate did not have (observed at level 0)
+    alphas = (gp.alpha.clone(), new.alpha.clone())
     assert torch.equal(new.train_x[: gp.train_x.shape[0]], gp.train_x)
     x = _x(path, 20)
     for a, b, w in ((gp, new, (0.3, 0.7)), (new, gp, (0.6, 0.4))):
@@ -113,6 +114,7 @@ def test_a_path_to_an_updated_copy_shares_its_training_points(path):
                                         torch.cat([w[0] * a.alpha, w[1] * b.alpha]), gp.thin_plate_radius)
         one = thin_plate_mean_expansion(gp.frame.to_model(x), Xc, ac, gp.thin_plate_radius)
         assert torch.allclose(one[0], cat[0], rtol=0, atol=1e-11 * float(cat[0].abs().max()))
+    assert torch.equal(gp.alpha, alphas[0]) and torch.equal(new.alpha, alphas[1])  # the surfaces' own α untouched
     # two surfaces fitted to different data share nothing: their points are concatenated
     assert BlendedExpansion([path.start, path.end], [0.5, 0.5]).X.shape[0] == (path.start.train_x.shape[0]
                                                                               + path.end.train_x.shape[0])

@@ -165,7 +165,8 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     steps = built_steps(lib)  # carry as the build did: its coverage is measured with these
     if carry_texels is not None:
         steps["own_texels"] = carry_texels == "own"
-    steps["retry_until"] = _defaults.CARRY_RETRY_UNTIL
+    # the carry keeps its batch's highest-Q success; ranked by the posterior another may be kept: retry them all
+    steps["retry_until"] = "all" if rank_by_posterior else _defaults.CARRY_RETRY_UNTIL
     t_touch = 0.0
     touch_record = None
     if strategy is not None:  # touches chosen for the grasp: a first grasp on the view alone

@@ -170,10 +170,11 @@ def transfer_hand(path, x0: torch.Tensor, ts: Sequence[float], *, method: str = 
     scale σ halved (contact and penetration penalties 4× stronger) and the samples re-selected: a penalty
     method trades a violation ∝ σ² against quality, and the restart also drops L-BFGS's stale curvature. With
     ``retry_last_only`` only the last t retries; every t before it makes one attempt. ``retry_until``: ``"all"``
-    (default) retries every element that failed; ``"better"`` retries at the last t, once an element succeeds there, only
-    the failed elements whose Q is above the best successful one's — for a batch of which only the best grasp is kept
-    (the library's carry): a retry tightens the contact penalties, which lowers Q, so a failed element already
-    below the best success seldom overtakes it. The steps before t = 1 retry as with ``"all"``.
+    (default) retries every element that failed; ``"better"`` retries at the last t, once an element succeeds there,
+    only the failed elements whose Q is above the best successful one's — for a batch of which only the highest-Q
+    success is kept (the library's carry): a retry tightens the contact penalties, which tends to lower Q, so a
+    failed element already below the best success seldom overtakes it. The steps before the last retry as with
+    ``"all"``.
 
     Joint limits: a start past a limit is projected onto it (:meth:`~graspmoduli.hands.Hand.project_state`),
     and every step's states are within the limits (the optimisers keep them). The result does not depend on

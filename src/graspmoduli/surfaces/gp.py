@@ -718,16 +718,17 @@ def _shared_expansion(surfaces, weights) -> tuple[torch.Tensor, torch.Tensor]:
         (a, wa), (b, wb) = sorted(zip(surfaces, weights), key=lambda p: p[0].train_x.shape[0])
         n = a.train_x.shape[0]
         if b.train_x.shape[0] >= n and torch.equal(b.train_x[:n], a.train_x):
-            alpha = float(wb) * b.alpha
+            alpha = float(wb) * b.alpha  # a new tensor: the surfaces' own α are not changed
             alpha[:n] += float(wa) * a.alpha
-            return b.train_x, alpha
+            return b.train_x, alpha  # b's own training points, read only
     return (torch.cat([s.train_x for s in surfaces]),
             torch.cat([float(w) * s.alpha for s, w in zip(surfaces, weights)]))
 
 
 class BlendedExpansion:
     """``Σ_j w_j m_j`` of GP surfaces (see :func:`can_blend`) prepared for repeated evaluation: the training
-    points, weighted α and (thin plate) the training-side moments are concatenated once.
+    points and weighted α are joined once (concatenated; a point two surfaces share as a prefix once, see
+    :func:`_shared_expansion`), and (thin plate, torch expansion) the training-side moments taken of them.
 
     Calling it is :func:`blend_value_gradient_hessian`. :meth:`current` says whether the surfaces are still
     the ones it was built from, with the means it was built from (:meth:`GPImplicitSurface.mean_unchanged`)."""
@@ -774,7 +775,7 @@ class BlendedExpansion:
 
 def blend_value_gradient_hessian(surfaces, weights, x: torch.Tensor, hessian: bool = True):
     """``Σ_j w_j m_j`` of GP surfaces (see :func:`can_blend`), its world gradient and (``hessian``) Hessian
-    at ``(*B, 3)`` world points, from one kernel expansion over all their training points: the path
+    at ``(*B, 3)`` world points, from one kernel expansion over all their training points (shared ones once): the path
     γ(t) = (1 − t) m₁ + t m₂ in one pass instead of two. Returns ``(f, g, H or None)``. For repeated calls
     with the same surfaces and weights keep a :class:`BlendedExpansion`."""
     return BlendedExpansion(surfaces, weights)(x, hessian)
