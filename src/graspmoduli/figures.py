@@ -165,14 +165,20 @@ def save_hand_figure(path: str | Path, *, meshes: Sequence[trimesh.Trimesh], tex
 
 def save_transfer_figure(path: str | Path, *, ts: Sequence[float], quality: Sequence[float],
                          residual_mm: Sequence[float], penetration_mm: Sequence[float],
-                         snapshots: Sequence[tuple[float, trimesh.Trimesh, Sequence[trimesh.Trimesh]]],
-                         title: str = "") -> Path:
-    """Q and contact residual / penetration against t, above hand-and-surface snapshots."""
+                         snapshots: Sequence[tuple[float | str, trimesh.Trimesh, Sequence[trimesh.Trimesh]]],
+                         title: str = "", after: tuple[float, float, float] | None = None) -> Path:
+    """Q and contact residual / penetration against t, above hand-and-surface snapshots (each titled by its t, or by
+    the text given in its place). ``after``: ``(Q, residual
+    mm, penetration mm)`` of the grasp after the verify touches (on the touched estimate), drawn apart at t = 1."""
     path = Path(path)
     n = len(snapshots)
     fig = plt.figure(figsize=(3.6 * max(n, 2), 7.2), dpi=110)
+    label = "after the verify touches (on the touched estimate)"
     ax = fig.add_subplot(2, 2, 1)
-    ax.plot(ts, quality, "o-", color="#1f77b4")
+    ax.plot(ts, quality, "o-", color="#1f77b4", label="along the transfer")
+    if after is not None:
+        ax.plot([1.0], [after[0]], "*", color="#d62728", ms=11, label=label)
+        ax.legend(fontsize=7)
     ax.set_xlabel("t")
     ax.set_ylabel("Q (L1, soft pads)")
     ax.axhline(0, color="k", lw=0.5)
@@ -180,6 +186,9 @@ def save_transfer_figure(path: str | Path, *, ts: Sequence[float], quality: Sequ
     ax = fig.add_subplot(2, 2, 2)
     ax.plot(ts, residual_mm, "o-", label="max contact residual")
     ax.plot(ts, penetration_mm, "s-", label="max penetration")
+    if after is not None:
+        ax.plot([1.0], [after[1]], "*", color="#d62728", ms=11, label=f"residual {label}")
+        ax.plot([1.0], [after[2]], "P", color="#d62728", ms=8, label=f"penetration {label}")
     ax.axhline(2.0, color="r", lw=0.8, ls="--", label="2 mm success limit")
     ax.set_xlabel("t")
     ax.set_ylabel("mm")
@@ -192,7 +201,7 @@ def save_transfer_figure(path: str | Path, *, ts: Sequence[float], quality: Sequ
             draw_mesh(ax, m, color=(0.72, 0.74, 0.78), alpha=0.5)
         allv = np.vstack([surface.vertices] + [m.vertices for m in hand_meshes])
         _set_equal(ax, allv.min(0), allv.max(0))
-        _clean(ax, f"t = {t:g}")
+        _clean(ax, t if isinstance(t, str) else f"t = {t:g}")
     fig.subplots_adjust(left=0.07, right=0.97, top=0.92, bottom=0.04, wspace=0.25, hspace=0.25)
     return _finish(fig, path, title, tight=False)
 

@@ -339,7 +339,9 @@ def test_cli_grasp_and_library_info(serial_library, tmp_path, capsys):
     assert code in (0, 1) and "library grasp" in out and "from prototype" in out
     assert (tmp_path / "g" / "metrics.json").exists()
     assert main(["library", "info", str(serial_library)]) == 0
-    assert "prototypes" in capsys.readouterr().out
+    info = capsys.readouterr().out
+    assert "prototypes" in info and " from " in info  # each grasp's type and approach, e.g. "precision from above"
+    assert " 1 grasps " not in info
     assert main(["library", "info", str(tmp_path / "nothing")]) == EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not a grasp library" in err

@@ -205,8 +205,12 @@ class GraspLibrary:
                          f"{cov.get('estimate', 0) * 100:.0f} % force closed on the estimate (nearest "
                          f"{m.get('settings', {}).get('tries', '?')} prototypes tried)")
         for p in self.prototypes:
-            approaches = ", ".join(g.get("approach", "?") for g in p.grasp_info)
-            lines.append(f"  {p.name:<22} {len(p.grasps)} grasps ({approaches}); extent "
+            # each grasp's type (a library that records none planned three-finger grasps) and approach
+            kinds = ", ".join(f"{g.get('grasp_type', 'three_finger')} from "
+                              + ("above" if g.get("approach") == "top" else g.get("approach", "?"))
+                              for g in p.grasp_info)
+            n = len(p.grasps)
+            lines.append(f"  {p.name:<22} {n} grasp{'' if n == 1 else 's'} ({kinds}); extent "
                          + " x ".join(f"{v * 100:.1f}" for v in p.embedding.extent) + " cm")
         return "\n".join(lines)
 

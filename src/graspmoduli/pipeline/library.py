@@ -176,8 +176,15 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         # the first grasp and the choice of the touches; the view and the final fit are counted as usual
         t_touch = time.perf_counter() - t_a - rec.timings.get("sense_s", 0.0) - rec.timings.get("fit_s", 0.0)
     t0 = time.perf_counter()
+    # the bar's stages: each prototype tried, then the verify touches, then the physics check
+    stages = int(tries) + bool(verify_touches) + bool(physics)
+
+    def stage(done: int, what: str) -> None:
+        if progress is not None:
+            progress(done, stages, what)
+
     best, tried, ranked, t_rank = carry_nearest(lib, hand, rec.surface, rec.observation, table, tries, steps, risk,
-                                                progress)
+                                                None if progress is None else (lambda n, _, what: stage(n, what)))
     result, proto = None, None
     if best is None and not fallback:
         raise NoLibraryGraspError(
@@ -188,6 +195,9 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         _, c, proto = best
         source = ObjectModel(name=f"prototype {proto.name}", mesh=proto.object.mesh.copy().apply_transform(c.T_align),
                              params=proto.object.params, source=f"grasp library {lib.meta.get('name')}")
+        if verify_touches:
+            stage(int(tries), f"{proto.name}'s grasp carried; checking it by touch (up to {int(verify_touches)} "
+                              "closings at it)")
         settings = {**steps, "method": "lbfgs", "track": True, "warm_start": True, "seed": seed,
                     "verify_touches": int(verify_touches), "side_closings": int(side_closings),
                     "spread_weight": float(spread_weight),
@@ -214,6 +224,8 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
         planned.grasp.extra["library_fallback"] = True
     t_done = time.perf_counter()
     chosen = planned if planned is not None else result
+    if physics and planned is None:
+        stage(stages - 1, "checking the grasp in MuJoCo on the true mesh")
     sim = _physics(chosen.grasp, object_model) if physics else None
     t_phys = time.perf_counter()
     if planned is not None:

@@ -542,16 +542,21 @@ class TransferResult(_Verdicts):
         for i in sorted({0, len(self.trace) // 2, len(self.trace) - 1}):
             st = self.trace[i]
             T, q = self.hand.split_state(st.x[:1])
-            snaps.append((st.t, extract_level_set(self.path.at(st.t), resolution=41).mesh, self.hand.meshes(q, T)))
+            label = ("t = 1, after the verify touches" if self.verification is not None and i == len(self.trace) - 1
+                     else st.t)
+            snaps.append((label, extract_level_set(self.path.at(st.t), resolution=41).mesh, self.hand.meshes(q, T)))
         _export_hand_scene(out / "final.glb", self.hand, self.grasp,
                            extract_level_set(self.path.at(1.0), resolution=49).mesh)
-        recs = tr["steps"]
+        recs = [s for s in tr["steps"] if s["stage"] == "transfer"]
+        verified = [s for s in tr["steps"] if s["stage"] != "transfer"]
         fig = save_transfer_figure(
             out / "transfer.png", ts=[s["t"] for s in recs], quality=[s["quality"] for s in recs],
             residual_mm=[s["max_contact_residual_m"] * 1000 for s in recs],
             penetration_mm=[s["max_penetration_m"] * 1000 for s in recs], snapshots=snaps,
             title=f"{self.source.name} -> {self.target.name}: {self.hand.name.upper()} grasp transfer "
-                  f"({self.settings['method']})")
+                  f"({self.settings['method']})",
+            after=None if not verified else (verified[-1]["quality"], verified[-1]["max_contact_residual_m"] * 1000,
+                                             verified[-1]["max_penetration_m"] * 1000))
         files = {"trace": "trace.json", "grasp": grasp_file, "figure": fig.name, "glb": "final.glb"}
         if self.before_verify is not None:
             files["verify_figure"] = self._verify_figure(out / "verify.png").name
