@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_grasp import YCB, _label, _object, run_on_ray, wilson  # noqa: E402
+from bench_grasp import YCB, _label, _object, heldout_specs, run_on_ray, wilson  # noqa: E402
 
 MODELS = ("gp", "sph", "cyl", "rev")
 BUILTIN = ("bottle", "box", "cylinder", "sphere", "spray_bottle", "mug")
@@ -127,8 +127,7 @@ def main() -> None:
     if args.replot:
         print(table(json.loads(args.replot.read_text())["records"]))
         return
-    specs = ([("builtin", n) for n in args.builtin] + [("heldout", i) for i in range(args.heldout_draws)]
-             + [("ycb", n) for n in args.ycb])
+    specs = [("builtin", n) for n in args.builtin] + heldout_specs(args.heldout_draws, args.ycb)
     jobs = [(s, m, seed, not args.no_plan, i) for seed in args.seeds for i, s in enumerate(specs) for m in args.models]
     records = run_on_ray(run_one, jobs, args.workers, "bench_shape_models")
     records.sort(key=lambda r: (r["seed"], r["index"], MODELS.index(r["model"])))

@@ -196,22 +196,33 @@ def test_tracking_transfer_needs_fewer_evaluations(sphere, planned, monkeypatch)
         transfer_hand(path, x, [0.0, 1.0], track=True, method="adam")
 
 
+def _to_ellipsoid(sphere):
+    """The sphere → ellipsoid path of the retry tests."""
+    return ShapePath(sphere, EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=(0.04, 0.035, 0.05), frame=FRAME))
+
+
+def _spy_minimize(monkeypatch, record):
+    """Every call of the transfer's optimiser, as ``record(x0, options)``, in a list (the optimiser still runs)."""
+    import graspmoduli.planning.transfer as ht
+
+    calls, real = [], ht.minimize
+
+    def spy(obj, x0, **k):
+        calls.append(record(x0, k))
+        return real(obj, x0, **k)
+
+    monkeypatch.setattr(ht, "minimize", spy)
+    return calls
+
+
 def test_an_unpolished_carry_and_retries_at_the_last_step_only(sphere, planned, monkeypatch):
     """polish=False ends the carry at t = 1 as at the steps before it (iters, the tracking stop); retry_last_only
     retries only at t = 1. Every step is made to fail the success rule here, so each t retries where it may."""
     x, _, _ = planned
-    ell = EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=(0.04, 0.035, 0.05), frame=FRAME)
-    path = ShapePath(sphere, ell)
+    path = _to_ellipsoid(sphere)
     import graspmoduli.planning.transfer as ht
 
-    calls = []
-    real = ht.minimize
-
-    def spy(obj, x0, **k):
-        calls.append((k["iters"], k["until"] is not None))
-        return real(obj, x0, **k)
-
-    monkeypatch.setattr(ht, "minimize", spy)
+    calls = _spy_minimize(monkeypatch, lambda x0, k: (k["iters"], k["until"] is not None))
     ts = [0.5, 1.0]
     transfer_hand(path, x, ts, track=True, final_iters=30)
     polished = list(calls)
@@ -234,18 +245,10 @@ def test_retries_at_the_last_step_only_for_an_element_better_than_a_success(sphe
     the best success's; "all" (the default) retries every failed element, and the steps before t = 1 retry as
     before. The success rule is patched to pass only the element of lowest (or highest) Q."""
     x, _, _ = planned
-    ell = EllipsoidSurface(center=(0.0, 0.0, 0.05), axes=(0.04, 0.035, 0.05), frame=FRAME)
-    path = ShapePath(sphere, ell)
+    path = _to_ellipsoid(sphere)
     import graspmoduli.planning.transfer as ht
 
-    calls = []
-    real_min = ht.minimize
-
-    def spy(obj, x0, **k):
-        calls.append(x0.shape[0])
-        return real_min(obj, x0, **k)
-
-    monkeypatch.setattr(ht, "minimize", spy)
+    calls = _spy_minimize(monkeypatch, lambda x0, k: x0.shape[0])
     xb = torch.cat([x, x + 0.02 * torch.linspace(-1, 1, x.shape[1], dtype=x.dtype)])  # two different grasps
     for keep, retried in ((np.argmin, True), (np.argmax, False)):  # the success is the worse / the better one
         monkeypatch.setattr(ht, "succeeded", lambda q, r, p, keep=keep: np.arange(len(q)) == keep(q))

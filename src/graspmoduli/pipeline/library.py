@@ -7,8 +7,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from graspmoduli import _defaults
 from graspmoduli._defaults import (
+    CARRY_RETRY_UNTIL,
     GRASP_RISK_SAMPLES,
     GRASP_SPREAD_WEIGHT,
     GRASP_VERIFY_TOUCHES,
@@ -166,7 +166,7 @@ def grasp(obj: Reconstruction | ObjectModel | str | Path, *, library=None, hand:
     if carry_texels is not None:
         steps["own_texels"] = carry_texels == "own"
     # the carry keeps its batch's highest-Q success; ranked by the posterior another may be kept: retry them all
-    steps["retry_until"] = "all" if rank_by_posterior else _defaults.CARRY_RETRY_UNTIL
+    steps["retry_until"] = "all" if rank_by_posterior else CARRY_RETRY_UNTIL
     t_touch = 0.0
     touch_record = None
     if strategy is not None:  # touches chosen for the grasp: a first grasp on the view alone

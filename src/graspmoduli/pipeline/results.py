@@ -542,8 +542,7 @@ class TransferResult(_Verdicts):
         for i in sorted({0, len(self.trace) // 2, len(self.trace) - 1}):
             st = self.trace[i]
             T, q = self.hand.split_state(st.x[:1])
-            label = ("t = 1, after the verify touches" if self.verification is not None and i == len(self.trace) - 1
-                     else st.t)
+            label = st.t if tr["steps"][i]["stage"] == "transfer" else f"t = 1, {tr['steps'][i]['stage']}"
             snaps.append((label, extract_level_set(self.path.at(st.t), resolution=41).mesh, self.hand.meshes(q, T)))
         _export_hand_scene(out / "final.glb", self.hand, self.grasp,
                            extract_level_set(self.path.at(1.0), resolution=49).mesh)
